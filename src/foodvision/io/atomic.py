@@ -1,0 +1,104 @@
+"""Atomic file writes: nothing is ever half-written, nothing overwritten silently.
+
+A write goes to a temporary file in the destination folder, is flushed and
+fsync'ed, then renamed over the destination (``os.replace`` is atomic on POSIX
+and Windows).  By default an existing destination is an error: pass
+``overwrite=True`` to replace it on purpose.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default"]
+
+
+def _check_destination(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise FileExistsError(
+            f"refusing to overwrite existing file '{path}': pass overwrite=True "
+            "(or --force on the command line) to replace it, or choose another path"
+        )
+    if not path.parent.exists():
+        raise FileNotFoundError(f"folder '{path.parent}' for '{path.name}' does not exist: create it first")
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, mode: str = "w", *, overwrite: bool = False,
+                 encoding: str | None = "utf-8") -> Iterator[IO[Any]]:
+    """Open a temporary file next to ``path``; on success rename it onto ``path``.
+
+    Parameters
+    ----------
+    path : path-like
+        Destination file.
+    mode : {"w", "wb"}
+        Text or binary.
+    overwrite : bool
+        Replace an existing destination.  If False (default) an existing file
+        raises :class:`FileExistsError`.
+    encoding : str or None
+        Text encoding (ignored for binary mode).
+
+    Yields
+    ------
+    file object
+        Write to it; the destination appears only if the block exits cleanly.
+    """
+    if mode not in ("w", "wb"):
+        raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
+    path = Path(path)
+    _check_destination(path, overwrite)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        kwargs = {} if "b" in mode else {"encoding": encoding, "newline": ""}
+        with os.fdopen(fd, mode, **kwargs) as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        if not overwrite and path.exists():
+            raise FileExistsError(f"'{path}' appeared while it was being written; not overwriting it")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, overwrite: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically and return the path."""
+    with atomic_write(path, "wb", overwrite=overwrite) as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, *, overwrite: bool = False) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically and return the path."""
+    with atomic_write(path, "w", overwrite=overwrite) as fh:
+        fh.write(text)
+    return Path(path)
+
+
+def json_default(obj: Any) -> Any:
+    """``json.dumps`` fallback for numpy scalars, arrays and paths."""
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
+
+
+def atomic_write_json(path: str | os.PathLike, obj: Any, *, overwrite: bool = False, indent: int = 2) -> Path:
+    """Serialise ``obj`` (numpy-aware) and write it to ``path`` atomically."""
+    text = json.dumps(obj, indent=indent, default=json_default, allow_nan=False)
+    return atomic_write_text(path, text + "\n", overwrite=overwrite)

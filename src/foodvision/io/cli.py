@@ -1,0 +1,30 @@
+"""``foodvision audit``: verify hash-chained audit logs."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+from foodvision.io.audit import verify_audit_log
+
+
+@click.group()
+def audit() -> None:
+    """Hash-chained audit logs (reject decisions of the poultry line and the walnut sorter)."""
+
+
+@audit.command("verify")
+@click.argument("log", type=click.Path(exists=True, dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
+def verify(log: str, as_json: bool) -> None:
+    """Check the hash chain of LOG; exit 1 if any line was altered, removed or inserted."""
+    res = verify_audit_log(log)
+    if as_json:
+        click.echo(json.dumps(res.to_dict()))
+    elif res.ok:
+        click.echo(f"OK: {res.n_records} records, chain head {res.head[:16]}...")
+    else:
+        click.echo(f"BROKEN at line {res.first_bad_line}: {res.reason} ({res.n_records} records verified before it)")
+    sys.exit(0 if res.ok else 1)

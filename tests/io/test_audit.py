@@ -1,0 +1,66 @@
+import json
+
+import pytest
+from click.testing import CliRunner
+
+from foodvision.cli import main
+from foodvision.io import AuditLog, atomic_write_json, verify_audit_log
+
+
+def _log(path, n=5):
+    with AuditLog(path) as log:
+        for i in range(n):
+            log.append({"tick": i, "decision": "reject", "score": 0.5 + i})
+    return path
+
+
+def test_chain_verifies_and_continues(tmp_path):
+    p = _log(tmp_path / "a.jsonl")
+    res = verify_audit_log(p)
+    assert res.ok and res.n_records == 5
+    with AuditLog(p) as log:  # continue an existing chain
+        log.append({"tick": 99})
+    assert verify_audit_log(p).n_records == 6
+
+
+@pytest.mark.parametrize("attack", ["alter", "delete", "swap", "insert", "torn"])
+def test_tampering_is_detected(tmp_path, attack):
+    p = _log(tmp_path / "a.jsonl")
+    lines = p.read_text().splitlines(keepends=True)
+    if attack == "alter":
+        rec = json.loads(lines[2]); rec["decision"] = "accept"
+        lines[2] = json.dumps(rec, sort_keys=True, separators=(",", ":")) + "\n"
+    elif attack == "delete":
+        del lines[1]
+    elif attack == "swap":
+        lines[1], lines[2] = lines[2], lines[1]
+    elif attack == "insert":
+        lines.insert(3, lines[3])
+    elif attack == "torn":
+        lines[-1] = lines[-1][:-10]
+    p.write_text("".join(lines))
+    res = verify_audit_log(p)
+    assert not res.ok
+    expected = {"alter": 3, "delete": 2, "swap": 2, "insert": 5, "torn": 5}[attack]
+    assert res.first_bad_line == expected
+    with pytest.raises(ValueError, match="broken"):
+        AuditLog(p)
+
+
+def test_cli_verify(tmp_path):
+    p = _log(tmp_path / "a.jsonl")
+    r = CliRunner().invoke(main, ["audit", "verify", str(p), "--json"])
+    assert r.exit_code == 0 and json.loads(r.output)["ok"]
+    p.write_text(p.read_text().replace('"tick":1', '"tick":7'))
+    r = CliRunner().invoke(main, ["audit", "verify", str(p)])
+    assert r.exit_code == 1 and "BROKEN at line 2" in r.output
+
+
+def test_atomic_write_refuses_overwrite(tmp_path):
+    p = tmp_path / "x.json"
+    atomic_write_json(p, {"a": 1})
+    with pytest.raises(FileExistsError, match="overwrite"):
+        atomic_write_json(p, {"a": 2})
+    atomic_write_json(p, {"a": 2}, overwrite=True)
+    assert json.loads(p.read_text()) == {"a": 2}
+    assert [f.name for f in tmp_path.iterdir()] == ["x.json"]  # no temporary left behind
