@@ -7,10 +7,64 @@ subsystem's heading; never inline a magic tolerance in a test.
 
 TOL: dict[str, float] = {
     # --- camera (Tsai, line-scan, LUTs) ---------------------------------------------
+    # Willson's full optimisation on cc_cd.dat ends at 0.110 px RMS; the issue allows 1 % above it.
+    "willson_rms_px": 0.110,
+    "willson_rms_rel": 0.01,
+    # Tz/f of Willson's solution (24.44, read off his printed f and Tz); f and Tz slide along a
+    # flat valley, their ratio does not: 0.2 % covers the 4-digit value and the valley's curvature.
+    "willson_tz_over_f": 24.44,
+    "willson_tz_over_f_rel": 2e-3,
+    # noise-free recovery: LM converges to round-off; 1e-6 relative leaves room for the conditioning
+    # of f/Tz (condition numbers ~1e4-1e6 at these geometries).
+    "exact_recovery_rel": 1e-6,
+    # round trips project <-> unproject, distort <-> undistort: float64 round-off after Newton.
+    "roundtrip_px": 1e-7,
+    "roundtrip_mm": 1e-7,
+    # analytic vs central finite-difference Jacobians (step 1e-6 relative): truncation ~1e-8,
+    # cancellation ~1e-9 relative to the entry scale.
+    "jacobian_rel": 1e-5,
+    # Monte-Carlo: sample std of re-solved estimates over predicted std.  With n = 150 trials the
+    # sample std has a relative standard error 1/sqrt(2(n-1)) = 5.8 %, so +-25 % is > 4 sigma.
+    "mc_std_ratio": 0.25,
+    # ... and the mean of the estimates lies within this many predicted stds of the truth
+    # (standard error of the mean 1/sqrt(150) = 0.08; the rest allows first-order bias).
+    "mc_bias_sigmas": 0.35,
+    # path length: independent ray computation in float64.
+    "path_mm": 1e-9,
+    # LUT: numba kernel vs the classes' numpy methods, both float32 tables (1 ulp of ~1e3 px).
+    "lut_kernel_px": 1e-3,
+    # bilinear lookup vs the exact mapping at sub-pixel points: the mapping is smooth, its
+    # curvature over one pixel is far below 0.01 detector px / 0.01 mm on the demo rig.
+    "lut_bilinear_px": 1e-2,
+    "lut_bilinear_mm": 1e-2,
     # --- rig twin and calibration from images --------------------------------------
     # --- X-ray inspection ------------------------------------------------------------
     # --- texture features ------------------------------------------------------------
+    # float64 features vs the independent reference (tests/texture/_reference.py): same
+    # formulas, different summation order -> a few ulps; 1e-9 leaves room for std = sqrt(E|G|^2 - mean^2).
+    "texture_reference_rtol": 1e-9,
+    # atol companion for features that are ~0 (e.g. correlation of noise, tiny Gabor std)
+    "texture_reference_atol": 1e-12,
+    # Gabor under rot90/flips: the sampled kernel is exactly D4-symmetric, the FFT is
+    # computed in float32 (single-precision rounding, relative ~1e-7 per value; 1e-5 on means/stds).
+    "texture_gabor_dihedral_rtol": 1e-5,
+    "texture_gabor_dihedral_atol": 1e-6,
+    # Gabor float32 FFT vs the float64 direct-convolution reference (same reason as above).
+    "texture_gabor_reference_rtol": 1e-5,
+    # wavelet energies under rot90/flips: issue 5 allows 10 % (our grid-averaged Haar is exact
+    # up to rounding, so this bound is loose on purpose: it is the contract, not the implementation).
+    "texture_wavelet_dihedral_rel": 0.10,
+    # Brodatz rotated tiles: issue 5 acceptance, accuracy at 30 and 60 degrees.
+    "texture_brodatz_min_accuracy": 0.99,
+    # wavelet energies are fractions summing to 1 (Parseval), up to float64 rounding
+    "texture_wavelet_sum_atol": 1e-12,
     # --- selection (SVM-RFE) ---------------------------------------------------------
+    # compiled DJ kernel vs literal numpy K * exp(...) / from-scratch reduced kernels:
+    # same sums in another order, ~1e-14 relative seen; 1e-9 leaves room for n_sv^2 terms
+    "selection.dj_rel": 1e-9,
+    # stage SVM of the path vs an independent SVC refit on the same subset: libsvm is
+    # deterministic, decision values agree to rounding
+    "selection.decision_abs": 1e-8,
     # --- walnut protocol ---------------------------------------------------------------
     # --- sorter ------------------------------------------------------------------------
 }

@@ -1,0 +1,195 @@
+"""Benchmark of foodvision.texture against the plain composition a user would write.
+
+    python benchmarks/bench_texture.py [--n 200] [--repeat 5] [--json]
+
+Times, in the same run and on one thread each, the 56 features of section 5.3
+on 100 x 100 fragments with an elliptical mask:
+
+* ``peer``: a plain scikit-image / PyWavelets / SciPy / numpy composition of the
+  *same* 56 features (written below, checked to agree with foodvision), and
+* ``foodvision.texture.extract`` (numba kernels, OpenCV DFT with cached filter
+  spectra);
+
+and prints the ratio, the batch rate of ``extract_batch`` on all cores, and
+the rate for a 6-feature subset.  Numba is warmed up before timing.  Timings are
+the best of ``--repeat`` passes (the machine may be shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")          # one thread for the peer's BLAS/FFT too
+
+import numpy as np
+import pywt
+from scipy import ndimage as ndi
+from scipy import signal
+
+from foodvision.texture import FEATURE_NAMES, extract, extract_batch
+
+# --------------------------------------------------------------------------------------------
+# The plain composition (what a user would write with the usual libraries)
+# --------------------------------------------------------------------------------------------
+_RING8 = [(-1, -1), (-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1)]
+_RIU2 = np.array([bin(c).count("1") if bin(c ^ (((c >> 1) | ((c & 1) << 7)) & 255)).count("1") <= 2 else 9
+                  for c in range(256)])
+_FSIG = math.sqrt(2 * math.log(2)) / (2 * math.pi) * 3
+
+
+def _gabor_kernel(f: float) -> np.ndarray:
+    sigma = _FSIG / f
+    r = math.ceil(3 * sigma)
+    y, x = np.mgrid[-r:r + 1, -r:r + 1]
+    rho = np.hypot(x, y)
+    return np.exp(-rho ** 2 / (2 * sigma ** 2)) / (2 * math.pi * sigma ** 2) * np.exp(2j * math.pi * f * rho)
+
+
+_KERNELS = [_gabor_kernel(math.sqrt(2) / k) for k in (4, 8, 16, 32)]
+
+
+def _shift(a: np.ndarray, dr: int, dc: int, fill) -> np.ndarray:
+    """a[r + dr, c + dc] (fill outside)."""
+    out = np.full_like(a, fill)
+    h, w = a.shape
+    out[max(0, -dr):h - max(0, dr), max(0, -dc):w - max(0, dc)] = a[max(0, dr):h - max(0, -dr) or None,
+                                                                    max(0, dc):w - max(0, -dc) or None]
+    return out
+
+
+def plain_features(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    g = img.astype(np.int64)
+    # LBP riu2 and VAR on the interior (3 x 3 erosion of the mask, image border excluded)
+    inner = ndi.binary_erosion(mask, np.ones((3, 3), bool), border_value=0)
+    nb = np.stack([_shift(g, dr, dc, 0) for dr, dc in _RING8])
+    code = np.sum((nb >= g) << np.arange(8)[:, None, None], axis=0)
+    lbp = np.bincount(_RIU2[code[inner]], minlength=10) / inner.sum()
+    var = nb[:, inner].astype(np.float64).var(axis=0)
+    cent = np.quantile(var, np.arange(1, 12) / 12, method="inverted_cdf")
+    # circular Gabor: mean-subtracted foreground on a zero background, FFT convolution
+    x = np.where(mask, img - img[mask].mean(), 0.0)
+    gab = []
+    for k in _KERNELS:
+        mag = np.abs(signal.fftconvolve(x, k, mode="same"))[mask]
+        gab += [mag.mean(), mag.std()]
+    # wavelet: stationary Haar (= DWT energies averaged over grid placements), zero background
+    rows, cols = np.nonzero(mask.any(1))[0], np.nonzero(mask.any(0))[0]
+    sub = x[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
+    h, w = sub.shape
+    sub = np.pad(sub, ((7, 7 + (-(h + 14)) % 8), (7, 7 + (-(w + 14)) % 8)))
+    co = pywt.swt2(sub, "haar", level=3, norm=True, trim_approx=True)
+    e = np.array([np.sum(co[0] ** 2)] + [sum(np.sum(d ** 2) for d in co[i]) for i in (3, 2, 1)])
+    wav = e / e.sum()
+    # CS-GLCM, chessboard rings r = 1, 2, ordered pairs of foreground pixels, 16 levels
+    q = g // 16
+    qm = q[mask].astype(np.float64)
+    mu, sd = qm.mean(), qm.std()
+    ii, jj = np.meshgrid(np.arange(16), np.arange(16), indexing="ij")
+    glcm = []
+    for r in (1, 2):
+        c = np.zeros(256)
+        for dr in range(-r, r + 1):
+            for dc in range(-r, r + 1):
+                if max(abs(dr), abs(dc)) != r:
+                    continue
+                both = mask & _shift(mask, dr, dc, False)
+                c += np.bincount(q[both] * 16 + _shift(q, dr, dc, 0)[both], minlength=256)
+        c = (c / c.sum()).reshape(16, 16)
+        nz = c[c > 0]
+        glcm += [-(nz * np.log2(nz)).sum(), (c ** 2).sum(), ((ii - jj) ** 2 * c).sum(),
+                 (c / (1 + abs(ii - jj))).sum(), ((ii - mu) * (jj - mu) * c).sum() / sd ** 2]
+    # histogram: 7 equal bins over [0, 256), bin centres as values
+    nh = np.histogram(img[mask], bins=np.ceil(256 * np.arange(8) / 7) - 0.5)[0] / mask.sum()
+    val = (np.arange(7) + 0.5) * 256 / 7 - 0.5
+    mean = (val * nh).sum()
+    vr = ((val - mean) ** 2 * nh).sum()
+    nz = nh[nh > 0]
+    hist = list(nh) + [mean, vr, -(nz * np.log2(nz)).sum(), (nh ** 2).sum(),
+                       ((val - mean) ** 3 * nh).sum() / vr ** 1.5, ((val - mean) ** 4 * nh).sum() / vr ** 2 - 3]
+    return np.concatenate([lbp, cent, gab, wav, glcm, hist])
+
+
+# --------------------------------------------------------------------------------------------
+def fragments(n: int, size: int = 100, seed: int = 0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """n textured size x size fragments with a (randomly oriented) elliptical mask."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[:size, :size] - (size - 1) / 2
+    imgs, masks = [], []
+    for _ in range(n):
+        t = ndi.gaussian_filter(rng.normal(size=(size, size)), rng.uniform(0.5, 3))
+        img = np.clip(128 + 40 * t / t.std(), 0, 255).astype(np.uint8)
+        a, b, th = size / 2, size / 2 * rng.uniform(0.6, 1.0), rng.uniform(0, np.pi)
+        u = xx * np.cos(th) + yy * np.sin(th)
+        v = -xx * np.sin(th) + yy * np.cos(th)
+        imgs.append(img)
+        masks.append((u / a) ** 2 + (v / b) ** 2 <= 1)
+    return imgs, masks
+
+
+def best_time(fn, repeat: int) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+SUBSET6 = ["lbp_9", "var_c06", "gabor_mean_f8", "glcm_contrast_r1", "hist_mean", "hist_bin_3"]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=200, help="fragments per timing pass")
+    ap.add_argument("--repeat", type=int, default=5, help="passes; the best is reported")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    args = ap.parse_args(argv)
+
+    imgs, masks = fragments(args.n)
+    # warm-up (numba compilation or cache load, filter spectra) and agreement check
+    ours = np.array([extract(i, m) for i, m in zip(imgs[:20], masks[:20])])
+    peer = np.array([plain_features(i, m) for i, m in zip(imgs[:20], masks[:20])])
+    rel = np.abs(ours - peer) / np.maximum(np.abs(peer), 1e-9)
+    worst = int(np.argmax(rel.max(axis=0)))
+    extract_batch(imgs[:8], masks[:8], n_jobs=-1)
+    extract_batch(imgs[:8], masks[:8], features=SUBSET6)
+
+    n = args.n
+    t_peer = best_time(lambda: [plain_features(i, m) for i, m in zip(imgs, masks)], max(1, args.repeat // 2)) / n
+    t_ours = best_time(lambda: [extract(i, m) for i, m in zip(imgs, masks)], args.repeat) / n
+    cores = os.cpu_count() or 1
+    t_batch = best_time(lambda: extract_batch(imgs, masks, n_jobs=-1), args.repeat) / n
+    t_sub = best_time(lambda: extract_batch(imgs, masks, features=SUBSET6), args.repeat) / n
+    t_sub2 = best_time(lambda: extract_batch(imgs, masks, features=SUBSET6, n_jobs=-1), args.repeat) / n
+    out = {
+        "fragment": "100 x 100, elliptical mask", "n_fragments": n,
+        "peer_ms_per_fragment": round(t_peer * 1e3, 3),
+        "foodvision_ms_per_fragment": round(t_ours * 1e3, 3),
+        "speedup": round(t_peer / t_ours, 1),
+        "batch_fragments_per_s": round(1 / t_batch), "batch_cores": cores,
+        "subset6": SUBSET6,
+        "subset6_fragments_per_s_1_thread": round(1 / t_sub),
+        "subset6_fragments_per_s_all_cores": round(1 / t_sub2),
+        "max_rel_diff_vs_peer": float(rel.max()), "max_rel_diff_feature": FEATURE_NAMES[worst],
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"56 features, {out['fragment']}, {n} fragments, best of {args.repeat}")
+        print(f"  plain skimage/PyWavelets/SciPy composition : {out['peer_ms_per_fragment']:8.3f} ms/fragment")
+        print(f"  foodvision.texture.extract (1 thread)      : {out['foodvision_ms_per_fragment']:8.3f} ms/fragment")
+        print(f"  speed-up                                   : {out['speedup']:8.1f} x")
+        print(f"  extract_batch on {cores} cores                  : {out['batch_fragments_per_s']:8d} fragments/s")
+        print(f"  6-feature subset, 1 thread                 : {out['subset6_fragments_per_s_1_thread']:8d} fragments/s")
+        print(f"  6-feature subset, {cores} cores                 : {out['subset6_fragments_per_s_all_cores']:8d} fragments/s")
+        print(f"  agreement with the peer: max relative difference {rel.max():.2e} ({FEATURE_NAMES[worst]})")
+    return out
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,29 @@
+"""Camera models and calibration of the X-ray + laser rig (dissertation chapter 4).
+
+* :class:`TsaiCamera` / :class:`SensorConstants`: Tsai's CCD model with one
+  radial distortion term (section 4.2), project / unproject onto the laser
+  plane / analytic Jacobians.
+* :class:`LineScanCamera`: the 1-D X-ray line-scan camera of section 4.3 and
+  the fan-beam path length of eq. 4.33-4.34.
+* :func:`build_ccd_xray_luts`: LUT_POSITION, LUT_PATH and a height LUT for
+  every CCD pixel (sections 4.4, 4.5.3).
+* :func:`error_statistics`: MEAN / RMS / STD / MAX in pixels and mm (tables
+  4.1-4.3).
+
+Frames, units and pixel origin: ``docs/conventions.md``; the API:
+``docs/camera.md``.
+"""
+
+from foodvision.camera.linescan import LINESCAN_PARAM_NAMES, LineScanCalibration, LineScanCamera, calibrate_linescan
+from foodvision.camera.lut import CcdXrayLuts, build_ccd_xray_luts
+from foodvision.camera.stats import error_statistics, flatten_errors
+from foodvision.camera.tsai import (TSAI_PARAM_NAMES, CalibrationError, SensorConstants, TsaiCalibration, TsaiCamera,
+                                   calibrate_tsai)
+
+__all__ = [
+    "SensorConstants", "TsaiCamera", "TSAI_PARAM_NAMES", "CalibrationError",
+    "TsaiCalibration", "calibrate_tsai",
+    "LineScanCamera", "LINESCAN_PARAM_NAMES", "LineScanCalibration", "calibrate_linescan",
+    "CcdXrayLuts", "build_ccd_xray_luts",
+    "error_statistics", "flatten_errors",
+]

@@ -1,0 +1,421 @@
+"""Recordings of the X-ray + laser line: one on-disk format for the twin and a real line.
+
+Layout (``docs/recording.md`` is the reference)::
+
+    REC/
+      manifest.json                 format, version, rig (public), model, segments
+      truth.json                    simulator only; no pipeline reads it
+      <segment>/xray.tif            uint16, (n_ticks, n_pixels): one X-ray line per tick
+      <segment>/xray_dark.tif       uint16, (n_pixels,): dark reference line
+      <segment>/xray_bright.tif     uint16, (n_pixels,): bright (flat-field) reference line
+      <segment>/ccd_<CAM>.tif       uint8, (n_ticks, H, W): one frame per tick (TIFF stack)
+
+A segment is a run of consecutive encoder ticks of one *kind*.  This module
+writes and reads kind ``"frames"`` (full CCD frames, the calibration pass);
+other kinds (e.g. the production line's stripe profiles) register a reader
+with :func:`register_segment_kind` and add their own files in their folder.
+
+Writing is atomic at the recording level: everything goes into a hidden
+temporary folder that is renamed onto ``REC`` when :meth:`RecordingWriter.close`
+succeeds; an existing ``REC`` is an error unless ``overwrite=True``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tifffile
+
+from foodvision.io.atomic import atomic_write_json
+
+__all__ = ["RECORDING_FORMAT", "RECORDING_VERSION", "RecordingWriter", "Recording", "FramesSegment",
+           "SegmentWriter", "MissingFrameError", "RecordingFormatError", "register_segment_kind"]
+
+RECORDING_FORMAT = "foodvision-recording"
+RECORDING_VERSION = 1
+
+
+class RecordingFormatError(ValueError):
+    """A recording on disk does not follow the format (names the file and what is wrong)."""
+
+
+class MissingFrameError(LookupError):
+    """A CCD frame or X-ray line that was asked for is not in the recording (names camera and tick)."""
+
+    def __init__(self, camera: str, tick: int, reason: str) -> None:
+        super().__init__(f"camera {camera}, frame (tick) {tick}: {reason}")
+        self.camera = camera
+        self.tick = tick
+
+
+# ============================================================================= writing
+
+
+class SegmentWriter:
+    """Writes one ``"frames"`` segment; obtained from :meth:`RecordingWriter.segment`.
+
+    Call :meth:`add_tick` once per encoder tick, in order.
+    """
+
+    def __init__(self, folder: Path, name: str, first_tick: int, cameras: dict[str, tuple[int, int]],
+                 n_pixels: int) -> None:
+        self.folder = folder
+        self.name = name
+        self.first_tick = int(first_tick)
+        self.cameras = dict(cameras)
+        self.n_pixels = int(n_pixels)
+        self._lines: list[np.ndarray] = []
+        self._dropped: dict[str, list[int]] = {c: [] for c in cameras}
+        self._dropped_lines: list[int] = []
+        self._refs: dict[str, np.ndarray] = {}
+        self._tw = {c: tifffile.TiffWriter(folder / f"ccd_{c}.tif") for c in cameras}
+        self._n = 0
+        self.meta: dict[str, Any] = {}
+
+    @property
+    def next_tick(self) -> int:
+        return self.first_tick + self._n
+
+    def set_references(self, dark: np.ndarray, bright: np.ndarray) -> None:
+        """Store the X-ray dark and bright reference lines (uint16, (n_pixels,))."""
+        for nm, v in (("dark", dark), ("bright", bright)):
+            v = np.asarray(v)
+            if v.shape != (self.n_pixels,) or v.dtype != np.uint16:
+                raise ValueError(f"{nm} reference must be uint16 of shape ({self.n_pixels},), got {v.dtype} {v.shape}")
+            self._refs[nm] = v
+
+    def add_tick(self, xray_line: np.ndarray | None, frames: dict[str, np.ndarray | None]) -> int:
+        """Append one tick: its X-ray line (uint16) and one frame per camera (uint8; None = dropped)."""
+        tick = self.next_tick
+        if xray_line is None:
+            self._dropped_lines.append(tick)
+            xray_line = np.zeros(self.n_pixels, np.uint16)
+        xray_line = np.asarray(xray_line)
+        if xray_line.shape != (self.n_pixels,) or xray_line.dtype != np.uint16:
+            raise ValueError(f"xray_line at tick {tick} must be uint16 of shape ({self.n_pixels},), "
+                             f"got {xray_line.dtype} {xray_line.shape}")
+        self._lines.append(xray_line)
+        for cam, (h, w) in self.cameras.items():
+            fr = frames.get(cam)
+            if fr is None:
+                self._dropped[cam].append(tick)
+                fr = np.zeros((h, w), np.uint8)
+            fr = np.asarray(fr)
+            if fr.shape != (h, w) or fr.dtype != np.uint8:
+                raise ValueError(f"frame of camera {cam} at tick {tick} must be uint8 of shape ({h}, {w}), "
+                                 f"got {fr.dtype} {fr.shape}")
+            self._tw[cam].write(fr, contiguous=True, photometric="minisblack")
+        unknown = set(frames) - set(self.cameras)
+        if unknown:
+            raise ValueError(f"frames for unknown camera(s) {sorted(unknown)} at tick {tick}; "
+                             f"this segment records {sorted(self.cameras)}")
+        self._n += 1
+        return tick
+
+    def close(self) -> dict[str, Any]:
+        for tw in self._tw.values():
+            tw.close()
+        if self._n == 0:
+            raise ValueError(f"segment '{self.name}' has no ticks")
+        if set(self._refs) != {"dark", "bright"}:
+            raise ValueError(f"segment '{self.name}' lacks X-ray reference lines: call set_references(dark, bright)")
+        tifffile.imwrite(self.folder / "xray.tif", np.stack(self._lines), photometric="minisblack")
+        tifffile.imwrite(self.folder / "xray_dark.tif", self._refs["dark"][None], photometric="minisblack")
+        tifffile.imwrite(self.folder / "xray_bright.tif", self._refs["bright"][None], photometric="minisblack")
+        return {"name": self.name, "kind": "frames", "first_tick": self.first_tick, "n_ticks": self._n,
+                "xray": f"{self.name}/xray.tif", "xray_dark": f"{self.name}/xray_dark.tif",
+                "xray_bright": f"{self.name}/xray_bright.tif",
+                "ccd": {c: f"{self.name}/ccd_{c}.tif" for c in self.cameras},
+                "ccd_shape": {c: list(s) for c, s in self.cameras.items()},
+                "dropped_frames": {c: v for c, v in self._dropped.items() if v},
+                "dropped_lines": self._dropped_lines, "meta": self.meta}
+
+
+class RecordingWriter:
+    """Write a recording folder atomically.
+
+    Parameters
+    ----------
+    path : path-like
+        The recording folder ``REC`` to create.
+    rig : dict
+        The public rig description (what a real line knows: sensor constants,
+        detector pitch, encoder pitch...; see ``RigDescription.public``).
+    model : dict or None
+        The calibration model's design (dot grid, pins), if the recording holds a calibration pass.
+    overwrite : bool
+        Replace an existing ``REC``.  Default False: an existing folder is an error.
+
+    Examples
+    --------
+    >>> with RecordingWriter(out, rig_public, model) as w:          # doctest: +SKIP
+    ...     seg = w.segment("calibration", cameras={"A1": (480, 640)}, n_pixels=1280)
+    ...     seg.set_references(dark, bright); seg.add_tick(line, {"A1": frame})
+    """
+
+    def __init__(self, path: str | os.PathLike, rig: dict[str, Any], model: dict[str, Any] | None = None, *,
+                 overwrite: bool = False) -> None:
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(f"recording '{self.path}' already exists: pass overwrite=True (--force) to "
+                                  "replace it, or choose another --out")
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.exists():
+            raise FileNotFoundError(f"folder '{parent}' for recording '{self.path.name}' does not exist")
+        self.overwrite = overwrite
+        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=parent))
+        self.manifest: dict[str, Any] = {"format": RECORDING_FORMAT, "format_version": RECORDING_VERSION,
+                                         "rig": rig, "calibration_model": model, "segments": []}
+        self._open: SegmentWriter | None = None
+        self._extra: dict[str, Any] = {}
+        self.closed = False
+
+    def segment(self, name: str, *, cameras: dict[str, tuple[int, int]], n_pixels: int,
+                first_tick: int = 0) -> SegmentWriter:
+        """Start a ``"frames"`` segment (closing the previous one)."""
+        self._close_segment()
+        if any(s["name"] == name for s in self.manifest["segments"]):
+            raise ValueError(f"segment '{name}' already written in this recording")
+        folder = self.tmp / name
+        folder.mkdir()
+        self._open = SegmentWriter(folder, name, first_tick, cameras, n_pixels)
+        return self._open
+
+    def add_segment_entry(self, entry: dict[str, Any]) -> Path:
+        """Register a segment of another kind written by its own writer; returns its folder (create files there)."""
+        self._close_segment()
+        for k in ("name", "kind", "first_tick", "n_ticks"):
+            if k not in entry:
+                raise KeyError(f"segment entry lacks '{k}'")
+        folder = self.tmp / entry["name"]
+        folder.mkdir(exist_ok=True)
+        self.manifest["segments"].append(dict(entry))
+        return folder
+
+    def segment_folder(self, name: str) -> Path:
+        """The temporary folder of a segment (to write extra files of other segment kinds)."""
+        folder = self.tmp / name
+        folder.mkdir(exist_ok=True)
+        return folder
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        """Write an extra JSON file (e.g. ``truth.json``) into the recording."""
+        return atomic_write_json(self.tmp / name, obj)
+
+    def _close_segment(self) -> None:
+        if self._open is not None:
+            self.manifest["segments"].append(self._open.close())
+            self._open = None
+
+    def close(self) -> Path:
+        """Finish: write the manifest and move the folder into place."""
+        if self.closed:
+            return self.path
+        self._close_segment()
+        atomic_write_json(self.tmp / "manifest.json", self.manifest)
+        if self.path.exists():
+            if not self.overwrite:
+                raise FileExistsError(f"recording '{self.path}' appeared while writing; not overwriting it "
+                                      f"(the new one is left in '{self.tmp}')")
+            old = self.path.with_name(f".{self.path.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(self.path, old)
+            os.replace(self.tmp, self.path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(self.tmp, self.path)
+        self.closed = True
+        return self.path
+
+    def abort(self) -> None:
+        """Discard everything written so far."""
+        if self._open is not None:
+            for tw in self._open._tw.values():
+                tw.close()
+            self._open = None
+        shutil.rmtree(self.tmp, ignore_errors=True)
+        self.closed = True
+
+    def __enter__(self) -> "RecordingWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+# ============================================================================= reading
+
+
+@dataclass
+class TickData:
+    """One encoder tick of a stream: the X-ray line, one frame per camera, and flags."""
+
+    tick: int
+    xray_line: np.ndarray | None
+    frames: dict[str, np.ndarray | None]
+    flags: list[str]
+
+
+class FramesSegment:
+    """Reader of a ``"frames"`` segment (full CCD frames + X-ray lines)."""
+
+    kind = "frames"
+
+    def __init__(self, root: Path, entry: dict[str, Any]) -> None:
+        self.root = root
+        self.entry = entry
+        for k in ("xray", "xray_dark", "xray_bright", "ccd"):
+            if k not in entry:
+                raise RecordingFormatError(f"{root / 'manifest.json'}: segment '{entry.get('name')}' lacks '{k}'")
+        self.name = entry["name"]
+        self.first_tick = int(entry["first_tick"])
+        self.n_ticks = int(entry["n_ticks"])
+        self.cameras = sorted(entry["ccd"])
+        self.dropped = {c: set(v) for c, v in entry.get("dropped_frames", {}).items()}
+        self.dropped_lines = set(entry.get("dropped_lines", []))
+        self._stacks: dict[str, np.ndarray] = {}
+        self._xray: np.ndarray | None = None
+
+    @property
+    def ticks(self) -> range:
+        return range(self.first_tick, self.first_tick + self.n_ticks)
+
+    def _file(self, key: str, cam: str | None = None) -> Path:
+        rel = self.entry["ccd"][cam] if cam is not None else self.entry[key]
+        p = self.root / rel
+        if not p.exists():
+            raise RecordingFormatError(f"recording '{self.root}': file '{rel}' named in the manifest is missing")
+        return p
+
+    def xray_lines(self) -> np.ndarray:
+        """All X-ray lines, uint16 (n_ticks, n_pixels); dropped lines are zero (see :attr:`dropped_lines`)."""
+        if self._xray is None:
+            arr = tifffile.imread(self._file("xray"))
+            if arr.ndim != 2 or arr.shape[0] != self.n_ticks:
+                raise RecordingFormatError(f"'{self.entry['xray']}' must be (n_ticks={self.n_ticks}, n_pixels), "
+                                           f"got {arr.shape}")
+            self._xray = arr
+        return self._xray
+
+    def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
+        """Dark and bright reference lines, uint16 (n_pixels,) each."""
+        dark = tifffile.imread(self._file("xray_dark")).reshape(-1)
+        bright = tifffile.imread(self._file("xray_bright")).reshape(-1)
+        return dark, bright
+
+    def _stack(self, cam: str) -> np.ndarray:
+        if cam not in self.entry["ccd"]:
+            raise MissingFrameError(cam, -1, f"no such camera in segment '{self.name}' (has {self.cameras})")
+        if cam not in self._stacks:
+            path = self._file("ccd", cam)
+            try:
+                arr = tifffile.memmap(path, mode="r")
+            except (ValueError, OSError):
+                arr = tifffile.imread(path)
+            if arr.ndim == 2:
+                arr = arr[None]
+            if arr.shape[0] != self.n_ticks:
+                raise RecordingFormatError(f"'{self.entry['ccd'][cam]}' holds {arr.shape[0]} frames, the manifest "
+                                           f"says {self.n_ticks}")
+            self._stacks[cam] = arr
+        return self._stacks[cam]
+
+    def ccd_frame(self, camera: str, tick: int) -> np.ndarray:
+        """Frame of ``camera`` at encoder ``tick`` (uint8 (H, W)); :class:`MissingFrameError` if absent."""
+        if tick not in self.ticks:
+            raise MissingFrameError(camera, tick, f"outside segment '{self.name}' (ticks {self.ticks.start}.."
+                                                  f"{self.ticks.stop - 1})")
+        if tick in self.dropped.get(camera, ()):
+            raise MissingFrameError(camera, tick, "frame was dropped during acquisition")
+        return np.asarray(self._stack(camera)[tick - self.first_tick])
+
+    def __iter__(self) -> Iterator[TickData]:
+        lines = self.xray_lines()
+        for t in self.ticks:
+            flags, frames = [], {}
+            for c in self.cameras:
+                try:
+                    frames[c] = self.ccd_frame(c, t)
+                except MissingFrameError:
+                    frames[c] = None
+                    flags.append(f"dropped_frame:{c}")
+            line = None if t in self.dropped_lines else lines[t - self.first_tick]
+            if line is None:
+                flags.append("dropped_line")
+            yield TickData(t, line, frames, flags)
+
+
+_SEGMENT_KINDS: dict[str, Callable[[Path, dict[str, Any]], Any]] = {"frames": FramesSegment}
+
+
+def register_segment_kind(kind: str, reader: Callable[[Path, dict[str, Any]], Any]) -> None:
+    """Register a reader ``reader(root, manifest_entry)`` for segments of ``kind``."""
+    _SEGMENT_KINDS[kind] = reader
+
+
+class Recording:
+    """Open a recording folder and validate its manifest.
+
+    Parameters
+    ----------
+    path : path-like
+        The recording folder.
+
+    Attributes
+    ----------
+    manifest : dict
+    rig : dict
+        The public rig description.
+    calibration_model : dict or None
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        mpath = self.path / "manifest.json"
+        if not self.path.is_dir():
+            raise FileNotFoundError(f"recording '{self.path}' does not exist or is not a folder")
+        if not mpath.exists():
+            raise RecordingFormatError(f"'{self.path}' is not a recording: it has no manifest.json")
+        try:
+            m = json.loads(mpath.read_text())
+        except json.JSONDecodeError as exc:
+            raise RecordingFormatError(f"'{mpath}' is not valid JSON: {exc}") from None
+        if m.get("format") != RECORDING_FORMAT:
+            raise RecordingFormatError(f"'{mpath}': format must be '{RECORDING_FORMAT}', got {m.get('format')!r}")
+        if m.get("format_version") != RECORDING_VERSION:
+            raise RecordingFormatError(f"'{mpath}': format_version {m.get('format_version')!r} is not supported "
+                                       f"(this reader reads {RECORDING_VERSION})")
+        for k in ("rig", "segments"):
+            if k not in m:
+                raise RecordingFormatError(f"'{mpath}' lacks '{k}'")
+        self.manifest = m
+        self.rig = m["rig"]
+        self.calibration_model = m.get("calibration_model")
+
+    @property
+    def segment_names(self) -> list[str]:
+        return [s["name"] for s in self.manifest["segments"]]
+
+    def segment(self, name: str = "calibration"):
+        """The reader of segment ``name`` (its kind's registered reader)."""
+        for s in self.manifest["segments"]:
+            if s["name"] == name:
+                kind = s.get("kind")
+                if kind not in _SEGMENT_KINDS:
+                    raise RecordingFormatError(f"segment '{name}' has kind {kind!r} with no registered reader "
+                                               f"(known: {sorted(_SEGMENT_KINDS)}); import the module that "
+                                               "registers it")
+                return _SEGMENT_KINDS[kind](self.path, s)
+        raise KeyError(f"recording '{self.path}' has no segment '{name}' (has {self.segment_names})")

@@ -1,0 +1,161 @@
+"""Compute kernels of SVM-RFE: the ranking criterion DJ of eq. 5.20.
+
+Private module.  Everything here works on plain float64 arrays that the public
+estimator (:mod:`foodvision.selection._svmrfe`) has already validated.
+
+Notation (Guyon et al. 2002, doi:10.1023/A:1012487302797; dissertation eq. 5.20):
+with the dual coefficients ``d_i = y_i alpha_i`` of the support vectors held
+fixed,
+
+    DJ(v) = 1/2 sum_ij d_i d_j (K_ij - K(-v)_ij),
+
+where ``K(-v)`` is the kernel matrix with feature ``v`` removed.  For several
+binary problems (scikit-learn's one-vs-one multi-class SVC) the criteria of
+the pairs are summed, which is what ``RFE`` does with ``coef_ ** 2``.  Writing
+``M = D^T D`` (``D`` is the ``(n_pairs, n_sv)`` matrix of pairwise dual
+coefficients) the sum becomes one quadratic form with weights ``M_ij``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["ovo_dual_matrix", "rbf_dj", "rbf_dj_numpy", "linear_dj"]
+
+# exp(t) overflows float64 beyond ~709.78; above this bound the multiplicative
+# update is evaluated in log space (same value, no overflow).
+_EXP_SAFE = 700.0
+
+
+def ovo_dual_matrix(dual_coef: np.ndarray, n_support: np.ndarray) -> np.ndarray:
+    """Dual coefficients of every one-vs-one sub-problem of a fitted ``SVC``.
+
+    Parameters
+    ----------
+    dual_coef : ndarray of shape (n_classes - 1, n_sv)
+        ``SVC.dual_coef_`` (libsvm layout: support vectors grouped by class).
+    n_support : ndarray of shape (n_classes,)
+        ``SVC.n_support_``.
+
+    Returns
+    -------
+    D : ndarray of shape (n_classes * (n_classes - 1) / 2, n_sv)
+        Row ``p`` holds ``y_i alpha_i`` of pair ``p`` (classes ``a < b``, in
+        scikit-learn's order) on that pair's support vectors, zero elsewhere.
+        For two classes this is ``dual_coef`` itself.
+    """
+    dual_coef = np.asarray(dual_coef, dtype=np.float64)
+    n_classes = len(n_support)
+    if n_classes <= 2:
+        return dual_coef.reshape(1, -1)
+    start = np.concatenate([[0], np.cumsum(n_support)])
+    rows = []
+    for a in range(n_classes):
+        for b in range(a + 1, n_classes):
+            row = np.zeros(dual_coef.shape[1])
+            sa = slice(start[a], start[a + 1])
+            sb = slice(start[b], start[b + 1])
+            # libsvm: coefficients of class a's SVs against class b sit in row b-1,
+            # those of class b's SVs against class a in row a.
+            row[sa] = dual_coef[b - 1, sa]
+            row[sb] = dual_coef[a, sb]
+            rows.append(row)
+    return np.asarray(rows)
+
+
+@numba.njit(cache=True, nogil=True, fastmath=False)
+def _rbf_dj_kernel(Xs, M, gamma):  # pragma: no cover - compiled
+    n, p = Xs.shape
+    dj = np.zeros(p)
+    diff2 = np.empty(p)
+    for i in range(n):
+        for j in range(i + 1, n):
+            m = M[i, j]
+            if m == 0.0:
+                continue
+            d2 = 0.0
+            for v in range(p):
+                t = Xs[i, v] - Xs[j, v]
+                t = t * t
+                diff2[v] = t
+                d2 += t
+            logk = -gamma * d2
+            k = math.exp(logk)
+            # the diagonal contributes nothing (K(-v)_ii = K_ii = 1) and the
+            # matrix is symmetric: sum over i < j, counted once for the 1/2.
+            for v in range(p):
+                t = gamma * diff2[v]
+                if t < _EXP_SAFE:
+                    # K_ij - K(-v)_ij = K_ij - K_ij exp(t) = -K_ij expm1(t)
+                    dj[v] -= m * k * math.expm1(t)
+                else:
+                    dj[v] += m * (k - math.exp(logk + t))
+    return dj
+
+
+def rbf_dj(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
+    """DJ of eq. 5.20 for the Gaussian kernel, by the multiplicative update.
+
+    ``K(-v)_ij = K_ij * exp(gamma (x_iv - x_jv)^2)``: for every pair of support
+    vectors the full kernel value is computed once and each of the ``p`` reduced
+    kernels follows from it by one multiplication; no reduced kernel is ever
+    recomputed from the remaining ``p - 1`` features.  ``K_ij - K(-v)_ij`` is
+    evaluated as ``-K_ij expm1(gamma (x_iv - x_jv)^2)`` to keep the small DJ of
+    weak features accurate.
+
+    Parameters
+    ----------
+    Xs : ndarray of shape (n_sv, p)
+        Support vectors on the surviving features.
+    M : ndarray of shape (n_sv, n_sv)
+        ``D^T D`` from :func:`ovo_dual_matrix` (``d d^T`` for a binary SVC).
+    gamma : float
+        RBF parameter of the trained SVM, ``K = exp(-gamma ||x_i - x_j||^2)``.
+
+    Returns
+    -------
+    dj : ndarray of shape (p,)
+    """
+    Xs = np.ascontiguousarray(Xs, dtype=np.float64)
+    M = np.ascontiguousarray(M, dtype=np.float64)
+    return _rbf_dj_kernel(Xs, M, float(gamma))
+
+
+def rbf_dj_numpy(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
+    """Vectorised numpy version of :func:`rbf_dj` (same formula, literal form).
+
+    Used as an independent check of the compiled kernel: ``K(-v) = K *
+    exp(gamma (x_v - x_v^T)^2)`` formed as a matrix for each feature.
+    """
+    Xs = np.asarray(Xs, dtype=np.float64)
+    sq = np.sum(Xs * Xs, axis=1)
+    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * Xs @ Xs.T, 0.0)
+    K = np.exp(-gamma * d2)
+    dj = np.empty(Xs.shape[1])
+    for v in range(Xs.shape[1]):
+        dv = (Xs[:, v, None] - Xs[None, :, v]) ** 2
+        K_minus_v = K * np.exp(gamma * dv)
+        dj[v] = 0.5 * np.sum(M * (K - K_minus_v))
+    return dj
+
+
+def linear_dj(Xs: np.ndarray, D: np.ndarray) -> np.ndarray:
+    """DJ of eq. 5.20 for the linear kernel: Guyon's ``w_v^2 / 2``.
+
+    With ``K = X X^T``, ``K(-v) = K - x_v x_v^T`` and
+    ``DJ(v) = 1/2 sum_p (d_p^T x_v)^2 = 1/2 sum_p w_pv^2``.
+
+    Parameters
+    ----------
+    Xs : ndarray of shape (n_sv, p)
+    D : ndarray of shape (n_pairs, n_sv)
+
+    Returns
+    -------
+    dj : ndarray of shape (p,)
+    """
+    w = D @ Xs
+    return 0.5 * np.sum(w * w, axis=0)

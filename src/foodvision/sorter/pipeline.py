@@ -1,0 +1,584 @@
+"""The real-time walnut sorter: line blocks in, fire commands and audited decisions out.
+
+:class:`WalnutSorter` consumes the camera's stream of
+:class:`~foodvision.sorter.stream.LineBlock` and, for every object it finds,
+
+1. segments and stitches it across block boundaries
+   (:class:`~foodvision.sorter.stream.StreamSegmenter`);
+2. separates touching fragments (distance-transform watershed on objects of
+   low solidity) and classifies each part on the model's selected features
+   only (:func:`foodvision.texture.extract_batch` with
+   ``features=model.feature_names``); a cluster is one rejectable object,
+   rejected if any part is;
+3. decides at the operating point chosen for a target shell recall from the
+   model's out-of-fold ROC (:meth:`WalnutModel.threshold_for_shell_recall`);
+   score >= threshold is shell;
+4. **fails safe**: an object is rejected, with the reason logged, when it is
+   too small to classify (``too_small``), longer than the longest fragment
+   (``oversize``), cut by a bad block or an encoder gap (``truncated``), when a
+   feature cannot be computed or the classifier fails (``classifier_error``),
+   or when its features lie far outside the training data
+   (``out_of_distribution``: any standardised feature beyond ``ood_z``).  A
+   bad block or a tick gap fires the whole bank over its ticks (``region``);
+5. schedules ejection by encoder count (:class:`~foodvision.sorter.ejector.EjectorScheduler`);
+6. appends one record per decision to a hash-chained audit log.
+
+Timing model.  The sorter keeps a *virtual clock* on the camera's timestamps:
+block ``i`` is available when its last line is acquired (``t_end_s``); its
+processing starts when both it is available and the previous block is done,
+and lasts the measured wall time of :meth:`WalnutSorter.process` (only the
+sorter's own work; the source's rendering is not in it).  An object is
+*detected* when segmentation of its block finishes and *decided* when the
+block is done; the latency of an object is the decision time minus the
+acquisition time of its last line.  Wall time is used only for these
+measurements, never for ejection, which is by encoder count.
+
+Late decisions (``late_policy``).  With ``"reject"`` (default, fail-safe) the
+controller holds a provisional fire command for every detected object from
+the moment it is detected, and an accept cancels it only if it arrives before
+the command's open tick; so a decision that comes too late rejects the object
+(reason ``late``).  With ``"accept"`` a late object passes.  An object
+detected after its open tick cannot be ejected at all (``unejectable``).
+All are counted.
+
+References
+----------
+Jin, F. (2008), dissertation, section 5.5.4.
+Beucher, S. and Meyer, F. (1993).  The morphological approach to segmentation:
+the watershed transformation.  In: Mathematical Morphology in Image
+Processing, 433-481 (the split of touching fragments).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from scipy import ndimage as ndi
+
+from foodvision.io.audit import AuditLog
+from foodvision.sorter.ejector import EjectorScheduler, FireCommand, NozzleBank, TickClock
+from foodvision.sorter.stream import BadRegion, LineBlock, Segment, StreamSegmenter
+
+__all__ = ["SorterConfig", "Decision", "WalnutSorter", "LatencyHistogram"]
+
+_LATE_POLICIES = ("reject", "accept")
+
+
+@dataclass(frozen=True)
+class SorterConfig:
+    """Parameters of :class:`WalnutSorter`.
+
+    Parameters
+    ----------
+    target_shell_recall : float
+        Operating point: the threshold whose out-of-fold shell recall on the
+        model's training data is at least this (0.99).
+    threshold : float or None
+        An explicit decision threshold, overriding ``target_shell_recall``.
+    reference_level : float or None
+        Grey level the backlight is flat-fielded to; None takes the model's
+        ``metadata["reference_level"]`` or 225 (the walnut generator's film).
+    fg_threshold : float
+        Foreground below this fraction of the backlight (0.9: ~7 noise sigma
+        below the film, above the brightest translucent meat).
+    speck_area_px : int
+        Components smaller than this are sensor noise or dust (12 px = 0.5 mm^2).
+    min_area_mm2 : float
+        Objects (or parts) smaller than this are too small to classify
+        reliably and rejected (12 mm^2, a 4 mm chip).
+    max_object_mm : float
+        Longest object along the belt; longer is a jam (``oversize``).
+    split_touching : bool
+        Try to separate touching fragments (watershed) before classifying.
+    solidity_split : float
+        Objects with solidity (area / convex hull area) below this are
+        candidates for splitting.
+    late_policy : {"reject", "accept"}
+    ood_z : float
+        Doubt: reject when any standardised feature exceeds this in magnitude.
+    audit_sync_blocks : int
+        fsync the audit log every this many blocks (records are written at
+        every block; a crash loses at most the unsynced blocks' records).
+    n_jobs : int
+        Threads for feature extraction.
+    """
+
+    target_shell_recall: float = 0.99
+    threshold: float | None = None
+    reference_level: float | None = None
+    fg_threshold: float = 0.9
+    speck_area_px: int = 12
+    min_area_mm2: float = 12.0
+    max_object_mm: float = 80.0
+    split_touching: bool = True
+    solidity_split: float = 0.82
+    late_policy: str = "reject"
+    ood_z: float = 10.0
+    audit_sync_blocks: int = 8
+    n_jobs: int = 1
+
+    def __post_init__(self) -> None:
+        if not 0 < self.target_shell_recall <= 1:
+            raise ValueError(f"target_shell_recall must be in (0, 1], got {self.target_shell_recall!r}")
+        if self.threshold is not None and not math.isfinite(float(self.threshold)):
+            raise ValueError(f"threshold must be finite or None, got {self.threshold!r}")
+        if self.late_policy not in _LATE_POLICIES:
+            raise ValueError(f"late_policy must be one of {_LATE_POLICIES}, got {self.late_policy!r}")
+        for name in ("min_area_mm2", "max_object_mm", "ood_z"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if not 0 < self.solidity_split <= 1:
+            raise ValueError(f"solidity_split must be in (0, 1], got {self.solidity_split!r}")
+        if int(self.audit_sync_blocks) < 1:
+            raise ValueError(f"audit_sync_blocks must be >= 1, got {self.audit_sync_blocks!r}")
+
+
+@dataclass
+class Decision:
+    """The sorter's decision on one object (also its audit record)."""
+
+    fragment_id: int
+    tick0: int
+    tick1: int
+    col0: int
+    col1: int
+    centroid: tuple[float, float]
+    area_px: int
+    score: float | None
+    decision: str            # "reject" or "accept"
+    reason: str              # "shell", "meat" or a fail-safe reason
+    parts: int = 1
+    part_scores: list[float] | None = None
+    command: FireCommand | None = None
+    latency_ms: float = 0.0
+    late: bool = False
+    flags: list[str] | None = None
+
+
+class LatencyHistogram:
+    """Constant-memory latency distribution (0.05 ms bins up to ``max_ms``; larger values in the last bin)."""
+
+    def __init__(self, max_ms: float = 2000.0, bin_ms: float = 0.05) -> None:
+        self.bin_ms = float(bin_ms)
+        self.counts = np.zeros(int(max_ms / bin_ms) + 1, np.int64)
+        self.max_seen = 0.0
+
+    def add(self, ms: float) -> None:
+        self.counts[min(int(max(ms, 0.0) / self.bin_ms), self.counts.size - 1)] += 1
+        self.max_seen = max(self.max_seen, ms)
+
+    @property
+    def n(self) -> int:
+        return int(self.counts.sum())
+
+    def quantile(self, q: float) -> float:
+        """Upper edge of the bin holding the ``q`` quantile (ms); NaN if empty."""
+        n = self.n
+        if n == 0:
+            return float("nan")
+        k = int(np.searchsorted(np.cumsum(self.counts), math.ceil(q * n)))
+        return min((k + 1) * self.bin_ms, self.max_seen)
+
+
+def _fill_holes(mask: np.ndarray) -> np.ndarray:
+    return ndi.binary_fill_holes(mask)
+
+
+def _solidity(mask: np.ndarray) -> float:
+    cnts, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not cnts:
+        return 1.0
+    hull = cv2.convexHull(np.concatenate(cnts))
+    ha = cv2.contourArea(hull)
+    return float(mask.sum()) / ha if ha > 0 else 1.0
+
+
+def split_touching(mask: np.ndarray, min_distance_px: float) -> np.ndarray:
+    """Split a mask of touching fragments by a watershed of its distance transform.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+    min_distance_px : float
+        Minimum distance between fragment centres (markers are maxima of the
+        distance transform at least this far apart and at least half as deep
+        as the deepest).
+
+    Returns
+    -------
+    labels : ndarray of int32, shape (H, W)
+        0 outside, 1..n the parts (n = 1 when no split was found).
+    """
+    from skimage.segmentation import watershed
+
+    m8 = mask.view(np.uint8)
+    dist = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
+    size = max(3, int(2 * min_distance_px) | 1)
+    peaks = (dist == ndi.maximum_filter(dist, size=size)) & (dist >= 0.5 * float(dist.max())) & mask
+    n, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8)
+    if n <= 2:
+        return mask.astype(np.int32)
+    return watershed(-dist, markers, mask=mask).astype(np.int32)
+
+
+class WalnutSorter:
+    """Streaming shell/meat sorter with fail-safe, encoder-timed ejection and audit.
+
+    Parameters
+    ----------
+    model : foodvision.walnut.model.WalnutModel
+        Trained model (selected features, scaler, SVM, out-of-fold ROC).
+    bank : NozzleBank
+        Nozzle geometry and nominal valve latency of the machine.
+    nominal_ticks_per_s : float
+        Nominal line rate, used until the encoder has been measured.
+    mm_per_px : float
+        Pixel size (and belt travel per tick), mm.
+    config : SorterConfig, optional
+    audit : AuditLog, optional
+        Where every decision is appended (None: not logged; a sorter on a real
+        line should always log).
+
+    Attributes
+    ----------
+    threshold_ : float
+        Decision threshold in use (score >= threshold_ is shell).
+    stats : dict
+        Running counters (objects, rejects by reason, late, region rejects...).
+    latency : LatencyHistogram
+    recent_rejects : deque of Decision
+        The last few rejects (for a live view).
+    """
+
+    def __init__(self, model: Any, bank: NozzleBank, *, nominal_ticks_per_s: float, mm_per_px: float = 0.2,
+                 config: SorterConfig | None = None, audit: AuditLog | None = None) -> None:
+        for attr in ("feature_names", "decision_function_features", "scaler", "sha256"):
+            if not hasattr(model, attr):
+                raise TypeError(f"model must be a foodvision WalnutModel (missing '{attr}'), got {type(model).__name__}")
+        if not isinstance(bank, NozzleBank):
+            raise TypeError(f"bank must be a NozzleBank, got {type(bank).__name__}")
+        self.model = model
+        self.bank = bank
+        self.config = config or SorterConfig()
+        self.mm_per_px = float(mm_per_px)
+        if abs(getattr(model, "mm_per_px", self.mm_per_px) - self.mm_per_px) > 1e-9:
+            raise ValueError(f"model was trained at {model.mm_per_px} mm/px but the line images at {self.mm_per_px} "
+                             "mm/px: texture features are not scale invariant; train a model at the line's resolution")
+        c = self.config
+        ref = c.reference_level if c.reference_level is not None else \
+            float(getattr(model, "metadata", {}).get("reference_level", 225.0))
+        self.reference_level = ref
+        self.segmenter = StreamSegmenter(bank.width_px, reference_level=ref, threshold=c.fg_threshold,
+                                         min_area=c.speck_area_px,
+                                         max_object_lines=int(round(c.max_object_mm / self.mm_per_px)))
+        self.scheduler = EjectorScheduler(bank)
+        self.clock = TickClock(nominal_ticks_per_s)
+        self.audit = audit
+        self.model_sha256 = model.sha256
+        self.feature_names = list(model.feature_names)
+        if c.threshold is not None:
+            self.threshold_ = float(c.threshold)
+        else:
+            self.threshold_ = float(model.threshold_for_shell_recall(c.target_shell_recall))
+        self.min_area_px = int(math.ceil(c.min_area_mm2 / self.mm_per_px ** 2))
+        self._svm = self._compile_svm()
+        self._next_id = 0
+        self._busy_until = -math.inf      # virtual time at which the previous block was done
+        self.processing_seconds = 0.0
+        self.blocks = 0
+        self.latency = LatencyHistogram()
+        self.recent_rejects: deque[Decision] = deque(maxlen=12)
+        self.stats: dict[str, int] = {"objects": 0, "accepted": 0, "rejected": 0, "late": 0, "unejectable": 0,
+                                      "region_rejects": 0, "bad_regions": 0, "parts": 0, "split_objects": 0}
+        self.reject_reasons: dict[str, int] = {}
+        self.decisions_logged = 0
+        if self.audit is not None:
+            self.audit.append({"type": "run_start", "model_sha256": self.model_sha256,
+                               "features": self.feature_names, "threshold": self.threshold_,
+                               "target_shell_recall": c.target_shell_recall, "config": asdict(c),
+                               "bank": bank.to_dict(), "reference_level": ref, "mm_per_px": self.mm_per_px})
+
+    # ------------------------------------------------------------------ classification
+    def _classify(self, crops: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, list[str]]:
+        """Scores of parts (NaN where failed) and a fail-safe reason per part ('' if fine)."""
+        n = len(crops)
+        scores = np.full(n, np.nan)
+        reasons = [""] * n
+        if n == 0:
+            return scores, reasons
+        from foodvision.texture import extract_batch
+
+        try:
+            F = extract_batch([c[0] for c in crops], [c[1] for c in crops], features=self.feature_names,
+                              n_jobs=self.config.n_jobs, errors="nan")
+        except Exception as exc:  # noqa: BLE001 - any failure of the feature code fails safe
+            return scores, [f"classifier_error: features: {exc}"] * n
+        ok = np.isfinite(F).all(axis=1)
+        for i in np.flatnonzero(~ok):
+            reasons[i] = "classifier_error: feature not computable"
+        if ok.any():
+            try:
+                s, zmax = self._decision(F[ok])
+            except Exception as exc:  # noqa: BLE001
+                for i in np.flatnonzero(ok):
+                    reasons[i] = f"classifier_error: {type(exc).__name__}: {exc}"
+                return scores, reasons
+            idx = np.flatnonzero(ok)
+            scores[idx] = s
+            far = zmax > self.config.ood_z
+            for j, i in enumerate(idx):
+                if not np.isfinite(s[j]):
+                    reasons[i] = "classifier_error: non-finite score"
+                elif far[j]:
+                    reasons[i] = "out_of_distribution"
+        return scores, reasons
+
+    def _compile_svm(self) -> tuple | None:
+        """Arrays of a binary RBF SVC for the compiled decision function, if the model has one and it
+        reproduces the model's own decision function; else None (the model's method is used)."""
+        try:
+            svc, sc = self.model.svc, self.model.scaler
+            if svc.kernel != "rbf" or list(svc.classes_) != [0, 1]:
+                return None
+            arrs = (np.ascontiguousarray(sc.mean_, np.float64), np.ascontiguousarray(sc.scale_, np.float64),
+                    np.ascontiguousarray(svc.support_vectors_, np.float64),
+                    np.ascontiguousarray(svc.dual_coef_[0], np.float64), float(svc.intercept_[0]), float(svc._gamma))
+            probe = arrs[2][:8] * arrs[1] + arrs[0]           # support vectors back in feature units
+            probe = np.vstack([probe, arrs[0][None, :]])
+            ref = np.asarray(self.model.decision_function_features(probe), np.float64)
+            out, zm = np.empty(len(probe)), np.empty(len(probe))
+            from foodvision.sorter import _kernels
+
+            _kernels.rbf_decision(probe, *arrs, out, zm)
+            if not np.allclose(out, ref, rtol=1e-9, atol=1e-9):
+                return None
+            return arrs
+        except Exception:  # noqa: BLE001 - any doubt: use the model's own method
+            return None
+
+    def _decision(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Decision values and max |standardised feature| of feature rows."""
+        if self._svm is not None:
+            from foodvision.sorter import _kernels
+
+            out, zm = np.empty(len(F)), np.empty(len(F))
+            _kernels.rbf_decision(np.ascontiguousarray(F, np.float64), *self._svm, out, zm)
+            return out, zm
+        z = self.model.scaler.transform(F)
+        return np.asarray(self.model.decision_function_features(F), np.float64), np.abs(z).max(axis=1)
+
+    def _parts(self, seg: Segment) -> list[np.ndarray]:
+        """Masks (in the crop frame) of the parts of an object to classify."""
+        mask = _fill_holes(seg.mask)
+        seg.mask = mask
+        c = self.config
+        if c.split_touching and mask.sum() >= 2 * self.min_area_px and _solidity(mask) < c.solidity_split:
+            lab = split_touching(mask, min_distance_px=0.5 * math.sqrt(self.min_area_px * 4 / math.pi) + 2)
+            n = int(lab.max())
+            if n > 1:
+                return [lab == k for k in range(1, n + 1)]
+        return [mask]
+
+    # ------------------------------------------------------------------ main loop
+    def _tick_at(self, t_s: float, block: LineBlock) -> float:
+        return block.tick1 + (t_s - block.t_end_s) * self.clock.rate
+
+    def process(self, block: LineBlock) -> list[FireCommand]:
+        """Process one block; return the fire commands it produced.
+
+        A malformed block never raises: it becomes a bad region (the whole
+        bank fires over its ticks) and processing goes on.
+
+        Parameters
+        ----------
+        block : LineBlock
+
+        Returns
+        -------
+        list of FireCommand
+            Commands for the ejector controller; each has ``issued_tick`` (the
+            virtual encoder count at which it was sent) and is ``late`` if that
+            is after its open tick.
+        """
+        w0 = time.perf_counter()
+        t_end = float(block.t_end_s) if np.isfinite(block.t_end_s) else self._busy_until
+        rate = self.clock.update(block.tick1, t_end) if np.isfinite(block.t_end_s) else self.clock.rate
+        segments, bad = self.segmenter.push(block)
+        w_seg = time.perf_counter()
+        decisions, commands = self._decide(segments, bad, block, w0, w_seg, rate)
+        w1 = time.perf_counter()
+        self._finish_block(decisions, w1 - w0)
+        self.processing_seconds += time.perf_counter() - w0
+        return commands
+
+    def finish(self, block: LineBlock | None = None) -> list[FireCommand]:
+        """End of stream: decide the objects still open (they are ``truncated`` and rejected)."""
+        w0 = time.perf_counter()
+        segments = self.segmenter.flush()
+        ref = block or LineBlock(self.segmenter.next_tick or 0, np.zeros((1, self.bank.width_px), np.uint8),
+                                 self._busy_until if np.isfinite(self._busy_until) else 0.0)
+        decisions, commands = self._decide(segments, [], ref, w0, time.perf_counter(), self.clock.rate)
+        self._finish_block(decisions, time.perf_counter() - w0)
+        self.processing_seconds += time.perf_counter() - w0
+        if self.audit is not None:
+            self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
+                               "decisions_logged": self.decisions_logged})
+            self.audit.flush()
+        return commands
+
+    def _decide(self, segments: list[Segment], bad: list[BadRegion], block: LineBlock, w0: float, w_seg: float,
+                rate: float) -> tuple[list[Decision], list[FireCommand]]:
+        c = self.config
+        # -- parts to classify
+        crops: list[tuple[np.ndarray, np.ndarray]] = []
+        owners: list[int] = []
+        pre: list[str] = []
+        for i, seg in enumerate(segments):
+            reason = ""
+            if "oversize" in seg.flags:
+                reason = "oversize"
+            elif "truncated" in seg.flags:
+                reason = "truncated"
+            elif seg.area < self.min_area_px:
+                reason = "too_small"
+            pre.append(reason)
+            if reason:
+                continue
+            parts = self._parts(seg)
+            if len(parts) > 1:
+                self.stats["split_objects"] += 1
+            for pm in parts:
+                if pm.sum() < self.min_area_px:
+                    pre[i] = "too_small"   # a piece of a cluster too small to classify: reject the cluster
+                    break
+            if pre[i]:
+                continue
+            for pm in parts:
+                crops.append((seg.image, pm))
+                owners.append(i)
+        scores, reasons = self._classify(crops)
+        self.stats["parts"] += len(crops)
+        w_done = time.perf_counter()
+        # -- virtual times (camera clock) of detection and decision
+        start = max(block.t_end_s if np.isfinite(block.t_end_s) else self._busy_until, self._busy_until)
+        t_detect = start + (w_seg - w0)
+        t_decide = start + (w_done - w0)
+        k_detect, k_decide = self._tick_at(t_detect, block), self._tick_at(t_decide, block)
+        decisions: list[Decision] = []
+        commands: list[FireCommand] = []
+        by_owner: dict[int, list[int]] = {}
+        for j, o in enumerate(owners):
+            by_owner.setdefault(o, []).append(j)
+        for i, seg in enumerate(segments):
+            fid = self._next_id
+            self._next_id += 1
+            js = by_owner.get(i, [])
+            part_scores = [float(scores[j]) for j in js]
+            fail = pre[i] or next((reasons[j] for j in js if reasons[j]), "")
+            finite = [s for s in part_scores if math.isfinite(s)]
+            score = max(finite) if finite else None
+            if fail:
+                verdict, why = "reject", fail
+            elif score is not None and score >= self.threshold_:
+                verdict, why = "reject", "shell"
+            else:
+                verdict, why = "accept", "meat"
+            cmd = self.scheduler.command(fid, seg.tick0, seg.tick1, seg.col0, seg.col1, ticks_per_s=rate,
+                                         issued_tick=k_decide, reason=why)
+            late = k_decide > cmd.open_tick
+            out_cmd = None
+            if late:
+                self.stats["late"] += 1
+                if k_detect > cmd.open_tick:
+                    # even the provisional command could not be sent in time
+                    self.stats["unejectable"] += 1
+                    verdict, why = "reject", f"unejectable ({why})"
+                elif c.late_policy == "reject":
+                    out_cmd = FireCommand(fid, cmd.nozzle0, cmd.nozzle1, cmd.open_tick, cmd.close_tick, k_detect,
+                                          "late" if why == "meat" else why)
+                    verdict, why = "reject", "late" if why == "meat" else why
+                else:
+                    if verdict == "reject":
+                        verdict, why = "accept", f"late ({why})"
+            elif verdict == "reject":
+                out_cmd = cmd
+            if out_cmd is not None:
+                commands.append(out_cmd)
+            t_last = block.t_end_s - (block.tick1 - seg.tick1) / rate
+            lat_ms = (t_decide - t_last) * 1e3
+            self.latency.add(lat_ms)
+            d = Decision(fid, seg.tick0, seg.tick1, seg.col0, seg.col1, seg.centroid, seg.area, score, verdict, why,
+                         max(1, len(js)), part_scores if len(js) > 1 else None, out_cmd, lat_ms, late,
+                         list(seg.flags))
+            decisions.append(d)
+        for br in bad:
+            self.stats["bad_regions"] += 1
+            cmd = self.scheduler.region(br.tick0, br.tick1, ticks_per_s=rate, issued_tick=k_detect,
+                                        reason=f"region: {br.reason}")
+            if cmd.late:
+                self.stats["unejectable"] += 1
+            else:
+                commands.append(cmd)
+                self.stats["region_rejects"] += 1
+            self._log_region(br, cmd)
+        self._busy_until = t_decide
+        return decisions, commands
+
+    def _log_region(self, br: BadRegion, cmd: FireCommand) -> None:
+        if self.audit is None:
+            return
+        self.audit.append({"type": "region_reject", "tick0": br.tick0, "tick1": br.tick1, "reason": br.reason,
+                           "decision": "reject" if not cmd.late else "unejectable",
+                           "nozzles": [cmd.nozzle0, cmd.nozzle1], "open_tick": cmd.open_tick,
+                           "close_tick": cmd.close_tick, "model_sha256": self.model_sha256})
+
+    def _finish_block(self, decisions: list[Decision], _dt: float) -> None:
+        self.blocks += 1
+        recs = []
+        mm = self.mm_per_px
+        for d in decisions:
+            self.stats["objects"] += 1
+            if d.decision == "reject":
+                self.stats["rejected"] += 1
+                key = d.reason.split(":")[0].split(" (")[0]
+                self.reject_reasons[key] = self.reject_reasons.get(key, 0) + 1
+                self.recent_rejects.append(d)
+            else:
+                self.stats["accepted"] += 1
+            if self.audit is not None:
+                cmd = d.command
+                recs.append({
+                    "type": "decision", "fragment_id": d.fragment_id,
+                    "tick": int(round(d.centroid[0])), "tick0": d.tick0, "tick1": d.tick1,
+                    "position": {"col": round(d.centroid[1], 2), "x_mm": round(d.centroid[1] * mm, 3),
+                                 "col0": d.col0, "col1": d.col1},
+                    "area_px": d.area_px, "parts": d.parts,
+                    "score": None if d.score is None else round(d.score, 6),
+                    "part_scores": None if d.part_scores is None else [round(s, 6) if math.isfinite(s) else None
+                                                                       for s in d.part_scores],
+                    "threshold": round(self.threshold_, 6),
+                    "decision": d.decision, "reason": d.reason, "model_sha256": self.model_sha256,
+                    "nozzles": None if cmd is None else [cmd.nozzle0, cmd.nozzle1],
+                    "open_tick": None if cmd is None else cmd.open_tick,
+                    "close_tick": None if cmd is None else cmd.close_tick,
+                    "late": d.late, "latency_ms": round(d.latency_ms, 3), "flags": d.flags or [],
+                })
+        if recs:
+            self.audit.extend(recs)
+            self.decisions_logged += len(recs)
+        if self.audit is not None and self.blocks % self.config.audit_sync_blocks == 0:
+            self.audit.flush()
+
+    # ------------------------------------------------------------------ summary
+    def summary(self) -> dict[str, Any]:
+        return {"objects": self.stats["objects"], "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
+                "threshold": self.threshold_, "model_sha256": self.model_sha256,
+                "processing_seconds": self.processing_seconds, "blocks": self.blocks,
+                "latency_ms_p50": self.latency.quantile(0.5), "latency_ms_p99": self.latency.quantile(0.99),
+                "latency_ms_max": self.latency.max_seen, "decisions_logged": self.decisions_logged}

@@ -1,0 +1,373 @@
+"""Streaming segmentation of a backlit line-scan image, in constant memory.
+
+The camera delivers *line blocks*: ``n`` consecutive lines of ``width`` pixels,
+each line tagged with its encoder tick.  :class:`StreamSegmenter` turns the
+stream into complete objects (fragments, or touching fragments as one object):
+
+1. **Flat field.**  A per-column estimate of the bright backlight is kept from
+   the background pixels of every block (exponential average), so that slow
+   illumination drift and the across-width non-uniformity of the light are
+   divided out; lines are rescaled to ``reference_level`` (the background grey of
+   the images the model was trained on).
+2. **Foreground.**  A pixel is foreground when its flat-fielded value is below
+   ``threshold`` times the reference (walnut fragments absorb: even translucent
+   light meat is darker than the bare diffusing belt).
+3. **Stitching.**  Connected components (8-connectivity, OpenCV) are labelled
+   on the block *plus a carry* of the previous lines: a component that touches
+   the last line of the buffer may continue in the next block, so its lines are
+   carried (only its own pixels; everything already emitted is cleared from the
+   carry) and it is labelled again with the next block.  A component is emitted
+   exactly once, when a line without it follows.  The carry never grows beyond
+   ``max_object_lines``: a longer object (a jam) is emitted as ``oversize`` and
+   the sorter rejects it.
+4. **Bad data.**  A block of the wrong shape or dtype, or with too little
+   background to be a plausible backlit image (lamp failure, sensor glitch), or
+   a gap in the encoder ticks (dropped lines) is not segmented: its tick range
+   is returned as a *bad region* (the sorter fires the whole bank over it) and
+   the open objects that run into it are emitted flagged ``truncated``.
+
+Memory is bounded by ``width * (block_lines + max_object_lines)`` pixels,
+whatever the length of the stream.
+
+References
+----------
+Wu, K., Otoo, E. and Suzuki, K. (2009).  Optimizing two-pass connected-component
+labeling algorithms.  Pattern Analysis and Applications 12(2), 117-135.
+doi:10.1007/s10044-008-0109-y (the labelling behind ``cv2.connectedComponentsWithStats``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from foodvision._validation import check_positive
+from foodvision.sorter import _kernels
+
+__all__ = ["LineBlock", "Segment", "BadRegion", "StreamSegmenter"]
+
+
+@dataclass
+class LineBlock:
+    """A block of consecutive camera lines.
+
+    Attributes
+    ----------
+    tick0 : int
+        Encoder tick of the first line; line ``i`` has tick ``tick0 + i``.
+    image : ndarray, shape (n_lines, width), uint8
+        Backlit grey levels, row = line (time), column = position across the belt.
+    t_end_s : float
+        Acquisition timestamp of the last line, seconds (camera clock).
+    index : int
+        Block counter of the source.
+    """
+
+    tick0: int
+    image: np.ndarray
+    t_end_s: float
+    index: int = 0
+
+    @property
+    def n_lines(self) -> int:
+        return int(np.shape(self.image)[0]) if np.ndim(self.image) >= 1 else 0
+
+    @property
+    def tick1(self) -> int:
+        """Tick of the last line."""
+        return self.tick0 + self.n_lines - 1
+
+
+@dataclass
+class Segment:
+    """One complete object found in the stream.
+
+    Attributes
+    ----------
+    tick0, tick1 : int
+        First and last encoder tick (line) of the object.
+    col0, col1 : int
+        First and last column.
+    image : ndarray, shape (h, w), uint8
+        Flat-fielded grey crop: the bounding box plus ``crop_margin`` pixels on
+        each side where the stream has them (texture features need a pixel's
+        whole 3 x 3 neighbourhood inside the image).
+    mask : ndarray of bool, same shape
+        The object's pixels in the crop.
+    crop_tick0, crop_col0 : int
+        Tick and column of the crop's first row and column.
+    area : int
+        Pixels.
+    centroid : (float, float)
+        (tick, col) of the centre of mass.
+    flags : list of str
+        ``"oversize"`` (longer than ``max_object_lines``), ``"truncated"`` (ran
+        into a bad block or a tick gap), ``"edge"`` (touches the belt edge).
+    """
+
+    tick0: int
+    tick1: int
+    col0: int
+    col1: int
+    image: np.ndarray
+    mask: np.ndarray
+    area: int
+    centroid: tuple[float, float]
+    flags: list[str] = field(default_factory=list)
+    last_block: int = 0
+    crop_tick0: int = 0
+    crop_col0: int = 0
+
+
+@dataclass
+class BadRegion:
+    """Ticks ``tick0..tick1`` (inclusive) that could not be inspected, and why."""
+
+    tick0: int
+    tick1: int
+    reason: str
+
+
+class StreamSegmenter:
+    """Segment a stream of :class:`LineBlock` into complete objects.
+
+    Parameters
+    ----------
+    width : int
+        Pixels per line.
+    reference_level : float
+        Grey level of the bare backlight after flat-fielding (the background of
+        the model's training images), 1..255.
+    threshold : float
+        Foreground when flat-fielded grey < ``threshold * reference_level``
+        (0 < threshold < 1).
+    min_area : int
+        Components smaller than this (pixels) are sensor noise and ignored.
+    max_object_lines : int
+        Longest object (lines) carried across blocks; longer ones are emitted
+        flagged ``oversize``.
+    min_background_fraction : float
+        A block with a smaller fraction of background pixels is bad.
+    background_smoothing : float
+        Weight of a new block in the per-column backlight average (0..1].
+    min_backlight : float
+        Raw grey level (column-wise 90th percentile, median over the width)
+        below which a block is bad (lamp failure).
+    max_saturated_fraction : float
+        A block with more saturated (255) pixels than this is bad: an
+        over-exposed line can hide a fragment.
+    crop_margin : int
+        Background pixels kept around each object's bounding box in its crop.
+
+    Notes
+    -----
+    The backlight estimate starts from the first good block (column-wise 90th
+    percentile, which is background on any plausible belt) and is then updated
+    only from background pixels, so fragments never darken it.
+    """
+
+    def __init__(self, width: int, *, reference_level: float = 235.0, threshold: float = 0.82,
+                 min_area: int = 12, max_object_lines: int = 400, min_background_fraction: float = 0.3,
+                 background_smoothing: float = 0.2, min_backlight: float = 40.0,
+                 max_saturated_fraction: float = 0.05, crop_margin: int = 2) -> None:
+        if not isinstance(width, (int, np.integer)) or width <= 0:
+            raise ValueError(f"width must be a positive integer (pixels per line), got {width!r}")
+        self.width = int(width)
+        self.reference_level = check_positive(reference_level, "reference_level")
+        if not 0 < threshold < 1:
+            raise ValueError(f"threshold must be in (0, 1) (fraction of the backlight), got {threshold!r}")
+        self.threshold = float(threshold)
+        if int(min_area) < 1:
+            raise ValueError(f"min_area must be >= 1 pixel, got {min_area!r}")
+        self.min_area = int(min_area)
+        if int(max_object_lines) < 2:
+            raise ValueError(f"max_object_lines must be >= 2, got {max_object_lines!r}")
+        self.max_object_lines = int(max_object_lines)
+        if not 0 <= min_background_fraction < 1:
+            raise ValueError(f"min_background_fraction must be in [0, 1), got {min_background_fraction!r}")
+        self.min_background_fraction = float(min_background_fraction)
+        if not 0 < background_smoothing <= 1:
+            raise ValueError(f"background_smoothing must be in (0, 1], got {background_smoothing!r}")
+        self.background_smoothing = float(background_smoothing)
+        self.min_backlight = check_positive(min_backlight, "min_backlight")
+        if not 0 <= max_saturated_fraction <= 1:
+            raise ValueError(f"max_saturated_fraction must be in [0, 1], got {max_saturated_fraction!r}")
+        self.max_saturated_fraction = float(max_saturated_fraction)
+        if int(crop_margin) < 0:
+            raise ValueError(f"crop_margin must be >= 0 pixels, got {crop_margin!r}")
+        self.crop_margin = int(crop_margin)
+        self.backlight: np.ndarray | None = None  # per-column backlight, float32
+        self.next_tick: int | None = None
+        self._carry_img = np.empty((0, self.width), np.uint8)
+        self._carry_mask = np.empty((0, self.width), np.uint8)
+        self._carry_tick0 = 0
+        self._carry_age: dict[int, int] = {}
+        self.blocks_seen = 0
+        self.bad_blocks = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _check_block(self, block: LineBlock) -> str | None:
+        img = block.image
+        if not isinstance(img, np.ndarray) or img.ndim != 2:
+            return f"image is not a 2-D array (got {type(img).__name__} of shape {np.shape(img)})"
+        if img.dtype != np.uint8:
+            return f"image dtype is {img.dtype}, expected uint8"
+        if img.shape[1] != self.width:
+            return f"image has {img.shape[1]} columns, expected {self.width}"
+        if img.shape[0] == 0:
+            return "block has no lines"
+        if not np.isfinite(block.t_end_s):
+            return "block timestamp is not finite"
+        return None
+
+    def _init_backlight(self, img: np.ndarray) -> str | None:
+        level = np.percentile(img[:: max(1, img.shape[0] // 32)], 90, axis=0).astype(np.float32)
+        med = float(np.median(level))
+        if med < self.min_backlight:
+            return f"backlight level {med:.0f} is below min_backlight={self.min_backlight:.0f}: lamp failure"
+        self.backlight = np.maximum(level, 1.0)
+        return None
+
+    def _foreground(self, img: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+        """Foreground (uint8 0/1) in the raw domain: raw < threshold * backlight of the column."""
+        thr = np.ceil(self.threshold * self.backlight).astype(np.int32)
+        fg = np.empty(img.shape, np.uint8)
+        bg_sum = np.empty(self.width, np.float64)
+        bg_cnt = np.empty(self.width, np.int64)
+        n_fg, n_sat = _kernels.threshold_block(img, thr, fg, bg_sum, bg_cnt)
+        return fg, bg_sum, bg_cnt, int(n_fg), int(n_sat)
+
+    def _update_backlight(self, bg_sum: np.ndarray, bg_cnt: np.ndarray, n_lines: int) -> None:
+        ok = bg_cnt >= max(4, n_lines // 8)
+        if ok.any():
+            mean = (bg_sum[ok] / bg_cnt[ok]).astype(np.float32)
+            self.backlight[ok] += self.background_smoothing * (mean - self.backlight[ok])
+
+    def flat_field(self, raw: np.ndarray, col0: int) -> np.ndarray:
+        """Flat-field a raw crop whose first column is ``col0`` to ``reference_level``."""
+        gain = (self.reference_level / self.backlight[col0:col0 + raw.shape[1]]).astype(np.float32)
+        out = np.empty(raw.shape, np.uint8)
+        _kernels.flat_field_crop(np.ascontiguousarray(raw), gain, out)
+        return out
+
+    def _emit(self, labels: np.ndarray, img: np.ndarray, stats: np.ndarray, cents: np.ndarray, k: int,
+              tick0: int, flags: list[str]) -> Segment:
+        x, y, w, h, area = (int(v) for v in stats[k])
+        p = self.crop_margin
+        ya, yb = max(y - p, 0), min(y + h + p, labels.shape[0])
+        xa, xb = max(x - p, 0), min(x + w + p, labels.shape[1])
+        mask = labels[ya:yb, xa:xb] == k
+        fl = list(flags)
+        if x == 0 or x + w == self.width:
+            fl.append("edge")
+        return Segment(tick0 + y, tick0 + y + h - 1, x, x + w - 1, self.flat_field(img[ya:yb, xa:xb], xa), mask, area,
+                       (tick0 + float(cents[k, 1]), float(cents[k, 0])), fl, self.blocks_seen,
+                       tick0 + ya, xa)
+
+    def _drain_carry(self, flag: str) -> list[Segment]:
+        """Emit whatever is carried (it can no longer continue) flagged ``flag``."""
+        out: list[Segment] = []
+        if self._carry_mask.shape[0]:
+            n, labels, stats, cents = cv2.connectedComponentsWithStats(self._carry_mask, connectivity=8)
+            for k in range(1, n):
+                if stats[k, cv2.CC_STAT_AREA] >= self.min_area:
+                    out.append(self._emit(labels, self._carry_img, stats, cents, k, self._carry_tick0, [flag]))
+        self._carry_img = self._carry_img[:0]
+        self._carry_mask = self._carry_mask[:0]
+        return out
+
+    # ------------------------------------------------------------------ public
+    def push(self, block: LineBlock) -> tuple[list[Segment], list[BadRegion]]:
+        """Segment one block.
+
+        Parameters
+        ----------
+        block : LineBlock
+
+        Returns
+        -------
+        segments : list of Segment
+            Objects completed by this block (in order of their first tick).
+        bad : list of BadRegion
+            Tick ranges that could not be inspected (a tick gap before this
+            block, or this block itself if it is bad).
+        """
+        self.blocks_seen += 1
+        out: list[Segment] = []
+        bad: list[BadRegion] = []
+        n_lines = block.n_lines
+        if self.next_tick is not None and block.tick0 != self.next_tick:
+            if block.tick0 > self.next_tick:
+                bad.append(BadRegion(self.next_tick, block.tick0 - 1, "tick_gap"))
+            else:
+                bad.append(BadRegion(block.tick0, self.next_tick - 1, "tick_overlap"))
+            out += self._drain_carry("truncated")
+        problem = self._check_block(block)
+        if problem is None and self.backlight is None:
+            problem = self._init_backlight(block.image)
+        if problem is None:
+            img = np.ascontiguousarray(block.image)
+            fg, bg_sum, bg_cnt, n_fg, n_sat = self._foreground(img)
+            bg_frac = 1.0 - n_fg / img.size
+            if bg_frac < self.min_background_fraction:
+                problem = (f"only {bg_frac:.0%} of the block is background (expected >= "
+                           f"{self.min_background_fraction:.0%}): lamp or sensor failure")
+            elif n_sat > self.max_saturated_fraction * img.size:
+                problem = (f"{n_sat / img.size:.0%} of the pixels are saturated (> "
+                           f"{self.max_saturated_fraction:.0%}): over-exposed, fragments may be invisible")
+        if problem is not None:
+            self.bad_blocks += 1
+            n_bad = max(n_lines, 1)
+            bad.append(BadRegion(block.tick0, block.tick0 + n_bad - 1, f"bad_block: {problem}"))
+            out += self._drain_carry("truncated")
+            self.next_tick = block.tick0 + n_bad
+            return out, bad
+        self._update_backlight(bg_sum, bg_cnt, n_lines)
+        self.next_tick = block.tick0 + n_lines
+        flat = img
+
+        carry_rows = self._carry_mask.shape[0]
+        if carry_rows:
+            buf_img = np.concatenate([self._carry_img, flat])
+            buf_mask = np.concatenate([self._carry_mask, fg])
+            tick0 = self._carry_tick0
+        else:
+            buf_img, buf_mask, tick0 = flat, fg, block.tick0
+        n, labels, stats, cents = cv2.connectedComponentsWithStats(buf_mask, connectivity=8, ltype=cv2.CV_32S)
+        rows = buf_mask.shape[0]
+        bottom = stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]
+        open_ids = []
+        for k in range(1, n):
+            if stats[k, cv2.CC_STAT_AREA] < self.min_area and bottom[k] < rows:
+                continue
+            if bottom[k] == rows:
+                if stats[k, cv2.CC_STAT_HEIGHT] >= self.max_object_lines:
+                    out.append(self._emit(labels, buf_img, stats, cents, k, tick0, ["oversize"]))
+                else:
+                    open_ids.append(k)
+            else:
+                out.append(self._emit(labels, buf_img, stats, cents, k, tick0, []))
+        if open_ids:
+            r0 = max(int(min(stats[k, cv2.CC_STAT_TOP] for k in open_ids)) - self.crop_margin, 0)
+            lab = labels[r0:]
+            keep = np.zeros(n, bool)
+            keep[open_ids] = True
+            self._carry_mask = np.ascontiguousarray(keep[lab].view(np.uint8))
+            self._carry_img = np.ascontiguousarray(buf_img[r0:])
+            self._carry_tick0 = tick0 + r0
+        else:
+            self._carry_mask = buf_mask[:0]
+            self._carry_img = buf_img[:0]
+        out.sort(key=lambda s: s.tick0)
+        return out, bad
+
+    def flush(self) -> list[Segment]:
+        """End of stream: emit the objects still open (flagged ``truncated``)."""
+        return self._drain_carry("truncated")
+
+    @property
+    def carry_lines(self) -> int:
+        """Lines currently carried to the next block."""
+        return int(self._carry_mask.shape[0])

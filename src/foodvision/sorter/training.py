@@ -1,0 +1,188 @@
+"""The sorter's default model: trained on a synthetic set imaged by the simulated line, cached.
+
+Without ``--model``, ``foodvision walnut sort`` needs a model.  A model trained
+on still images of the walnut generator would see slightly different images
+from those of the line (the line adds motion blur, belt grain and a flat-field
+correction), so the default training set is made the way a plant would make
+one: fragments of known class are run, well apart, through the *same* line
+(:class:`foodvision.sim.walnut_line.SimulatedLine` with no touching fragments
+and no faults) and segmented by the *same* stream segmenter as the sorter; the
+class of each segment is the simulator's truth of the fragment under it.  The
+features are the 56 of section 5.3 and the model is
+:func:`foodvision.walnut.model.train_model` (SVM-RFE to 6 features, C and gamma
+by cross-validation, out-of-fold scores for the operating point).
+
+The model is cached in ``$FOODVISION_CACHE`` (default ``~/.cache/foodvision``)
+under a key made of the generator and line versions, the training parameters
+and the seed, written atomically; a cached file that fails to load is
+retrained, never trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
+           "DEFAULT_CANDIDATE_FAMILIES"]
+
+#: Fragments in the default training set (about half shell, half meat).
+DEFAULT_TRAIN_FRAGMENTS = 320
+
+#: Feature families SVM-RFE may choose from for the default model (see :func:`train_default_model`).
+DEFAULT_CANDIDATE_FAMILIES: tuple[str, ...] = ("lbp_var", "wavelet", "cs_glcm", "histogram")
+
+
+def cache_dir() -> Path:
+    """Folder of cached default models (``$FOODVISION_CACHE`` or ``~/.cache/foodvision``)."""
+    return Path(os.environ.get("FOODVISION_CACHE", Path.home() / ".cache" / "foodvision"))
+
+
+def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line_config: Any = None,
+                 progress: Callable[[int], None] | None = None) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
+    """Image ``n_fragments`` isolated fragments on the simulated line and segment them.
+
+    Parameters
+    ----------
+    n_fragments : int
+        Fragments to collect (classes balanced by ``shell_fraction = 0.5``).
+    seed : int
+    line_config : LineConfig, optional
+        Optics of the line (the defaults of :class:`LineConfig`); the feeder
+        is overridden: sparse (40 /s), no touching, no chips, no faults.
+    progress : callable, optional
+        Called with the number of new segments after each block.
+
+    Returns
+    -------
+    images, masks : lists of uint8 / bool arrays
+        Flat-fielded crops and their masks, as the sorter sees them.
+    labels : list of str
+        ``"shell"`` or ``"meat"`` (from the simulator's truth).
+    """
+    from foodvision.sim.walnut_line import LineConfig, SimulatedLine
+    from foodvision.sorter.stream import StreamSegmenter
+
+    if int(n_fragments) < 20:
+        raise ValueError(f"n_fragments must be >= 20 to train a model, got {n_fragments!r}")
+    base = line_config or LineConfig()
+    cfg = replace(base, arrival_rate_hz=40.0, touching_fraction=0.0, chip_fraction=0.0, bad_block_rate=0.0,
+                  shell_fraction=0.5, sprite_bank=0)
+    line = SimulatedLine(cfg, seed=seed)
+    seg = StreamSegmenter(cfg.width_px, reference_level=cfg.camera.background_dn, threshold=0.9, min_area=12)
+    segments: list = []
+    truth: list = []
+    from scipy import ndimage as ndi
+
+    # the feeder places ~40 fragments a second; image until enough isolated segments are found
+    while True:
+        block = line.next_block()
+        if block is not None:
+            found, _ = seg.push(block)
+            new = [s for s in found if not s.flags]
+            segments.extend(new)
+            if progress is not None and new:
+                progress(len(new))
+        if len(segments) >= 1.15 * n_fragments + 10:
+            break
+    truth = line.take_truth()
+    tc = np.array([t.centroid for t in truth]) if truth else np.zeros((0, 2))
+    images, masks, labels = [], [], []
+    for s in segments:
+        inside = np.flatnonzero((tc[:, 0] >= s.tick0) & (tc[:, 0] <= s.tick1) &
+                                (tc[:, 1] >= s.col0) & (tc[:, 1] <= s.col1))
+        if inside.size == 1:            # exactly one fragment under the segment
+            images.append(s.image)
+            masks.append(ndi.binary_fill_holes(s.mask))
+            labels.append(truth[int(inside[0])].label)
+    return images[:n_fragments], masks[:n_fragments], labels[:n_fragments]
+
+
+def _key(n_fragments: int, seed: int, n_features: int) -> str:
+    from foodvision.sim.walnut import GENERATOR_VERSION
+    from foodvision.sim.walnut_line import LINE_VERSION, LineConfig
+
+    desc = {"generator": GENERATOR_VERSION, "line": LINE_VERSION, "n_fragments": int(n_fragments),
+            "seed": int(seed), "n_features": int(n_features), "optics": LineConfig().to_dict(), "recipe": 1,
+            "families": list(DEFAULT_CANDIDATE_FAMILIES)}
+    return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, n_features: int = 6,
+                        progress: Callable[[int], None] | None = None,
+                        candidate_families: tuple[str, ...] = DEFAULT_CANDIDATE_FAMILIES) -> Any:
+    """Train the default model (see the module docstring); not cached.
+
+    SVM-RFE chooses among the features of ``candidate_families`` only.  The
+    default leaves out the Gabor family: filtering at four scales costs about
+    three times as much as all the other families together (measured in
+    ``benchmarks/bench_sorter.py``), and each of the other families is nearly
+    as accurate alone (table 5.4), so a real-time default spends its budget
+    elsewhere.  A user model (``--model``) may use any features.
+
+    Returns
+    -------
+    foodvision.walnut.model.WalnutModel
+        Its ``metadata`` records the recipe and ``reference_level``.
+    """
+    from foodvision.texture import extract_batch
+    from foodvision.walnut.model import train_model
+
+    from foodvision.texture import FEATURE_FAMILIES
+
+    names = [n for fam in candidate_families for n in FEATURE_FAMILIES[fam]]
+    images, masks, labels = training_set(n_fragments, seed, progress=progress)
+    F = extract_batch(images, masks, features=names, errors="nan")
+    ok = np.isfinite(F).all(axis=1)
+    F, labels = F[ok], [lab for lab, k in zip(labels, ok) if k]
+    from foodvision.sim.walnut_line import LineConfig
+
+    meta = {"trained_by": "foodvision.sorter.training", "n_fragments": int(n_fragments), "seed": int(seed),
+            "source": "simulated line (foodvision.sim.walnut_line), isolated fragments",
+            "candidate_families": list(candidate_families),
+            "reference_level": float(LineConfig().camera.background_dn)}
+    return train_model(F, labels, n_features=n_features, seed=seed, feature_names=names, metadata=meta)
+
+
+def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_features: int = 6, *,
+                  cache: Path | None = None, progress: Callable[[int], None] | None = None,
+                  log: Callable[[str], None] | None = None) -> tuple[Any, Path]:
+    """The cached default model, trained on first use.
+
+    Parameters
+    ----------
+    seed, n_fragments, n_features
+        Training recipe (part of the cache key).
+    cache : Path, optional
+        Cache folder (default :func:`cache_dir`).
+    progress, log : callables, optional
+
+    Returns
+    -------
+    model : WalnutModel
+    path : Path
+        The cached model file.
+    """
+    from foodvision.walnut.model import WalnutModel
+
+    folder = Path(cache) if cache is not None else cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"sorter-default-{_key(n_fragments, seed, n_features)}.skops"
+    if path.exists():
+        try:
+            return WalnutModel.load(path), path
+        except Exception as exc:  # noqa: BLE001 - a broken cache is retrained, never trusted
+            if log:
+                log(f"cached model {path} is unreadable ({exc}); retraining")
+    if log:
+        log(f"training the default model ({n_fragments} fragments on the simulated line, seed {seed}); "
+            f"cached at {path}")
+    model = train_default_model(n_fragments, seed, n_features, progress=progress)
+    model.save(path, overwrite=True)     # atomic: a crash never leaves a torn cache file
+    return WalnutModel.load(path), path

@@ -1,0 +1,201 @@
+"""``extract`` and ``extract_batch``: the 56 features of section 5.3, or any subset."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+
+from foodvision.texture import gabor, glcm, histogram, lbp, wavelet
+from foodvision.texture._fragment import prepare
+from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES
+
+__all__ = ["extract", "extract_batch", "resolve_features"]
+
+_INDEX = {n: i for i, n in enumerate(FEATURE_NAMES)}
+_FAMILY_OF = {n: fam for fam, names in FEATURE_FAMILIES.items() for n in names}
+_COMPUTE = {"lbp_var": lbp._compute, "gabor": gabor._compute, "wavelet": wavelet._compute,
+            "cs_glcm": glcm._compute, "histogram": histogram._compute}
+_ALL = (FEATURE_NAMES, frozenset(FEATURE_NAMES), tuple(FEATURE_FAMILIES))
+
+
+def resolve_features(features: Any) -> tuple[tuple[str, ...], frozenset[str], tuple[str, ...]]:
+    """Check a feature subset; return (names in the caller's order, their set, families needed).
+
+    ``features`` is None (all 56), or an iterable of names from FEATURE_NAMES
+    and/or family names from FEATURE_FAMILIES (expanded to their members).
+    """
+    if features is None:
+        return _ALL
+    if isinstance(features, str):
+        features = [features]
+    try:
+        items = list(features)
+    except TypeError:
+        raise TypeError(f"features must be None or a sequence of feature names, got {type(features).__name__}") \
+            from None
+    names: list[str] = []
+    for item in items:
+        if item in _INDEX:
+            names.append(item)
+        elif item in FEATURE_FAMILIES:
+            names.extend(FEATURE_FAMILIES[item])
+        else:
+            raise ValueError(f"features: unknown feature {item!r}; expected names from "
+                             f"foodvision.texture.FEATURE_NAMES (e.g. 'lbp_0', 'gabor_mean_f4') or a family "
+                             f"from FEATURE_FAMILIES ({', '.join(FEATURE_FAMILIES)})")
+    if not names:
+        raise ValueError("features is empty: pass None for all 56 features or at least one name")
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ValueError(f"features lists {dup} more than once; give each feature once")
+    fams = tuple(f for f in FEATURE_FAMILIES if any(_FAMILY_OF[n] == f for n in names))
+    return tuple(names), frozenset(names), fams
+
+
+def _extract_resolved(image: Any, mask: Any, resolved: tuple) -> np.ndarray:
+    names, want, fams = resolved
+    frag = prepare(image, mask)
+    values: dict[str, float] = {}
+    for fam in fams:
+        values.update(_COMPUTE[fam](frag, want))
+    return np.array([values[n] for n in names], dtype=np.float64)
+
+
+def extract(image: Any, mask: Any = None, features: Sequence[str] | None = None) -> np.ndarray:
+    """The rotation-invariant texture features of section 5.3 of one fragment.
+
+    Parameters
+    ----------
+    image : (H, W) uint8 ndarray
+        Grey image of the fragment (8-bit; convert floats with
+        ``skimage.util.img_as_ubyte``).
+    mask : (H, W) bool ndarray, optional
+        Foreground (True) of the fragment; None means the whole image.  It
+        must contain at least one interior pixel (whole 3 x 3 neighbourhood
+        in the foreground).
+    features : sequence of str, optional
+        Subset of :data:`FEATURE_NAMES` (family names of
+        :data:`FEATURE_FAMILIES` are expanded); None means all 56 in the
+        order of FEATURE_NAMES.  With a subset only the work those features
+        need is done (e.g. one Gabor frequency, one co-occurrence radius, no
+        VAR sort when only LBP bins are asked for).
+
+    Returns
+    -------
+    values : (n_features,) float64 ndarray
+        The features in the order of ``features`` (or FEATURE_NAMES).
+
+    Raises
+    ------
+    ValueError, TypeError
+        For an image that is not 2-D uint8, a mask of another shape or dtype,
+        a foreground without an interior pixel, or an unknown feature name.
+
+    Notes
+    -----
+    Definitions: :mod:`foodvision.texture.lbp`, :mod:`~foodvision.texture.gabor`,
+    :mod:`~foodvision.texture.wavelet`, :mod:`~foodvision.texture.glcm`,
+    :mod:`~foodvision.texture.histogram` and docs/texture.md.
+
+    References
+    ----------
+    Jin F., Qin L., Jiang L., Zhu B., Tao Y. (2008), "Novel separation method of
+    black walnut meat from shell using invariant features and a supervised
+    self-organizing map", J. Food Eng. 88(1), 75-85,
+    doi:10.1016/j.jfoodeng.2008.01.013 (the feature set of section 5.3).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from foodvision.texture import extract, FEATURE_NAMES
+    >>> img = np.random.default_rng(0).integers(0, 256, (64, 64), dtype=np.uint8)
+    >>> extract(img).shape
+    (56,)
+    >>> extract(img, features=["lbp_9", "gabor_mean_f8"]).shape
+    (2,)
+    """
+    return _extract_resolved(image, mask, resolve_features(features))
+
+
+def _n_workers(n_jobs: int | None, n_items: int) -> int:
+    if n_jobs is None:
+        n_jobs = 1
+    if not isinstance(n_jobs, (int, np.integer)) or n_jobs == 0:
+        raise ValueError(f"n_jobs must be a non-zero integer (-1 = all cores) or None, got {n_jobs!r}")
+    cores = os.cpu_count() or 1
+    n = cores + 1 + n_jobs if n_jobs < 0 else n_jobs
+    return max(1, min(int(n), max(n_items, 1)))
+
+
+def extract_batch(images: Sequence[Any], masks: Sequence[Any] | None = None,
+                  features: Sequence[str] | None = None, n_jobs: int | None = 1, *,
+                  errors: str = "raise", progress: Any = None) -> np.ndarray:
+    """:func:`extract` for many fragments, optionally on several threads.
+
+    Parameters
+    ----------
+    images : sequence of (H_i, W_i) uint8 ndarrays
+        The fragments; sizes may differ.
+    masks : sequence of (H_i, W_i) bool ndarrays (or None entries), optional
+        One foreground per image; None means whole images.
+    features : sequence of str, optional
+        Subset of FEATURE_NAMES, as in :func:`extract`.
+    n_jobs : int, optional
+        Number of threads (the compiled kernels and the FFTs release the GIL);
+        -1 means all cores.  Default 1.
+    errors : {"raise", "nan"}
+        "raise": the first bad fragment raises (with its index).  "nan": a bad
+        fragment gets a row of NaN and the batch goes on (check with
+        ``np.isnan(out).any(axis=1)``).
+    progress : callable, optional
+        Called with the number of fragments just finished (e.g. a rich
+        progress bar's ``advance``).
+
+    Returns
+    -------
+    values : (n_images, n_features) float64 ndarray
+    """
+    if errors not in ("raise", "nan"):
+        raise ValueError(f"errors must be 'raise' or 'nan', got {errors!r}")
+    if isinstance(images, np.ndarray) and images.ndim == 2:
+        raise ValueError("images must be a sequence of 2-D images (or a 3-D stack), got one 2-D image; "
+                         "use extract() for a single image or wrap it in a list")
+    images = list(images)
+    if masks is None:
+        masks = [None] * len(images)
+    else:
+        masks = list(masks)
+        if len(masks) != len(images):
+            raise ValueError(f"masks must have one entry per image: got {len(masks)} masks for "
+                             f"{len(images)} images")
+    resolved = resolve_features(features)
+    out = np.empty((len(images), len(resolved[0])), dtype=np.float64)
+
+    def work(i: int) -> None:
+        try:
+            out[i] = _extract_resolved(images[i], masks[i], resolved)
+        except (ValueError, TypeError) as exc:
+            if errors == "raise":
+                raise type(exc)(f"images[{i}]: {exc}") from exc
+            out[i] = np.nan
+
+    def run_chunk(lo: int, hi: int) -> None:
+        for i in range(lo, hi):
+            work(i)
+            if progress is not None:
+                progress(1)
+
+    n_workers = _n_workers(n_jobs, len(images))
+    if n_workers == 1:
+        run_chunk(0, len(images))
+        return out
+    step = max(1, min(64, len(images) // (4 * n_workers) or 1))
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        futures = [pool.submit(run_chunk, lo, min(lo + step, len(images))) for lo in range(0, len(images), step)]
+        for f in futures:
+            f.result()
+    return out

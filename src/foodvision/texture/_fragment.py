@@ -1,0 +1,95 @@
+"""Input validation and the per-fragment preparation shared by all families."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from foodvision._validation import check_image_uint8
+from foodvision.texture import _kernels
+
+__all__ = ["Fragment", "prepare"]
+
+
+class Fragment:
+    """A validated fragment: the image cropped to the bounding box of its foreground.
+
+    Cropping is exact for every family: the LBP/VAR interior, the co-occurrence
+    pairs and the histogram only see foreground pixels, and the Gabor and
+    wavelet families treat everything outside the foreground (inside or outside
+    the image) as a uniform background at the foreground mean.
+    """
+
+    __slots__ = ("image", "mask", "use_mask", "_hist")
+
+    def __init__(self, image: np.ndarray, mask: np.ndarray, use_mask: bool) -> None:
+        self.image = image
+        self.mask = mask
+        self.use_mask = use_mask
+        self._hist: np.ndarray | None = None
+
+    @property
+    def hist256(self) -> np.ndarray:
+        """256-bin histogram (counts) of the foreground grey values."""
+        if self._hist is None:
+            self._hist = _kernels.fg_histogram(self.image, self.mask, self.use_mask)
+        return self._hist
+
+    @property
+    def n_foreground(self) -> int:
+        return int(self.hist256.sum())
+
+    @property
+    def grey_mean(self) -> float:
+        """Mean grey value (0..255) of the foreground."""
+        h = self.hist256
+        return float(np.dot(h, np.arange(256))) / float(h.sum())
+
+
+def check_mask(mask: Any, shape: tuple[int, ...], name: str = "mask") -> np.ndarray:
+    """Check ``mask`` is a boolean array of ``shape`` and return it (C-contiguous)."""
+    m = np.asarray(mask)
+    if m.dtype != np.bool_:
+        raise TypeError(f"{name} must be a boolean array (True = foreground), got dtype {m.dtype}; "
+                        f"convert with {name} > 0 (e.g. for a 0/255 uint8 mask)")
+    if m.shape != tuple(shape):
+        raise ValueError(f"{name} must have the shape of image {tuple(shape)}, got {m.shape}; "
+                         "pass the foreground mask of this very image (or None for the whole image)")
+    return np.ascontiguousarray(m)
+
+
+def prepare(image: Any, mask: Any = None, *, image_name: str = "image", mask_name: str = "mask") -> Fragment:
+    """Validate ``image`` (2-D uint8) and ``mask`` (bool, same shape, or None) and crop to the foreground.
+
+    Raises
+    ------
+    ValueError
+        If the image is not 2-D, the mask has another shape, or the foreground
+        has no interior pixel (one whose whole 3 x 3 neighbourhood is
+        foreground and off the image border; LBP and VAR need at least one).
+    TypeError
+        If the image is not uint8 or the mask not boolean.
+    """
+    img = check_image_uint8(image, image_name)
+    if mask is None:
+        h, w = img.shape
+        if h < 3 or w < 3:
+            raise ValueError(f"{image_name} must be at least 3 x 3 pixels so that a pixel has a 3 x 3 "
+                             f"neighbourhood inside it, got shape {img.shape}")
+        return Fragment(img, np.ones((1, 1), dtype=np.bool_), False)
+    m = check_mask(mask, img.shape, mask_name)
+    rows = np.flatnonzero(m.any(axis=1))
+    if rows.size == 0:
+        raise ValueError(f"{mask_name} has no foreground pixel (all False); pass mask=None for the whole "
+                         "image or check the segmentation")
+    cols = np.flatnonzero(m.any(axis=0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+    if r0 or c0 or r1 < m.shape[0] or c1 < m.shape[1]:
+        img = np.ascontiguousarray(img[r0:r1, c0:c1])
+        m = np.ascontiguousarray(m[r0:r1, c0:c1])
+    if not _kernels.has_interior(m):
+        raise ValueError(f"the foreground of {mask_name} has no interior pixel (none has its whole 3 x 3 "
+                         f"neighbourhood in the foreground; {int(m.sum())} foreground pixel(s)); the fragment is "
+                         "too small or too thin for texture features: skip it or dilate the mask")
+    return Fragment(img, m, True)

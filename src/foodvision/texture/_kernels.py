@@ -1,0 +1,306 @@
+"""Compiled kernels of the texture features (numba, ``cache=True``, ``nogil=True``).
+
+Private: the public functions in the family modules validate their input and
+call these.  Every kernel works on a C-contiguous uint8 image and a boolean
+foreground mask of the same shape and touches each pixel once per pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+__all__ = ["RIU2_TABLE", "has_interior", "fg_histogram", "lbp_var_pass", "select_ranks", "glcm_counts", "haar_band_energies",
+           "gabor_moments", "fill_centered"]
+
+
+def _riu2_table() -> np.ndarray:
+    """riu2 label of each 8-bit LBP code: number of 1 bits if U <= 2, else 9."""
+    table = np.empty(256, dtype=np.uint8)
+    for code in range(256):
+        rot = ((code >> 1) | ((code & 1) << 7)) & 0xFF
+        u = bin(code ^ rot).count("1")          # circular 0/1 transitions
+        table[code] = bin(code).count("1") if u <= 2 else 9
+    return table
+
+
+#: riu2 mapping of the 256 codes of the 8-neighbour LBP (Ojala et al. 2002).
+RIU2_TABLE: np.ndarray = _riu2_table()
+
+
+@njit(cache=True, nogil=True)
+def has_interior(mask):
+    """True when some pixel off the image border has its whole 3 x 3 neighbourhood in ``mask``."""
+    h, w = mask.shape
+    for r in range(1, h - 1):
+        for c in range(1, w - 1):
+            inside = True
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if not mask[r + dr, c + dc]:
+                        inside = False
+            if inside:
+                return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def fg_histogram(img, mask, use_mask):
+    """256-bin grey histogram of the foreground pixels."""
+    hist = np.zeros(256, dtype=np.int64)
+    h, w = img.shape
+    for r in range(h):
+        for c in range(w):
+            if (not use_mask) or mask[r, c]:
+                hist[img[r, c]] += 1
+    return hist
+
+
+@njit(cache=True, nogil=True)
+def _row_and3(mask, r, out):
+    """out[c] = mask[r, c-1] & mask[r, c] & mask[r, c+1] for 1 <= c < w-1."""
+    w = mask.shape[1]
+    for c in range(1, w - 1):
+        out[c] = mask[r, c - 1] and mask[r, c] and mask[r, c + 1]
+
+
+@njit(cache=True, nogil=True)
+def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
+    """One pass over the interior pixels: riu2 LBP histogram and VAR numerators.
+
+    A pixel is interior when it is not on the image border and (with a mask) its
+    whole 3 x 3 neighbourhood is foreground.  Returns ``(lbp_counts[10], var_num[n],
+    n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (an exact integer; VAR =
+    var_num / 64) for the ``n`` interior pixels in raster order.
+    """
+    h, w = img.shape
+    counts = np.zeros(10, dtype=np.int64)
+    cap = (h - 2) * (w - 2) if (do_var and h > 2 and w > 2) else 0
+    var_num = np.empty(cap, dtype=np.int64)
+    a0 = np.zeros(w, dtype=np.bool_)
+    a1 = np.zeros(w, dtype=np.bool_)
+    a2 = np.zeros(w, dtype=np.bool_)
+    if use_mask and h > 2:
+        _row_and3(mask, 0, a1)
+        _row_and3(mask, 1, a2)
+    n = 0
+    for r in range(1, h - 1):
+        if use_mask:
+            a0, a1, a2 = a1, a2, a0
+            _row_and3(mask, r + 1, a2)
+        for c in range(1, w - 1):
+            if use_mask and not (a0[c] and a1[c] and a2[c]):
+                continue
+            g0 = np.int64(img[r - 1, c - 1])
+            g1 = np.int64(img[r - 1, c])
+            g2 = np.int64(img[r - 1, c + 1])
+            g3 = np.int64(img[r, c + 1])
+            g4 = np.int64(img[r + 1, c + 1])
+            g5 = np.int64(img[r + 1, c])
+            g6 = np.int64(img[r + 1, c - 1])
+            g7 = np.int64(img[r, c - 1])
+            if do_lbp:
+                gc = np.int64(img[r, c])
+                code = ((g0 >= gc) * 1 + (g1 >= gc) * 2 + (g2 >= gc) * 4 + (g3 >= gc) * 8
+                        + (g4 >= gc) * 16 + (g5 >= gc) * 32 + (g6 >= gc) * 64 + (g7 >= gc) * 128)
+                counts[table[code]] += 1
+            if do_var:
+                s1 = g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7
+                s2 = g0 * g0 + g1 * g1 + g2 * g2 + g3 * g3 + g4 * g4 + g5 * g5 + g6 * g6 + g7 * g7
+                var_num[n] = 8 * s2 - s1 * s1
+            n += 1
+    return counts, var_num[:n] if do_var else var_num[:0], n
+
+
+@njit(cache=True, nogil=True)
+def select_ranks(values, ranks):
+    """``np.sort(values)[ranks]`` for non-negative int64 ``values`` and sorted ``ranks``, in O(n).
+
+    A 4096-bucket histogram of the high bits locates each rank's bucket; only
+    the values of those buckets are gathered and sorted.
+    """
+    n = values.shape[0]
+    k = ranks.shape[0]
+    out = np.empty(k, dtype=np.int64)
+    vmax = 0
+    for i in range(n):
+        if values[i] > vmax:
+            vmax = values[i]
+    shift = 0
+    while (vmax >> shift) >= 4096:
+        shift += 1
+    hist = np.zeros(4097, dtype=np.int64)
+    for i in range(n):
+        hist[values[i] >> shift] += 1
+    # bucket of each rank and the rank inside its bucket
+    bucket = np.empty(k, dtype=np.int64)
+    inner = np.empty(k, dtype=np.int64)
+    j = 0
+    cum = 0
+    for b in range(4097):
+        nxt = cum + hist[b]
+        while j < k and ranks[j] < nxt:
+            bucket[j] = b
+            inner[j] = ranks[j] - cum
+            j += 1
+        cum = nxt
+        if j == k:
+            break
+    # gather the needed buckets (distinct, ascending) into one buffer
+    slot = np.full(4097, -1, dtype=np.int64)
+    start = np.zeros(k + 1, dtype=np.int64)
+    m = 0
+    for j in range(k):
+        b = bucket[j]
+        if slot[b] < 0:
+            slot[b] = m
+            start[m + 1] = start[m] + hist[b]
+            m += 1
+    buf = np.empty(start[m], dtype=np.int64)
+    fill = start[:m].copy()
+    for i in range(n):
+        sb = slot[values[i] >> shift]
+        if sb >= 0:
+            buf[fill[sb]] = values[i]
+            fill[sb] += 1
+    for s in range(m):
+        buf[start[s]:start[s + 1]] = np.sort(buf[start[s]:start[s + 1]])
+    for j in range(k):
+        out[j] = buf[start[slot[bucket[j]]] + inner[j]]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def glcm_counts(img, mask, use_mask, do_r1, do_r2):
+    """Ordered foreground pairs at chessboard distance 1 and 2, counted over half rings.
+
+    The image is quantised (grey >> 4) into a copy padded by 2 pixels in which
+    background and outside pixels get the extra level 16, so the inner loop
+    needs no bounds or mask tests; row/column 16 of the 17 x 17 counts are then
+    dropped.  Only one offset of each opposite pair is visited (4 for r = 1, 8
+    for r = 2); the caller adds the transpose.  Returns two (16, 16) int64
+    arrays (zeros for a radius not asked for).
+    """
+    h, w = img.shape
+    q = np.full((h + 4, w + 4), 16, dtype=np.int64)
+    for r in range(h):
+        for c in range(w):
+            if (not use_mask) or mask[r, c]:
+                q[r + 2, c + 2] = img[r, c] >> 4
+    acc1 = np.zeros((4, 17 * 17), dtype=np.int64)
+    acc2 = np.zeros((8, 17 * 17), dtype=np.int64)
+    for r in range(2, h + 2):
+        for c in range(2, w + 2):
+            a = q[r, c]
+            if a == 16:
+                continue
+            base = a * 17
+            if do_r1:
+                acc1[0, base + q[r, c + 1]] += 1
+                acc1[1, base + q[r + 1, c - 1]] += 1
+                acc1[2, base + q[r + 1, c]] += 1
+                acc1[3, base + q[r + 1, c + 1]] += 1
+            if do_r2:
+                acc2[0, base + q[r, c + 2]] += 1
+                acc2[1, base + q[r + 1, c - 2]] += 1
+                acc2[2, base + q[r + 1, c + 2]] += 1
+                acc2[3, base + q[r + 2, c - 2]] += 1
+                acc2[4, base + q[r + 2, c - 1]] += 1
+                acc2[5, base + q[r + 2, c]] += 1
+                acc2[6, base + q[r + 2, c + 1]] += 1
+                acc2[7, base + q[r + 2, c + 2]] += 1
+    c1 = np.zeros((16, 16), dtype=np.int64)
+    c2 = np.zeros((16, 16), dtype=np.int64)
+    for i in range(16):
+        for j in range(16):
+            s1 = 0
+            for k in range(4):
+                s1 += acc1[k, i * 17 + j]
+            c1[i, j] = s1
+            s2 = 0
+            for k in range(8):
+                s2 += acc2[k, i * 17 + j]
+            c2[i, j] = s2
+    return c1, c2
+
+
+@njit(cache=True, nogil=True)
+def fill_centered(img, mask, use_mask, mean, out):
+    """Write ``img - mean`` on the foreground and 0 elsewhere into ``out`` (top-left corner)."""
+    h, w = img.shape
+    for r in range(out.shape[0]):
+        for c in range(out.shape[1]):
+            out[r, c] = 0.0
+    for r in range(h):
+        for c in range(w):
+            if (not use_mask) or mask[r, c]:
+                out[r, c] = img[r, c] - mean
+
+
+@njit(cache=True, nogil=True)
+def haar_band_energies(x, levels):
+    """Band energies of the 2-D Haar DWT averaged over every placement of the dyadic grid.
+
+    ``x`` (L x W) holds the signal with at least ``2**levels - 1`` zero rows and
+    columns before and after it; it is overwritten.  Level j (dilation
+    s = 2**(j-1)) replaces ``x[r, c]`` by the Haar low-pass of the 2 x 2 block
+    ``x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s]`` and accumulates the squared
+    HL, LH and HH coefficients of every block position; dividing by 4**j gives
+    the mean over the 4**j grid placements of the decimated DWT's level-j
+    detail energy.  Returns ``[E_LL_levels, E_H1, ..., E_H_levels]``; they add
+    up to ``sum(x**2)`` (Parseval).
+    """
+    out = np.zeros(levels + 1, dtype=np.float64)
+    h, w = x.shape
+    s = 1
+    scale = 1.0
+    for lev in range(levels):
+        scale *= 0.25
+        hh = h - s
+        ww = w - s
+        e = 0.0
+        for r in range(hh):
+            for c in range(ww):
+                a = x[r, c]
+                b = x[r, c + s]
+                cc = x[r + s, c]
+                d = x[r + s, c + s]
+                d1 = a - b + cc - d
+                d2 = a + b - cc - d
+                d3 = a - b - cc + d
+                e += d1 * d1 + d2 * d2 + d3 * d3
+                x[r, c] = 0.5 * (a + b + cc + d)   # in place: later positions only read ahead
+        out[lev + 1] = 0.25 * e * scale
+        h = hh
+        w = ww
+        s *= 2
+    e = 0.0
+    for r in range(h):
+        for c in range(w):
+            e += x[r, c] * x[r, c]
+    out[0] = e * scale
+    return out
+
+
+@njit(cache=True, nogil=True)
+def gabor_moments(z, mask, use_mask, h, w):
+    """Mean and population standard deviation of |z| over the foreground of the top-left h x w block.
+
+    ``z`` is a (P, Q, 2) float32 array of (real, imaginary) parts, as OpenCV's
+    DFT returns it; the sums are accumulated in float64.
+    """
+    s1 = 0.0
+    s2 = 0.0
+    n = 0
+    for r in range(h):
+        for c in range(w):
+            if (not use_mask) or mask[r, c]:
+                re = np.float64(z[r, c, 0])
+                im = np.float64(z[r, c, 1])
+                m2 = re * re + im * im
+                s2 += m2
+                s1 += np.sqrt(m2)
+                n += 1
+    mean = s1 / n
+    var = s2 / n - mean * mean
+    return mean, np.sqrt(var) if var > 0.0 else 0.0

@@ -1,0 +1,74 @@
+"""Grey-histogram statistics (section 5.3.5, appendix B).
+
+Definitions (SPEC-NOTES "Texture features"):
+
+* 7 equal-width bins over the 8-bit range [0, 256): grey g falls in bin
+  ``k = floor(7 g / 256)`` (0-based; the edges are 256 k / 7, so bins hold 36 or
+  37 grey values).  ``hist_bin_1 .. hist_bin_7`` are the fractions of the
+  foreground pixels in each bin.
+* The bin value ``Val_k`` is the bin's centre in grey levels,
+  ``(k + 1/2) 256 / 7 - 1/2`` (k 0-based; grey g stands for [g - 1/2, g + 1/2)).
+* mean = sum Val_k NH_k (appendix B.1's 1/N is a typo), variance =
+  sum (Val_k - mean)^2 NH_k, entropy = -sum NH_k log2 NH_k (bits, 0 log 0 = 0),
+  energy = sum NH_k^2, skewness = sum (Val_k - mean)^3 NH_k / var^1.5, kurtosis =
+  sum (Val_k - mean)^4 NH_k / var^2 - 3 (excess).  When all foreground pixels
+  fall in one bin (variance 0) skewness and kurtosis are 0 by convention.
+
+Reference: R. L. Ott, M. Longnecker, "An Introduction to Statistical Methods
+and Data Analysis", 5th ed., Duxbury 2001.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from foodvision.texture._fragment import Fragment, prepare
+from foodvision.texture._names import FEATURE_FAMILIES
+
+__all__ = ["histogram_features", "BIN_EDGES", "BIN_VALUES"]
+
+#: Bin edges in grey levels (continuous; bin k holds the integers g with BIN_EDGES[k] <= g < BIN_EDGES[k+1]).
+BIN_EDGES: np.ndarray = 256.0 * np.arange(8) / 7.0
+#: Val_k: the centre of each bin in grey levels.
+BIN_VALUES: np.ndarray = (np.arange(7) + 0.5) * 256.0 / 7.0 - 0.5
+_BIN_OF_GREY = (7 * np.arange(256)) >> 8
+
+
+def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
+    names = FEATURE_FAMILIES["histogram"]
+    if not any(n in want for n in names):
+        return {}
+    counts = np.bincount(_BIN_OF_GREY, weights=frag.hist256, minlength=7)
+    nh = counts / counts.sum()
+    mean = float(nh @ BIN_VALUES)
+    d = BIN_VALUES - mean
+    var = float(nh @ d ** 2)
+    nz = nh[nh > 0]
+    ent = float(-(nz * np.log2(nz)).sum())
+    eng = float(nh @ nh)
+    if var > 0.0:
+        ske = float(nh @ d ** 3) / var ** 1.5
+        kur = float(nh @ d ** 4) / var ** 2 - 3.0
+    else:
+        ske = kur = 0.0
+    return dict(zip(names, nh.tolist() + [mean, var, ent, eng, ske, kur]))
+
+
+def histogram_features(image, mask=None) -> np.ndarray:
+    """The 13 histogram features: 7 normalised bins, mean, variance, entropy, energy, skewness, kurtosis.
+
+    Parameters
+    ----------
+    image : (H, W) uint8 ndarray
+    mask : (H, W) bool ndarray, optional
+
+    Returns
+    -------
+    features : (13,) float64 ndarray
+        In the order of ``FEATURE_FAMILIES["histogram"]``; mean in grey levels,
+        variance in grey levels squared, entropy in bits.
+    """
+    frag = prepare(image, mask)
+    names = FEATURE_FAMILIES["histogram"]
+    d = _compute(frag, set(names))
+    return np.array([d[n] for n in names])

@@ -1,0 +1,263 @@
+"""``foodvision walnut synth | evaluate | train | classify`` (issue 7).
+
+Mounted by :mod:`foodvision.cli`.  Progress bars go to stderr and are off under
+``--json`` (which prints one JSON document on stdout).  Nothing is overwritten
+without ``--force``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Callable
+
+import click
+
+from foodvision.io.atomic import json_default
+
+
+def _echo_json(obj: Any) -> None:
+    click.echo(json.dumps(obj, indent=2, default=json_default, allow_nan=False))
+
+
+@contextlib.contextmanager
+def _progress(description: str, total: int, quiet: bool) -> Iterator[Callable[[int], None]]:
+    """A rich progress bar on stderr (a no-op when ``quiet``); yields ``advance(n)``."""
+    if quiet:
+        yield lambda n=1: None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
+        TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  TimeRemainingColumn(), console=Console(stderr=True), transient=False) as prog:
+        task = prog.add_task(description, total=total)
+        yield lambda n=1: prog.advance(task, n)
+
+
+def _fail(msg: str) -> None:
+    raise click.ClickException(msg)
+
+
+@click.command("synth")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Dataset folder to create.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the generator.")
+@click.option("--difficulty", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+              help="Confuser strength (1 = nominal physics, 0 = easiest).")
+@click.option("--scale", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+              help="Multiply table 5.1's counts (213/217/212/209) by this.")
+@click.option("--min-size-mm", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
+              help="Smallest equal-area diameter of a fragment (chapter 7: below 5 mm on request).")
+@click.option("--max-size-mm", type=click.FloatRange(min=0.0, min_open=True), default=25.0, show_default=True)
+@click.option("--mm-per-px", type=click.FloatRange(min=0.0, min_open=True), default=0.2, show_default=True)
+@click.option("--illumination", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+              help="Lamp level relative to nominal (chapter 7).")
+@click.option("--motion-blur-px", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="Belt motion during the exposure, pixels (chapter 7).")
+@click.option("--force", is_flag=True, help="Write into a non-empty folder, replacing files.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout, no progress bar.")
+def synth(out: str, seed: int, difficulty: float, scale: float, min_size_mm: float, max_size_mm: float,
+          mm_per_px: float, illumination: float, motion_blur_px: float, force: bool, as_json: bool) -> None:
+    """Generate a synthetic backlit walnut dataset (PNG + labels.csv + dataset.json)."""
+    from foodvision.sim.walnut import DEFAULT_COUNTS, GENERATOR_VERSION, GeneratorConfig
+    from foodvision.walnut.dataset import write_dataset
+
+    if max_size_mm < min_size_mm:
+        _fail(f"--max-size-mm ({max_size_mm}) must be >= --min-size-mm ({min_size_mm})")
+    counts = {k: max(1, int(round(v * scale))) for k, v in DEFAULT_COUNTS.items()}
+    cfg = GeneratorConfig(counts=counts, mm_per_px=mm_per_px, difficulty=difficulty, min_size_mm=min_size_mm,
+                          max_size_mm=max_size_mm, illumination=illumination, motion_blur_px=motion_blur_px)
+    t0 = time.perf_counter()
+    try:
+        with _progress("rendering fragments", sum(counts.values()), as_json) as adv:
+            ds = write_dataset(out, seed, cfg, overwrite=force, progress=adv)
+    except FileExistsError as exc:
+        _fail(str(exc))
+    summary = {"out": str(Path(out)), "n_images": len(ds), "counts": ds.counts(), "seed": seed,
+               "mm_per_px": mm_per_px, "generator_version": GENERATOR_VERSION, "difficulty": difficulty,
+               "seconds": round(time.perf_counter() - t0, 3)}
+    if as_json:
+        _echo_json(summary)
+    else:
+        click.echo(f"wrote {len(ds)} images to {out} ({summary['seconds']:.1f} s): "
+                   + ", ".join(f"{k} {v}" for k, v in ds.counts().items()))
+
+
+def _load(data: str):
+    from foodvision.walnut.dataset import DatasetError, load_dataset
+
+    try:
+        return load_dataset(data)
+    except DatasetError as exc:
+        _fail(str(exc))
+
+
+def _features(ds: Any, n_jobs: int, quiet: bool):
+    from foodvision.walnut.dataset import DatasetError
+
+    try:
+        with _progress("segmenting", len(ds), quiet) as adv:
+            ds.masks(ds.images(), progress=adv)
+        with _progress("texture features", len(ds), quiet) as adv:
+            return ds.features(n_jobs=n_jobs, progress=adv)
+    except DatasetError as exc:
+        _fail(str(exc))
+
+
+@click.command("evaluate")
+@click.argument("data", type=click.Path(exists=True, file_okay=False))
+@click.option("--trials", type=click.IntRange(min=1), default=100, show_default=True,
+              help="Stratified random 2/3-1/3 splits.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Trial t uses child t of SeedSequence(seed).")
+@click.option("--n-jobs", type=int, default=1, show_default=True, help="Worker processes (-1: all cores); "
+              "results do not depend on it.")
+@click.option("--top", "n_top", type=click.IntRange(min=1), default=6, show_default=True,
+              help="Features kept by SVM-RFE.")
+@click.option("--no-families", is_flag=True, help="Skip table 5.4 (each family alone).")
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
+              help="Write the HTML report, figures, results.json and features.csv into this folder.")
+@click.option("--force", is_flag=True, help="Replace an existing report in --out.")
+@click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout, no progress bar.")
+def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_families: bool, out: str | None,
+             force: bool, as_json: bool) -> None:
+    """Run the evaluation protocol of section 5.5 on a dataset folder (tables 5.3-5.5, fig. 5.8)."""
+    from foodvision.walnut.protocol import ProtocolConfig
+    from foodvision.walnut.protocol import evaluate as run_protocol
+
+    if n_jobs == 0 or n_jobs < -1:
+        _fail(f"--n-jobs must be a positive integer or -1, got {n_jobs}")
+    if out is not None and (Path(out) / "index.html").exists() and not force:
+        _fail(f"'{Path(out) / 'index.html'}' exists: choose another --out or pass --force")
+    t0 = time.perf_counter()
+    ds = _load(data)
+    F = _features(ds, n_jobs if n_jobs > 0 else 2, as_json)
+    t_feat = time.perf_counter() - t0
+    cfg = ProtocolConfig(n_trials=trials, n_top=n_top, families=not no_families)
+    try:
+        with _progress("trials", trials, as_json) as adv:
+            res = run_protocol(F, ds.labels, config=cfg, seed=seed, n_jobs=n_jobs, progress=adv)
+    except ValueError as exc:
+        _fail(str(exc))
+    res["dataset"] = {"path": str(ds.root), "counts": ds.counts(), "mm_per_px": ds.mm_per_px,
+                      "generator": ds.meta.get("generator")}
+    res["feature_seconds"] = round(t_feat, 3)
+    res["total_seconds"] = round(time.perf_counter() - t0, 3)
+    if out is not None:
+        from foodvision.io.atomic import atomic_write_text
+        from foodvision.texture import FEATURE_NAMES
+        from foodvision.walnut.report import write_report
+
+        path = write_report(res, out, dataset=ds, overwrite=force)
+        rows = ["path,label,subtype," + ",".join(FEATURE_NAMES)]
+        rows += [f"{p},{lab},{sub}," + ",".join(repr(float(v)) for v in f)
+                 for p, lab, sub, f in zip(ds.paths, ds.labels, ds.subtypes, F)]
+        atomic_write_text(Path(out) / "features.csv", "\n".join(rows) + "\n", overwrite=force)
+        res["report"] = str(path)
+    if as_json:
+        _echo_json(res)
+    else:
+        from rich.console import Console
+
+        from foodvision.walnut.report import print_tables
+
+        con = Console()
+        print_tables(con, res)
+        con.print(f"{trials} trials in {res['seconds']:.1f} s (features {t_feat:.1f} s)"
+                  + (f"; report: {res['report']}" if out else ""))
+
+
+@click.command("train")
+@click.argument("data", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="Model file to write (.skops).")
+@click.option("--n-features", type=click.IntRange(min=1), default=6, show_default=True,
+              help="Features kept by SVM-RFE.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seeds the cross-validation splits.")
+@click.option("--n-jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Feature extraction workers.")
+@click.option("--force", is_flag=True, help="Replace an existing model file.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout, no progress bar.")
+def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: bool, as_json: bool) -> None:
+    """Train a shell/meat model on a dataset folder and save it (versioned, safe skops file)."""
+    from foodvision.walnut.model import train_model
+
+    if Path(out).exists() and not force:
+        _fail(f"'{out}' exists: choose another --out or pass --force")
+    ds = _load(data)
+    F = _features(ds, n_jobs, as_json)
+    try:
+        model = train_model(F, ds.labels, n_features=n_features, seed=seed, mm_per_px=ds.mm_per_px,
+                            metadata={"dataset": str(ds.root), "dataset_counts": ds.counts()})
+        model.save(out, overwrite=force)
+    except (ValueError, FileExistsError) as exc:
+        _fail(str(exc))
+    summary = {"model": str(out), "sha256": model.sha256, "feature_names": list(model.feature_names),
+               "C": model.metadata["C"], "gamma": model.metadata["gamma"],
+               "cv_accuracy": model.metadata["cv_accuracy"], "oof_accuracy": model.metadata["oof_accuracy"],
+               "n_samples": model.metadata["n_samples"],
+               "threshold_shell_recall_0.99": model.threshold_for_shell_recall(0.99)}
+    if as_json:
+        _echo_json(summary)
+    else:
+        click.echo(f"model {out} (sha256 {model.sha256[:16]}...): features {', '.join(model.feature_names)}; "
+                   f"out-of-fold accuracy {100 * summary['oof_accuracy']:.2f} %")
+
+
+@click.command("classify")
+@click.argument("model_path", metavar="MODEL", type=click.Path(exists=True, dir_okay=False))
+@click.argument("images", nargs=-1, required=True, type=click.Path())
+@click.option("--threshold", type=float, default=None, help="Decision threshold (default 0, the SVM's own).")
+@click.option("--shell-recall", type=click.FloatRange(0.0, 1.0, min_open=True), default=None,
+              help="Choose the threshold for this out-of-fold shell recall instead.")
+@click.option("--json", "as_json", is_flag=True, help="Print results as JSON on stdout, no progress bar.")
+def classify(model_path: str, images: tuple[str, ...], threshold: float | None, shell_recall: float | None,
+             as_json: bool) -> None:
+    """Classify backlit fragment images (largest fragment of each) with a trained model.
+
+    An image that cannot be read or holds no fragment is reported (status
+    "error") and the others are still classified; the exit code is then 1.
+    """
+    from foodvision.walnut.dataset import DatasetError, read_image
+    from foodvision.walnut.model import WalnutModel
+    from foodvision.walnut.segmentation import segment_fragments
+
+    if threshold is not None and shell_recall is not None:
+        _fail("give --threshold or --shell-recall, not both")
+    try:
+        model = WalnutModel.load(model_path)
+    except (ValueError, FileNotFoundError) as exc:
+        _fail(str(exc))
+    thr = 0.0 if threshold is None else float(threshold)
+    if shell_recall is not None:
+        thr = model.threshold_for_shell_recall(shell_recall)
+    results = []
+    with _progress("classifying", len(images), as_json) as adv:
+        for p in images:
+            rec: dict[str, Any] = {"path": p}
+            try:
+                img = read_image(p)
+                lab, n = segment_fragments(img)
+                if n == 0:
+                    raise ValueError("no fragment darker than the backlight found")
+                score = float(model.score_fragments([img], [lab == 1])[0])
+                rec.update(status="ok", label="shell" if score >= thr else "meat", score=score, n_fragments=n)
+            except (DatasetError, ValueError) as exc:
+                rec.update(status="error", error=str(exc))
+            results.append(rec)
+            adv(1)
+    n_err = sum(r["status"] != "ok" for r in results)
+    if as_json:
+        _echo_json({"model": model_path, "model_sha256": model.sha256, "threshold": thr,
+                    "feature_names": list(model.feature_names), "results": results, "errors": n_err})
+    else:
+        for r in results:
+            if r["status"] == "ok":
+                click.echo(f"{r['path']}\t{r['label']}\t{r['score']:+.3f}")
+            else:
+                click.echo(f"{r['path']}\tERROR\t{r['error']}", err=True)
+    if n_err:
+        sys.exit(1)

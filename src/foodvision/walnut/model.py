@@ -1,0 +1,442 @@
+"""The trained shell/meat model: selected features, scaler, SVM, operating points.
+
+A :class:`WalnutModel` holds the names of the texture features it uses (the
+SVM-RFE selection, section 5.4.2), the :class:`~sklearn.preprocessing.StandardScaler`
+fitted on those features of the training set, the RBF
+:class:`~sklearn.svm.SVC`, and out-of-fold decision scores of the training set
+with their labels, from which an operating point (a threshold for a target
+shell recall) is chosen without touching the training fit.
+
+Decision convention: the positive class is **shell** (what a sorter rejects).
+``decision_function_features`` returns the SVM decision value; ``> threshold``
+means shell (default threshold 0, the SVM's own boundary).  Integer labels are
+1 = shell, 0 = meat.
+
+File format (``save``/``load``): one skops file (``.skops``), format
+``foodvision.walnut.model`` version 1, loaded with an explicit list of trusted
+types (:data:`TRUSTED_TYPES`); anything else in the file is refused.  Never
+pickle.  :attr:`WalnutModel.sha256` is a hash of the model's content (names,
+parameters and arrays in a canonical byte layout), identical before saving and
+after loading, for audit logs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from foodvision._validation import as_float_array
+from foodvision.io.atomic import atomic_write_bytes
+
+__all__ = ["WalnutModel", "train_model", "TRUSTED_TYPES", "MODEL_FORMAT", "MODEL_FORMAT_VERSION",
+           "CLASS_NAMES", "label_to_int"]
+
+MODEL_FORMAT = "foodvision.walnut.model"
+MODEL_FORMAT_VERSION = 1
+
+#: Integer label -> class name (1 = shell is the positive, rejected class).
+CLASS_NAMES: tuple[str, str] = ("meat", "shell")
+
+#: The only non-builtin types a model file may contain.
+TRUSTED_TYPES: list[str] = [
+    "sklearn.preprocessing._data.StandardScaler",
+    "sklearn.svm._classes.SVC",
+    "numpy.ndarray",
+    "numpy.dtype",
+    "numpy.float64",
+    "numpy.int64",
+    "numpy.int32",
+    "builtins.str",
+]
+
+
+def label_to_int(labels: Sequence[Any], name: str = "labels") -> np.ndarray:
+    """Map ``"shell"``/``"meat"`` (or 1/0) to int labels 1/0, with a clear error."""
+    arr = np.asarray(labels)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+    if arr.dtype.kind in "iub":
+        bad = ~np.isin(arr, (0, 1))
+        if bad.any():
+            raise ValueError(f"{name} must be 0 (meat) or 1 (shell); got {arr[bad][0]!r} at index "
+                             f"{int(np.flatnonzero(bad)[0])}")
+        return arr.astype(np.int64)
+    out = np.empty(arr.shape[0], dtype=np.int64)
+    for i, v in enumerate(arr.tolist()):
+        if v == "shell":
+            out[i] = 1
+        elif v == "meat":
+            out[i] = 0
+        else:
+            raise ValueError(f"{name}[{i}] must be 'shell' or 'meat', got {v!r}")
+    return out
+
+
+def _roc(scores: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
+    """Shell recall and meat loss for every threshold (reject when score >= threshold)."""
+    order = np.argsort(-scores, kind="stable")
+    s, t = scores[order], y[order]
+    n_shell, n_meat = max(int(t.sum()), 1), max(int((1 - t).sum()), 1)
+    tp = np.cumsum(t)
+    fp = np.cumsum(1 - t)
+    # keep the last index of each run of equal scores
+    last = np.r_[np.flatnonzero(np.diff(s) != 0), s.size - 1]
+    thr = np.r_[np.inf, s[last]]
+    recall = np.r_[0.0, tp[last] / n_shell]
+    loss = np.r_[0.0, fp[last] / n_meat]
+    return {"threshold": thr, "shell_recall": recall, "meat_loss": loss}
+
+
+class WalnutModel:
+    """A trained shell/meat classifier on a subset of the 56 texture features.
+
+    Parameters
+    ----------
+    feature_names : sequence of str
+        The features the SVM uses, in column order; a subset of
+        :data:`foodvision.texture.FEATURE_NAMES`.
+    scaler : sklearn.preprocessing.StandardScaler
+        Fitted on the training set's values of exactly these features.
+    svc : sklearn.svm.SVC
+        Fitted on the scaled features with labels 0 (meat) and 1 (shell).
+    oof_scores, oof_labels : array-like of shape (n,), optional
+        Out-of-fold decision values of the training samples and their int
+        labels; used to choose operating points (:meth:`threshold_for_shell_recall`).
+    mm_per_px : float
+        Resolution of the training images (features are not scale invariant:
+        classify images of the same resolution).
+    metadata : dict, optional
+        JSON-able provenance (training data, C, gamma, CV results...).
+    """
+
+    def __init__(self, feature_names: Sequence[str], scaler: Any, svc: Any, *, oof_scores: Any = None,
+                 oof_labels: Any = None, mm_per_px: float = 0.2, metadata: dict | None = None) -> None:
+        names = tuple(str(n) for n in feature_names)
+        if not names:
+            raise ValueError("feature_names must name at least one feature")
+        if len(set(names)) != len(names):
+            raise ValueError(f"feature_names must be distinct, got {names}")
+        if getattr(scaler, "n_features_in_", len(names)) != len(names):
+            raise ValueError(f"scaler was fitted on {scaler.n_features_in_} features but feature_names has "
+                             f"{len(names)}")
+        if getattr(svc, "n_features_in_", len(names)) != len(names):
+            raise ValueError(f"svc was fitted on {svc.n_features_in_} features but feature_names has {len(names)}")
+        if list(getattr(svc, "classes_", [0, 1])) != [0, 1]:
+            raise ValueError(f"svc must be fitted on labels 0 (meat) and 1 (shell), got classes {svc.classes_}")
+        self.feature_names = names
+        self.scaler = scaler
+        self.svc = svc
+        self.mm_per_px = float(mm_per_px)
+        self.metadata = dict(metadata or {})
+        if (oof_scores is None) != (oof_labels is None):
+            raise ValueError("give both oof_scores and oof_labels, or neither")
+        if oof_scores is not None:
+            self.oof_scores = as_float_array(oof_scores, "oof_scores", ndim=1)
+            self.oof_labels = label_to_int(oof_labels, "oof_labels")
+            if self.oof_scores.shape != self.oof_labels.shape:
+                raise ValueError(f"oof_scores {self.oof_scores.shape} and oof_labels {self.oof_labels.shape} "
+                                 "must have the same length")
+        else:
+            self.oof_scores = self.oof_labels = None
+        self._sha: str | None = None
+
+    # ------------------------------------------------------------------ scoring
+    @property
+    def n_features(self) -> int:
+        return len(self.feature_names)
+
+    def decision_function_features(self, F: Any) -> np.ndarray:
+        """SVM decision values (> 0: shell) of raw feature rows.
+
+        Parameters
+        ----------
+        F : array-like, shape (n, n_features)
+            Values of :attr:`feature_names`, in that order, unscaled; or shape
+            (n, 56) with all features in :data:`foodvision.texture.FEATURE_NAMES`
+            order (the selected columns are taken).
+
+        Returns
+        -------
+        ndarray of float64, shape (n,)
+        """
+        F = as_float_array(F, "F", ndim=2)
+        if F.shape[1] != self.n_features:
+            from foodvision.texture import FEATURE_NAMES
+
+            if F.shape[1] == len(FEATURE_NAMES):
+                F = F[:, [FEATURE_NAMES.index(n) for n in self.feature_names]]
+            else:
+                raise ValueError(f"F must have {self.n_features} columns ({', '.join(self.feature_names)}) or "
+                                 f"{len(FEATURE_NAMES)} (all features); got {F.shape[1]}")
+        if F.shape[0] == 0:
+            return np.zeros(0)
+        return np.asarray(self.svc.decision_function(self.scaler.transform(F)), dtype=np.float64)
+
+    def features(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
+                 n_jobs: int = 1) -> np.ndarray:
+        """The selected features of fragments (only their work is done), shape (n, n_features)."""
+        from foodvision.texture import extract_batch
+
+        return np.asarray(extract_batch(list(images), None if masks is None else list(masks),
+                                        features=list(self.feature_names), n_jobs=n_jobs), dtype=np.float64)
+
+    def score_fragments(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
+                        n_jobs: int = 1) -> np.ndarray:
+        """Decision values of fragment images, computing only the selected features.
+
+        Parameters
+        ----------
+        images : sequence of uint8 arrays (H_i, W_i)
+        masks : sequence of bool arrays (H_i, W_i), optional
+            Foreground of each image (e.g. from
+            :func:`foodvision.walnut.segmentation.segment_largest`); None uses
+            the whole image.
+        n_jobs : int
+            Passed to :func:`foodvision.texture.extract_batch`.
+
+        Returns
+        -------
+        ndarray of float64, shape (n,); > threshold means shell.
+        """
+        if len(images) == 0:
+            return np.zeros(0)
+        return self.decision_function_features(self.features(images, masks, n_jobs))
+
+    def predict_features(self, F: Any, threshold: float = 0.0) -> np.ndarray:
+        """Int labels (1 = shell) of raw feature rows at ``threshold``."""
+        return (self.decision_function_features(F) > threshold).astype(np.int64)
+
+    # ------------------------------------------------------------------ operating points
+    def roc(self) -> dict[str, np.ndarray]:
+        """Shell recall and meat loss against the threshold, from the out-of-fold scores.
+
+        Returns
+        -------
+        dict with arrays ``threshold`` (descending, first +inf), ``shell_recall``
+        (fraction of shells with score >= threshold) and ``meat_loss``
+        (fraction of meat with score >= threshold).
+        """
+        if self.oof_scores is None:
+            raise ValueError("this model has no out-of-fold scores; train it with train_model() to get a ROC")
+        return _roc(self.oof_scores, self.oof_labels)
+
+    def threshold_for_shell_recall(self, target: float) -> float:
+        """Largest threshold whose out-of-fold shell recall is >= ``target``.
+
+        Reject (call shell) a fragment when its score is >= the returned
+        threshold.  The estimate comes from ``len(oof_scores)`` training
+        samples: a target above ``1 - 1/n_shell`` is met on them by the lowest
+        shell score and is not a guarantee on new data.
+
+        Parameters
+        ----------
+        target : float in (0, 1]
+
+        Returns
+        -------
+        float
+        """
+        t = float(target)
+        if not 0.0 < t <= 1.0:
+            raise ValueError(f"target shell recall must be in (0, 1], got {target!r}")
+        roc = self.roc()
+        ok = np.flatnonzero(roc["shell_recall"] >= t - 1e-12)
+        return float(roc["threshold"][ok[0]])
+
+    def operating_point(self, threshold: float) -> dict[str, float]:
+        """Out-of-fold shell recall and meat loss when rejecting at score >= ``threshold``."""
+        s, y = self.oof_scores, self.oof_labels
+        if s is None:
+            raise ValueError("this model has no out-of-fold scores")
+        rej = s >= threshold
+        return {"threshold": float(threshold), "shell_recall": float(rej[y == 1].mean()),
+                "meat_loss": float(rej[y == 0].mean())}
+
+    # ------------------------------------------------------------------ persistence
+    def _state(self) -> dict[str, Any]:
+        return {
+            "format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION,
+            "feature_names": list(self.feature_names), "scaler": self.scaler, "svc": self.svc,
+            "oof_scores": self.oof_scores, "oof_labels": self.oof_labels,
+            "mm_per_px": self.mm_per_px, "metadata_json": json.dumps(self.metadata, sort_keys=True, default=str),
+        }
+
+    @property
+    def sha256(self) -> str:
+        """Hex SHA-256 of the model's content (canonical; stable across save/load)."""
+        if self._sha is None:
+            h = hashlib.sha256()
+            svc, sc = self.svc, self.scaler
+            head = {"format": MODEL_FORMAT, "version": MODEL_FORMAT_VERSION, "features": list(self.feature_names),
+                    "C": float(svc.C), "gamma": float(svc._gamma), "kernel": svc.kernel,
+                    "mm_per_px": self.mm_per_px}
+            h.update(json.dumps(head, sort_keys=True).encode())
+            for arr in (sc.mean_, sc.scale_, svc.support_vectors_, svc.dual_coef_, svc.intercept_,
+                        self.oof_scores if self.oof_scores is not None else np.zeros(0),
+                        self.oof_labels if self.oof_labels is not None else np.zeros(0)):
+                a = np.ascontiguousarray(arr, dtype=np.float64)
+                h.update(str(a.shape).encode())
+                h.update(a.tobytes())
+            self._sha = h.hexdigest()
+        return self._sha
+
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
+        """Write the model to a skops file atomically (error if it exists unless ``overwrite``)."""
+        import skops.io as sio
+
+        return atomic_write_bytes(path, sio.dumps(self._state()), overwrite=overwrite)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "WalnutModel":
+        """Read a model written by :meth:`save`, trusting only :data:`TRUSTED_TYPES`.
+
+        Raises
+        ------
+        FileNotFoundError, ValueError
+            Missing file; not a model file; another format version; a type in
+            the file outside the trusted list (the file is not loaded).
+        """
+        import skops.io as sio
+
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"model file '{path}' does not exist")
+        data = path.read_bytes()
+        try:
+            untrusted = sio.get_untrusted_types(data=data)
+        except Exception as exc:
+            raise ValueError(f"'{path}' is not a foodvision model file (skops): {exc}") from None
+        extra = sorted(set(untrusted) - set(TRUSTED_TYPES))
+        if extra:
+            raise ValueError(f"refusing to load '{path}': it contains types outside the trusted list: {extra}")
+        state = sio.loads(data, trusted=TRUSTED_TYPES)
+        if not isinstance(state, dict) or state.get("format") != MODEL_FORMAT:
+            raise ValueError(f"'{path}' is not a foodvision walnut model (format {MODEL_FORMAT!r} expected)")
+        if state.get("format_version") != MODEL_FORMAT_VERSION:
+            raise ValueError(f"'{path}' has model format version {state.get('format_version')!r}; this foodvision "
+                             f"reads version {MODEL_FORMAT_VERSION}: retrain with `foodvision walnut train`")
+        from sklearn.preprocessing import StandardScaler
+        from sklearn.svm import SVC
+
+        if not isinstance(state["scaler"], StandardScaler) or not isinstance(state["svc"], SVC):
+            raise ValueError(f"'{path}': scaler/svc entries have unexpected types")
+        return cls(state["feature_names"], state["scaler"], state["svc"], oof_scores=state["oof_scores"],
+                   oof_labels=state["oof_labels"], mm_per_px=state["mm_per_px"],
+                   metadata=json.loads(state["metadata_json"]))
+
+    def __repr__(self) -> str:
+        return (f"WalnutModel(features={list(self.feature_names)}, C={self.svc.C:g}, "
+                f"gamma={self.svc._gamma:.4g}, sha256={self.sha256[:12]}...)")
+
+
+def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int = 0,
+                C_grid: Sequence[float] | None = None, g_grid: Sequence[float] | None = None,
+                cv_folds: int = 3, oof_folds: int = 5, feature_names: Sequence[str] | None = None,
+                mm_per_px: float | None = None, n_jobs: int = 1, metadata: dict | None = None) -> WalnutModel:
+    """Train the shell/meat model: standardise, SVM-RFE, CV of C and gamma, final SVM.
+
+    Steps (the same as one trial of the protocol, on all the data):
+
+    1. standardise the 56 features;
+    2. choose C (and gamma) by stratified ``cv_folds``-fold CV on all features;
+    3. SVM-RFE (:class:`foodvision.selection.SVMRFE`, ``gamma="scale"``) ranks
+       the features; keep the best ``n_features``;
+    4. choose C and gamma again by CV on the kept features, fit the final SVC
+       and a scaler on those features only;
+    5. out-of-fold decision values (``oof_folds``-fold, the kept features and
+       the chosen C, gamma held fixed; scaler refitted per fold) for choosing
+       operating points.  Because the selection is not repeated inside those
+       folds they are slightly optimistic.
+
+    Parameters
+    ----------
+    data : WalnutDataset or array-like (n, 56)
+        A dataset (its images are segmented and their features computed) or
+        a feature matrix in :data:`foodvision.texture.FEATURE_NAMES` order.
+    labels : array-like (n,), optional
+        ``"shell"``/``"meat"`` or 1/0; required with a feature matrix.
+    n_features : int
+        Features to keep (6 in the text).
+    seed : int
+        Seeds the CV splits.
+    C_grid, g_grid : sequences of float
+        CV grids; gamma = g / n_used_features on standardised data.  Defaults
+        in :data:`foodvision.walnut.protocol.DEFAULT_C_GRID`, ``DEFAULT_G_GRID``.
+    cv_folds, oof_folds : int
+    feature_names : sequence of str, optional
+        Column names of a feature matrix (default all 56).
+    mm_per_px : float, optional
+        Resolution (default: the dataset's, else 0.2).
+    n_jobs : int
+        Feature extraction workers.
+    metadata : dict, optional
+        Extra provenance stored in the model.
+
+    Returns
+    -------
+    WalnutModel
+    """
+    from sklearn.model_selection import StratifiedKFold
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    from foodvision.selection import SVMRFE
+    from foodvision.texture import FEATURE_NAMES
+    from foodvision.walnut import protocol as P
+
+    meta = dict(metadata or {})
+    if hasattr(data, "features") and hasattr(data, "labels"):  # a WalnutDataset
+        F = data.features(n_jobs=n_jobs)
+        y = label_to_int(data.labels, "dataset labels")
+        names = list(FEATURE_NAMES)
+        mm_per_px = data.mm_per_px if mm_per_px is None else mm_per_px
+        meta.setdefault("dataset", str(getattr(data, "root", "")))
+    else:
+        if labels is None:
+            raise ValueError("labels are required when data is a feature matrix")
+        F = as_float_array(data, "data", ndim=2)
+        y = label_to_int(labels)
+        names = list(feature_names) if feature_names is not None else list(FEATURE_NAMES)
+        if F.shape[1] != len(names):
+            raise ValueError(f"data has {F.shape[1]} columns but feature_names has {len(names)}")
+        if F.shape[0] != y.shape[0]:
+            raise ValueError(f"data has {F.shape[0]} rows but labels has {y.shape[0]}")
+    mm_per_px = 0.2 if mm_per_px is None else float(mm_per_px)
+    if not (isinstance(n_features, (int, np.integer)) and 1 <= n_features <= F.shape[1]):
+        raise ValueError(f"n_features must be an int in [1, {F.shape[1]}], got {n_features!r}")
+    counts = np.bincount(y, minlength=2)
+    if counts.min() < max(cv_folds, oof_folds):
+        raise ValueError(f"need at least {max(cv_folds, oof_folds)} samples of each class, got "
+                         f"{int(counts[0])} meat and {int(counts[1])} shell")
+    C_grid = tuple(C_grid or P.DEFAULT_C_GRID)
+    g_grid = tuple(g_grid or P.DEFAULT_G_GRID)
+    rng = np.random.default_rng(seed)
+    Z = StandardScaler().fit_transform(F)
+    C_all, _g_all, _ = P.cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
+    rfe = SVMRFE(C=C_all, gamma="scale", n_features_to_select=int(n_features)).fit(Z, y)
+    sel = np.flatnonzero(rfe.support_)
+    # keep RFE's order: best (last eliminated) first
+    order = [int(i) for i in rfe.elimination_order_[::-1] if rfe.support_[i]]
+    sel = np.asarray(order)
+    C_k, g_k, cv_acc = P.cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
+    gamma = g_k / sel.size
+    Fs = F[:, sel]
+    scaler = StandardScaler().fit(Fs)
+    svc = SVC(C=C_k, gamma=gamma, kernel="rbf").fit(scaler.transform(Fs), y)
+    oof = np.empty(y.shape[0])
+    skf = StratifiedKFold(n_splits=oof_folds, shuffle=True, random_state=int(rng.integers(2**31 - 1)))
+    for tr, te in skf.split(Fs, y):
+        sc = StandardScaler().fit(Fs[tr])
+        m = SVC(C=C_k, gamma=gamma, kernel="rbf").fit(sc.transform(Fs[tr]), y[tr])
+        oof[te] = m.decision_function(sc.transform(Fs[te]))
+    meta.update({"n_samples": int(y.size), "n_shell": int(counts[1]), "n_meat": int(counts[0]),
+                 "C": float(C_k), "gamma": float(gamma), "C_rfe": float(C_all), "cv_accuracy": float(cv_acc),
+                 "oof_accuracy": float(np.mean((oof > 0) == (y == 1))), "seed": int(seed)})
+    return WalnutModel([names[i] for i in sel], scaler, svc, oof_scores=oof, oof_labels=y,
+                       mm_per_px=mm_per_px, metadata=meta)

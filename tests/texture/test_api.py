@@ -1,0 +1,117 @@
+"""The public contract: names, order, subsets, batches and bad input."""
+
+import numpy as np
+import pytest
+from _strategies import make_case
+from tolerances import TOL
+
+import foodvision.texture as tex
+from foodvision.texture import FEATURE_FAMILIES, FEATURE_NAMES, extract, extract_batch
+
+
+def test_names_and_families():
+    assert len(FEATURE_NAMES) == 56
+    assert FEATURE_NAMES[:3] == ("lbp_0", "lbp_1", "lbp_2") and FEATURE_NAMES[9] == "lbp_9"
+    assert FEATURE_NAMES[10] == "var_c01" and FEATURE_NAMES[20] == "var_c11"
+    assert FEATURE_NAMES[21:29] == ("gabor_mean_f4", "gabor_std_f4", "gabor_mean_f8", "gabor_std_f8",
+                                    "gabor_mean_f16", "gabor_std_f16", "gabor_mean_f32", "gabor_std_f32")
+    assert FEATURE_NAMES[29:33] == ("wavelet_L3", "wavelet_H1", "wavelet_H2", "wavelet_H3")
+    assert FEATURE_NAMES[33:38] == tuple(f"glcm_{p}_r1" for p in
+                                         ("entropy", "energy", "contrast", "homogeneity", "correlation"))
+    assert FEATURE_NAMES[43:50] == tuple(f"hist_bin_{k}" for k in range(1, 8))
+    assert FEATURE_NAMES[50:] == ("hist_mean", "hist_variance", "hist_entropy", "hist_energy",
+                                  "hist_skewness", "hist_kurtosis")
+    assert list(FEATURE_FAMILIES) == ["lbp_var", "gabor", "wavelet", "cs_glcm", "histogram"]
+    assert sum(FEATURE_FAMILIES.values(), ()) == FEATURE_NAMES
+    assert set(tex.__all__) >= {"extract", "extract_batch", "FEATURE_NAMES", "FEATURE_FAMILIES"}
+
+
+def test_subset_equals_the_full_vector_in_the_callers_order():
+    img, mask = make_case(50, 44, 1, "blob", 1.0)
+    full = extract(img, mask)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        names = list(rng.choice(FEATURE_NAMES, size=rng.integers(1, 12), replace=False))
+        got = extract(img, mask, features=names)
+        want = full[[FEATURE_NAMES.index(n) for n in names]]
+        gab = np.array([n.startswith("gabor") for n in names])
+        np.testing.assert_array_equal(got[~gab], want[~gab])
+        # a Gabor subset may use a smaller FFT grid: same values up to float32 rounding
+        np.testing.assert_allclose(got[gab], want[gab], rtol=TOL["texture_gabor_dihedral_rtol"],
+                                   atol=TOL["texture_gabor_dihedral_atol"])
+    np.testing.assert_array_equal(extract(img, mask, features=["gabor"]), full[21:29])
+
+
+def test_lbp_histogram_sums_to_one_and_var_is_sorted():
+    img, mask = make_case(40, 40, 2, "ellipse", 0.7)
+    v = extract(img, mask)
+    assert abs(v[:10].sum() - 1) < TOL["texture_wavelet_sum_atol"]
+    assert np.all(np.diff(v[10:21]) >= 0)
+    assert abs(v[43:50].sum() - 1) < TOL["texture_wavelet_sum_atol"]
+
+
+def test_constant_fragment_has_defined_features():
+    img = np.full((20, 20), 77, np.uint8)
+    v = extract(img)
+    assert np.all(np.isfinite(v))
+    assert v[FEATURE_NAMES.index("lbp_8")] == 1.0          # all neighbours >= centre
+    assert np.all(v[10:21] == 0) and np.all(v[21:33] == 0)
+    assert v[FEATURE_NAMES.index("glcm_correlation_r1")] == 1.0
+
+
+def test_batch_equals_loop_and_threads():
+    cases = [make_case(h, w, s, k, 1.0) for s, (h, w, k) in
+             enumerate([(30, 40, "ellipse"), (25, 25, "blob"), (60, 33, "none"), (41, 52, "blob")] * 3)]
+    imgs = [c[0] for c in cases]
+    masks = [c[1] for c in cases]
+    loop = np.array([extract(i, m) for i, m in zip(imgs, masks)])
+    np.testing.assert_array_equal(extract_batch(imgs, masks), loop)
+    np.testing.assert_array_equal(extract_batch(imgs, masks, n_jobs=2), loop)
+    np.testing.assert_array_equal(extract_batch(imgs, masks, features=["lbp_9", "hist_mean"], n_jobs=-1),
+                                  loop[:, [9, 50]])
+    ticks = []
+    extract_batch(imgs, masks, progress=ticks.append)
+    assert sum(ticks) == len(imgs)
+
+
+def test_batch_keeps_going_past_a_bad_fragment():
+    good, gm = make_case(30, 30, 3, "ellipse", 1.0)
+    imgs = [good, good.astype(np.float32), good]
+    masks = [gm, gm, np.zeros_like(gm)]
+    with pytest.raises(TypeError, match=r"images\[1\]"):
+        extract_batch(imgs, masks)
+    out = extract_batch(imgs, masks, errors="nan")
+    assert np.isfinite(out[0]).all() and np.isnan(out[1]).all() and np.isnan(out[2]).all()
+
+
+@pytest.mark.parametrize("image, mask, exc, match", [
+    (np.zeros((10, 10, 3), np.uint8), None, ValueError, "2-D"),
+    (np.zeros((10, 10), np.float64), None, TypeError, "img_as_ubyte"),
+    (np.zeros((10, 10), np.uint8), np.ones((10, 9), bool), ValueError, "shape"),
+    (np.zeros((10, 10), np.uint8), np.ones((10, 10), np.uint8), TypeError, "mask > 0"),
+    (np.zeros((10, 10), np.uint8), np.zeros((10, 10), bool), ValueError, "no foreground"),
+    (np.zeros((10, 10), np.uint8), np.eye(10, dtype=bool), ValueError, "no interior pixel"),
+    (np.zeros((2, 10), np.uint8), None, ValueError, "3 x 3"),
+])
+def test_bad_input_is_a_clear_error(image, mask, exc, match):
+    with pytest.raises(exc, match=match):
+        extract(image, mask)
+
+
+@pytest.mark.parametrize("features, match", [(["lbp_10"], "unknown feature"), ([], "empty"),
+                                             (["lbp_0", "lbp_0"], "more than once"), (3, "sequence")])
+def test_bad_feature_names(features, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        extract(np.zeros((8, 8), np.uint8), features=features)
+
+
+def test_bad_batch_arguments():
+    img = np.zeros((8, 8), np.uint8)
+    with pytest.raises(ValueError, match="one entry per image"):
+        extract_batch([img, img], [None])
+    with pytest.raises(ValueError, match="n_jobs"):
+        extract_batch([img], n_jobs=0)
+    with pytest.raises(ValueError, match="errors"):
+        extract_batch([img], errors="ignore")
+    with pytest.raises(ValueError, match="sequence of 2-D images"):
+        extract_batch(img)
