@@ -69,8 +69,8 @@ def plain_features(img: np.ndarray, mask: np.ndarray) -> np.ndarray:
     nb = np.stack([_shift(g, dr, dc, 0) for dr, dc in _RING8])
     code = np.sum((nb >= g) << np.arange(8)[:, None, None], axis=0)
     lbp = np.bincount(_RIU2[code[inner]], minlength=10) / inner.sum()
-    var = nb[:, inner].astype(np.float64).var(axis=0)
-    cent = np.quantile(var, np.arange(1, 12) / 12, method="inverted_cdf")
+    var = np.sort(nb[:, inner].astype(np.float64).var(axis=0))
+    cent = var[(np.arange(1, 12) * var.size + 11) // 12 - 1]       # first value where the NCH >= k/12
     # circular Gabor: mean-subtracted foreground on a zero background, FFT convolution
     x = np.where(mask, img - img[mask].mean(), 0.0)
     gab = []

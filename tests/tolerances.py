@@ -66,5 +66,35 @@ TOL: dict[str, float] = {
     # deterministic, decision values agree to rounding
     "selection.decision_abs": 1e-8,
     # --- walnut protocol ---------------------------------------------------------------
+    # segmentation of a rendered fragment against its true footprint; lens blur and
+    # noise move the outline by under a pixel, which costs a 5 mm fragment ~8 % IoU
+    "walnut.segment_iou_min": 0.85,
+    # equal-area diameter of the rendered outline vs size_mm: pixelisation of the
+    # boundary (a few % for a 5 mm = 25 px fragment)
+    "walnut.size_rel": 0.06,
+    # photon-noise law on a flat field: sample variance of 40k pixels vs DN/gain + read^2
+    # (relative; the std of a variance estimate from 40k samples is ~0.7 %, plus rounding)
+    "walnut.noise_var_rel": 0.08,
+    # numpy decision values of a fitted SVC vs SVC.decision_function (float64 round-off)
+    "walnut.decision_abs": 1e-9,
     # --- sorter ------------------------------------------------------------------------
+    # compiled RBF decision vs SVC.decision_function (float64 round-off of the kernel sums)
+    "sorter.decision_abs": 1e-9,
+    # Poisson feeder: |arrivals - rate * T| within this many standard deviations sqrt(rate * T)
+    "sorter.poisson_sigmas": 4.0,
+    # time_of_tick(tick_at_time(t)) round trip, seconds (Newton on the analytic travel, 6 steps)
+    "sorter.time_roundtrip_s": 1e-9,
+    # belt speed from the encoder vs the true mean speed over the blocks (relative): the
+    # estimate averages a 2 % sinusoidal variation over ~26 ms blocks
+    "sorter.speed_rel": 0.03,
+    # air on before the object's leading edge reaches the nozzles, ticks: the margin (12) plus
+    # the effect of the valve jitter (0.5 ms = 2.5 ticks, 4 sigma = 10) and of the speed
+    # variation over the latency (2 % of 50 ticks = 1)
+    "sorter.early_ticks": 23.0,
+    # growth of traced memory from the 1st to the 2nd half of a long run, bytes: a leak of one
+    # crop per block would add ~1 MB over 200 blocks; a flat pipeline moves by allocator noise
+    "sorter.memory_growth_bytes": 400_000,
+    # flat-field under a 15 % illumination change: object areas within this fraction of those
+    # at nominal light (the threshold is relative to the tracked backlight)
+    "sorter.area_rel_drift": 0.05,
 }

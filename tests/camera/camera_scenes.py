@@ -10,12 +10,14 @@ PULNIX = SensorConstants(dx=0.0074, dy=0.0074, ncx=640, nfx=640)
 
 
 def random_ccd(rng: np.random.Generator, *, tilt_deg=(30.0, 55.0)) -> TsaiCamera:
-    """A CCD looking at the plane Zw = 0 from distance 300-500 mm, tilted ``tilt_deg`` from the normal."""
+    """A CCD looking at the plane Zw = 0 from distance 300-500 mm, tilted ``tilt_deg`` from the normal,
+    from upstream (looking toward +Z_w, like A1/A2) or downstream (toward -Z_w, like B1/B2)."""
+    side = rng.choice([-1.0, 1.0])
     tilt = np.radians(rng.uniform(*tilt_deg))
     az = rng.uniform(-np.pi, np.pi)
     dist = rng.uniform(300.0, 500.0)
     target = np.array([rng.uniform(-10, 10), rng.uniform(-40, -20), 0.0])
-    view = np.array([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)])
+    view = np.array([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), side * np.cos(tilt)])
     roll_up = np.array([np.cos(rng.uniform(0, 2 * np.pi)), np.sin(rng.uniform(0, 2 * np.pi)), 0.0])
     if abs(roll_up @ view) > 0.9 * np.linalg.norm(roll_up):
         roll_up = np.array([0.0, -1.0, 0.0])

@@ -117,7 +117,8 @@ def test_h_is_k_r_t_and_dict_roundtrip():
     assert np.allclose(cam2.params, cam.params) and cam2.pixel_mm == cam.pixel_mm
 
 
-@pytest.mark.parametrize("seed", range(6))
+@settings(max_examples=25, deadline=None)
+@given(seed=seeds)
 def test_noise_free_recovery_both_mountings(seed):
     cam = random_xray(np.random.default_rng(seed))
     P = pins()

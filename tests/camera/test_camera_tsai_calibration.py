@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from camera_scenes import PULNIX, random_ccd, visible_grid
 from conftest import SHARED
@@ -52,7 +54,8 @@ def test_willson_tsai_objective_option(willson):
     assert cal.errors_tsai_objective["px"]["rms"] > 0
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(min_value=0, max_value=2**32 - 1))
 def test_noise_free_recovery(seed):
     cam = random_ccd(np.random.default_rng(seed))
     P = visible_grid(cam)
@@ -64,7 +67,7 @@ def test_noise_free_recovery(seed):
 
 def _monte_carlo(cam, n_trials, sigma, seed):
     rng = np.random.default_rng(seed)
-    P = visible_grid(cam, pitch=14.0)
+    P = visible_grid(cam, pitch=10.0)
     clean = cam.project(P)
     est, pred = [], []
     for _ in range(n_trials):
@@ -74,9 +77,30 @@ def _monte_carlo(cam, n_trials, sigma, seed):
     return np.array(est), np.array(pred)
 
 
+def _predicted_std_at_truth(cam, sigma):
+    P = visible_grid(cam, pitch=10.0)
+    _, J, _ = cam.project_jacobian(P)
+    J = J.reshape(-1, 10)
+    return np.sqrt(np.diag(sigma ** 2 * np.linalg.inv(J.T @ J)))
+
+
+def _linear_regime_camera(rng, sigma):
+    """A random camera whose first-order uncertainty is small (std of f below 1 % of f).
+
+    First-order covariance describes the spread only where the model is close to
+    linear over that spread; a long lens seen from close by (weak perspective) leaves
+    f, Tz and the angles so loosely determined that the spread follows the curved
+    valley instead.  The test states the law where it holds.
+    """
+    while True:
+        cam = random_ccd(rng, tilt_deg=(35.0, 55.0))
+        if _predicted_std_at_truth(cam, sigma)[0] < 0.01 * cam.f:
+            return cam
+
+
 @pytest.mark.parametrize("seed", [11, 12])
 def test_monte_carlo_spread_matches_predicted_std(seed):
-    cam = random_ccd(np.random.default_rng(seed), tilt_deg=(40.0, 55.0))
+    cam = _linear_regime_camera(np.random.default_rng(seed), 0.3)
     est, pred = _monte_carlo(cam, 150, 0.3, seed + 100)
     spread = est.std(axis=0, ddof=1)
     predicted = np.sqrt(np.mean(pred ** 2, axis=0))
@@ -141,3 +165,46 @@ def test_bad_inputs():
         calibrate_tsai(P, px[:, :1], s, 320, 240)
     with pytest.raises(TypeError, match="sensor must be a SensorConstants"):
         calibrate_tsai(P, px, {"dx": 1}, 320, 240)
+
+
+def test_ty_magnitude_eq_4_12_and_vanishing_case():
+    from foodvision.camera.tsai import _ty_magnitude
+    R = TsaiCamera.from_euler(PULNIX, 12, 0, 0.4, -0.3, 1.2, [0, 0, 1], 0, 0).R
+    for Ty in (0.5, 3.0, 250.0):
+        r1p, r2p, r4p, r5p = R[0, 0] / Ty, R[0, 1] / Ty, R[1, 0] / Ty, R[1, 1] / Ty
+        Sr = r1p ** 2 + r2p ** 2 + r4p ** 2 + r5p ** 2
+        det = r1p * r5p - r2p * r4p
+        text = np.sqrt((Sr - np.sqrt(Sr ** 2 - 4 * det ** 2)) / (2 * det ** 2))  # eq. 4.12 as printed
+        assert _ty_magnitude(r1p, r2p, r4p, r5p) == pytest.approx(Ty, rel=1e-9)
+        assert text == pytest.approx(Ty, rel=1e-6)
+    # second column vanishes: |Ty| = (r1'^2 + r4'^2)^-1/2
+    assert _ty_magnitude(0.3, 0.0, 0.4, 0.0) == pytest.approx(2.0)
+    assert _ty_magnitude(0.0, 0.0, 0.6, 0.8) == pytest.approx(1.0)
+    with pytest.raises(CalibrationError, match="C = 0"):
+        _ty_magnitude(0.0, 0.0, 0.0, 0.0)
+
+
+def test_both_branches_of_tsai_sign_rule_recover():
+    seen = set()
+    for seed in range(30):
+        cam = random_ccd(np.random.default_rng(1000 + seed))
+        P = visible_grid(cam, pitch=20.0)
+        cal = calibrate_tsai(P, cam.project(P), cam.sensor, 320.0, 240.0)
+        seen.add(cal.steps["sign_rule_applied"])
+        assert np.allclose(cal.camera.R, cam.R, atol=1e-7)
+        if seen == {True, False} and seed >= 5:
+            break
+    assert seen == {True, False}
+
+
+def test_recovery_with_non_square_sensor_and_fixed_sx():
+    # Ncx != Nfx, dx != dy and sx != 1 (all fixed, as Tsai's coplanar method requires)
+    sensor = SensorConstants(dx=0.0083, dy=0.0081, ncx=752, nfx=640, sx=1.013)
+    base = random_ccd(np.random.default_rng(42))
+    cam = TsaiCamera(sensor, base.f, base.kappa1, base.R, base.T, base.cx, base.cy)
+    P = visible_grid(cam)
+    assert len(P) > 30
+    cal = calibrate_tsai(P, cam.project(P), sensor, 320.0, 240.0)
+    rel = np.abs(cal.camera.params - cam.params) / (np.abs(cam.params) + 1e-3)
+    assert rel.max() < TOL["exact_recovery_rel"]
+    assert cal.camera.sensor == sensor

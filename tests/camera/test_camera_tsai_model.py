@@ -137,3 +137,15 @@ def test_bad_model_inputs():
 def test_sensor_constants():
     s = SensorConstants(dx=0.01, dy=0.012, ncx=600, nfx=640, sx=1.01)
     assert s.dpx == pytest.approx(0.01 * 600 / 640) and s.dpy == 0.012
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=seeds)
+def test_rays_world_reproject(seed):
+    rng = np.random.default_rng(seed)
+    cam = random_ccd(rng)
+    px = np.column_stack([rng.uniform(0, 639, 30), rng.uniform(0, 479, 30)])
+    o, d = cam.rays_world(px)
+    assert np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    pts = o + rng.uniform(50, 900, (30, 1)) * d
+    assert np.abs(cam.project(pts) - px).max() < TOL["roundtrip_px"]

@@ -75,6 +75,32 @@ def _errors_table(title, e):
     return t
 
 
+def _report(out: Path, cal, xcal, comb, px, pins, u) -> None:
+    """HTML page with tables 4.1-4.3 and figures 4.14 / 4.17 (error vs radius / detector position)."""
+    import matplotlib.pyplot as plt
+
+    from foodvision.report.html import HtmlReport, error_stats_table
+
+    rep = HtmlReport(out / "report", "Calibration from simulated point correspondences")
+    header, rows = error_stats_table({"CCD (table 4.1)": cal.errors, "X-ray (table 4.2)": xcal.errors,
+                                      "combined (table 4.3)": comb})
+    rep.table(header, rows, caption="Distance between extracted and re-projected points")
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    radius = np.hypot(px[:, 0] - cal.camera.cx, px[:, 1] - cal.camera.cy)
+    ax.plot(radius, cal.distances_px, "o", ms=3)
+    ax.set_xlabel("distance to the principal point (px)")
+    ax.set_ylabel("re-projection error (px)")
+    rep.figure(fig, "fig4_14_ccd_error_vs_radius", "CCD error vs radius (figure 4.14): flat = distortion modelled")
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.plot(u, np.abs(xcal.residuals_px), "o", ms=3)
+    ax.set_xlabel("extracted u' (detector px)")
+    ax.set_ylabel("|error| (px)")
+    rep.figure(fig, "fig4_17_xray_error", "X-ray error over the detector (figure 4.17)")
+    if cal.warnings or xcal.warnings:
+        rep.paragraph("Warnings: " + " | ".join(cal.warnings + xcal.warnings), note=True)
+    rep.write()
+
+
 def run(console, out: Path, seed: int, quick: bool) -> dict:
     """Simulate, calibrate and report; see the module docstring."""
     from foodvision.io.calibration import save_calibration
@@ -129,6 +155,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
                                 comb))
 
     # --- LUTs from the estimates vs from the truth
+    build_ccd_xray_luts(cal.camera, xcal.camera, image_shape=(2, 2))  # load the compiled kernel first
     t0 = time.perf_counter()
     luts = build_ccd_xray_luts(cal.camera, xcal.camera, image_shape=(480, 640), height_range_mm=(0.0, 60.0))
     t_lut = time.perf_counter() - t0
@@ -139,10 +166,11 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     console.print(f"LUTs 640 x 480 built in {t_lut * 1e3:.0f} ms; {luts.valid.mean() * 100:.1f} % of pixels see the "
                   f"belt region; vs truth: |du'| median {np.median(du):.3f} px, max {du.max():.3f} px; "
                   f"|dD| median {np.median(dD):.3f} mm, max {dD.max():.3f} mm")
+    _report(Path(out), cal, xcal, comb, px, pins, u)
     f1 = save_calibration(Path(out) / "ccd_A1.json", cal, name="A1")
     f2 = save_calibration(Path(out) / "xray.json", xcal, name="xray")
     np.savez_compressed(Path(out) / "luts.npz", **luts.to_arrays())
-    console.print(f"wrote {f1.name}, {f2.name}, luts.npz")
+    console.print(f"wrote {f1.name}, {f2.name}, luts.npz, report/index.html")
     return {
         "ccd": {"errors": cal.errors, "deviation_sigmas": dev_ccd, "Tz_over_f": float(cal.camera.T[2] / cal.camera.f),
                 "warnings": cal.warnings},

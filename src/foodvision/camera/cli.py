@@ -13,7 +13,6 @@ file is kept unless ``--force``.
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import click

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import warnings as _warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -375,6 +374,26 @@ class TsaiCamera:
         Pw = (lam[:, None] * d - self.T) @ self.R  # R^T (lam d - T)
         return Pw[:, :2]
 
+    def rays_world(self, pixels) -> tuple[np.ndarray, np.ndarray]:
+        """Viewing rays of pixels in world coordinates.
+
+        Parameters
+        ----------
+        pixels : array_like, shape (N, 2)
+            (col, row) distorted pixels.
+
+        Returns
+        -------
+        origin : ndarray, shape (3,)
+            The optical centre ``-R^T T`` (mm).
+        directions : ndarray, shape (N, 3)
+            Unit directions; ``origin + lam * d`` (lam > 0) projects to the pixel.
+        """
+        px = as_float_array(pixels, "pixels", shape=(None, 2))
+        xu, yu = K.undistort_sensor(*self._pixels_to_sensor(px), self.kappa1)
+        d = np.stack([xu, yu, np.full_like(xu, self.f)], axis=-1) @ self.R  # R^T d
+        return self.center_world, d / np.linalg.norm(d, axis=1, keepdims=True)
+
     def mm_per_pixel_on_plane(self, pixels) -> np.ndarray:
         """Local resolution on the plane Zw = 0 at the given pixels, mm/pixel.
 
@@ -447,6 +466,27 @@ def _check_not_collinear(xy: np.ndarray, name: str, what: str) -> None:
     if sv[0] == 0 or sv[-1] / sv[0] < 1e-6:
         raise CalibrationError(f"{name}: the {what} are collinear (singular values {sv[0]:.3g}, {sv[-1]:.3g}); "
                                "coplanar calibration needs points spread over the plane, not along one line")
+
+
+def _ty_magnitude(r1p: float, r2p: float, r4p: float, r5p: float) -> float:
+    """|Ty| from C = [[r1', r2'], [r4', r5']] (Tsai 1987, appendix; eq. 4.12).
+
+    Eq. 4.12, ``Ty^2 = (Sr - sqrt(Sr^2 - 4 det^2)) / (2 det^2)``, is evaluated in
+    its rationalised form ``2 / (Sr + sqrt(Sr^2 - 4 det^2))`` (the same number,
+    without cancellation when det is small).  When a whole row or column of C
+    vanishes, ``Ty^2 = 1 / (ri'^2 + rj'^2)`` with ri', rj' the elements that do
+    not vanish.
+    """
+    Cm = np.array([[r1p, r2p], [r4p, r5p]])
+    cscale = float(np.abs(Cm).max())
+    if cscale == 0:
+        raise CalibrationError("eq. 4.10 gave C = 0: the points do not determine the rotation")
+    small = np.abs(Cm) < 1e-12 * cscale
+    if small.all(axis=1).any() or small.all(axis=0).any():
+        return 1.0 / math.sqrt(float(np.sum(Cm[~small] ** 2)))
+    Sr = r1p ** 2 + r2p ** 2 + r4p ** 2 + r5p ** 2
+    det = r1p * r5p - r2p * r4p
+    return math.sqrt(2.0 / (Sr + math.sqrt(max(Sr * Sr - 4.0 * det * det, 0.0))))
 
 
 @dataclass(eq=False)
@@ -702,20 +742,8 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
                                "the points do not constrain the camera: use more, better spread points")
     L = np.linalg.lstsq(A, xd, rcond=None)[0]
     r1p, r2p, txp, r4p, r5p = L
-    # (3) |Ty|, eq. 4.12; a vanishing row/column of C gives 1 / (ri'^2 + rj'^2)
-    Cm = np.array([[r1p, r2p], [r4p, r5p]])
-    cscale = np.abs(Cm).max()
-    vanish = [np.all(np.abs(Cm[i]) < 1e-12 * cscale) for i in range(2)] + \
-             [np.all(np.abs(Cm[:, j]) < 1e-12 * cscale) for j in range(2)]
-    if any(vanish):
-        nz = Cm[np.abs(Cm) >= 1e-12 * cscale]
-        ty2 = 1.0 / float(np.sum(nz ** 2))
-    else:
-        Sr = r1p ** 2 + r2p ** 2 + r4p ** 2 + r5p ** 2
-        det = r1p * r5p - r2p * r4p
-        # eq. 4.12, rationalised: (Sr - sqrt(Sr^2 - 4 det^2)) / (2 det^2) = 2 / (Sr + sqrt(Sr^2 - 4 det^2))
-        ty2 = 2.0 / (Sr + math.sqrt(max(Sr * Sr - 4.0 * det * det, 0.0)))
-    Ty = math.sqrt(ty2)
+    # (3) |Ty|, eq. 4.12 (or the vanishing row/column case)
+    Ty = _ty_magnitude(r1p, r2p, r4p, r5p)
     # sign of Ty: farthest point from the centre, Ty > 0 first
     i = int(np.argmax(xd * xd + yd * yd))
     r1, r2, r4, r5, Tx = r1p * Ty, r2p * Ty, r4p * Ty, r5p * Ty, txp * Ty
@@ -740,6 +768,7 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
         return float(sol[0]), float(sol[1])
 
     f, Tz = f_tz(R)
+    steps["sign_rule_applied"] = bool(f < 0)
     if f < 0:  # Tsai's rule: negate r3, r6, r7, r8 and solve again
         R = R * np.array([[1, 1, -1], [1, 1, -1], [-1, -1, 1]])
         f, Tz = f_tz(R)

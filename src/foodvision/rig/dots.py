@@ -344,8 +344,6 @@ def match_grid(blobs: Blobs, model: dict, *, camera: str = "?", tick: int = -1, 
         raise DotMatchError(f"{where}: the grid of {len(lat)} matched dots is larger than the model's "
                             f"{ncol} x {nrow} grid")
     candidates.sort(key=lambda c: -c[0])
-    import os
-    if os.environ.get("DBG"): print([(c[0],c[1],c[2].tolist()) for c in candidates[:6]])
     best = candidates[0]
     runner = candidates[1][0] if len(candidates) > 1 else 0
     if best[0] < 2 or best[0] - runner < 2:

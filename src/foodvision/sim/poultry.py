@@ -570,7 +570,8 @@ def _rows_at_columns(cols, rows, vis, ncol, out):
     return out
 
 
-_NORMAL_TABLE = np.random.default_rng(20240601).standard_normal(1 << 16)
+_NORMAL_TABLE = np.random.default_rng(20240601).standard_normal(1 << 12)  # small: stays in L1 cache
+_NORMAL_TABLE_2 = np.random.default_rng(20240602).standard_normal(1 << 12)
 
 
 @numba.njit(cache=True, inline="always")
@@ -583,30 +584,19 @@ def _xorshift(state):
     return x
 
 
-@numba.njit(cache=True, inline="always")
-def _normal(state, table):
-    # a normal deviate: table lookup (65536 exact normals) at a xorshift64 index,
-    # plus a uniform sub-cell jitter mixing two entries so values do not repeat
-    x = _xorshift(state)
-    i = int(x & np.uint64(0xFFFF))
-    j = int((x >> np.uint64(16)) & np.uint64(0xFFFF))
-    w = float((x >> np.uint64(40)) & np.uint64(0xFFFF)) / 65536.0
-    return math.sqrt(w) * table[i] + math.sqrt(1.0 - w) * table[j]
-
-
 @numba.njit(cache=True)
 def _render_columns(rows_true, amp, sigma, looks, noise, bg, half, nrow, want_windows, thresh_frac, seed, table,
-                    prof_row, prof_amp, win, win_row0):
+                    table2, prof_row, prof_amp, win, win_row0):
     """Render each column's stripe window and (smart camera) its centre-of-gravity row.
 
     rows_true, amp, sigma: (nt, ncol). Outputs prof_row (float32, NaN none), prof_amp (uint8),
     and if want_windows: win (nt, ncol, 2*half+1) uint8 and win_row0 (nt, ncol) int32.
-    Speckle: log-normal intensity factor with the mean (1) and variance (1/looks)
-    of fully developed speckle averaged over ``looks`` looks.
+    Speckle: ``table2`` holds log-normal intensity factors with the mean (1)
+    and variance (1/looks) of fully developed speckle averaged over ``looks``
+    looks; ``table`` standard normal deviates (read noise).
     """
     nt, ncol = rows_true.shape
     W = 2 * half + 1
-    ls = math.sqrt(math.log(1.0 + 1.0 / looks))
     vals = np.empty(W)
     state = np.empty(1, dtype=np.uint64)
     for t in range(nt):
@@ -625,20 +615,29 @@ def _render_columns(rows_true, amp, sigma, looks, noise, bg, half, nrow, want_wi
             r0 = int(math.floor(r + 0.5)) - half
             s2 = 2.0 * sigma[t, c] * sigma[t, c]
             vmax = 0.0
+            # Gaussian profile by recurrence: g(k+1) = g(k) q(k), q(k+1) = q(k) exp(-2 / s2)
+            e0 = r0 - r
+            g = math.exp(-e0 * e0 / s2)
+            q = math.exp(-(2.0 * e0 + 1.0) / s2)
+            qq = math.exp(-2.0 / s2)
             for k in range(W):
                 rr = r0 + k
+                d2 = (rr - r) ** 2
+                gk = g
+                g *= q
+                q *= qq
                 if rr < 0 or rr >= nrow:
                     vals[k] = 0.0
                     continue
-                d2 = (rr - r) ** 2
                 if d2 >= 4.5 * s2 and not want_windows:
                     # outside the stripe's support the pixel is background: far below the
                     # centre-of-gravity threshold, so it does not enter the estimate
                     vals[k] = bg
                     continue
-                v = bg + noise * _normal(state, table)
+                x = _xorshift(state)
+                v = bg + noise * table[int(x & np.uint64(0xFFF))]
                 if d2 < 4.5 * s2:
-                    v += amp[t, c] * math.exp(-d2 / s2) * math.exp(ls * _normal(state, table) - 0.5 * ls * ls)
+                    v += amp[t, c] * gk * table2[int((x >> np.uint64(20)) & np.uint64(0xFFF))]
                 v = min(255.0, max(0.0, math.floor(v + 0.5)))
                 vals[k] = v
                 if v > vmax:
@@ -764,9 +763,14 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
             mu_c = c.fraction * mu_linear(c.material, E) + (1 - c.fraction) * mu_meat
             extra.append((ch, mu_c))
     # polychromatic transmission, averaged over sub-rays where contaminants are
-    T = np.zeros((nt, n))
-    for k in range(len(E)):
-        T += w[k] * np.exp(-mu_meat[k] * meat)
+    T = np.ones((nt, n))
+    mi, mj = np.nonzero(meat > 0)
+    if len(mi):
+        mm = meat[mi, mj]
+        tm = np.zeros(mm.shape)
+        for k in range(len(E)):
+            tm += w[k] * np.exp(-mu_meat[k] * mm)
+        T[mi, mj] = tm
     if extra:
         hit = np.zeros((nt, n), bool)
         for ch, _ in extra:
@@ -910,7 +914,7 @@ def _visible_world(f: Fillet, cw: np.ndarray, X: np.ndarray, h: np.ndarray, Z: n
     pz = np.ascontiguousarray(Z.ravel())
     vis = np.empty(px.shape[0], bool)
     # segment P -> C in the scene frame: C = (cw0, cw1, pz + cw2)
-    _visible_rel(f.grid, f.params(), f.thickness + 0.5, px, py, pz, cw[0], cw[1], cw[2], 1.0, vis)
+    _visible_rel(f.grid, f.params(), f.thickness + 0.5, px, py, pz, cw[0], cw[1], cw[2], 1.5, vis)
     return vis.reshape(X.shape)
 
 
@@ -960,6 +964,8 @@ def render_stripe_windows(layout: FilletLayout, rig, k0: int, k1: int, seed: int
     """
     optics = optics or StripeOptics()
     truth = render_stripe_rows(layout, rig, k0, k1, optics, cams)
+    ls = math.sqrt(math.log(1.0 + 1.0 / float(optics.speckle_looks)))
+    speckle = np.exp(ls * _NORMAL_TABLE_2 - 0.5 * ls * ls)
     out = {}
     for name, tr in truth.items():
         spec = rig.ccds[name]
@@ -973,7 +979,8 @@ def render_stripe_windows(layout: FilletLayout, rig, k0: int, k1: int, seed: int
         _render_columns(np.ascontiguousarray(tr["row"]), np.ascontiguousarray(amp), np.ascontiguousarray(sig),
                         float(optics.speckle_looks), float(spec.noise_sigma), float(optics.background),
                         int(optics.half), int(spec.height), bool(want_windows), float(optics.threshold),
-                        (int(seed) * 4 + list(truth).index(name)) % (2 ** 62) + 1, _NORMAL_TABLE, pr, pa, win, r0)
+                        (int(seed) * 4 + list(truth).index(name)) % (2 ** 62) + 1, _NORMAL_TABLE, speckle,
+                        pr, pa, win, r0)
         d = {"row_true": tr["row"], "profile_row": pr, "profile_amp": pa, "on_meat": tr["on_meat"]}
         if want_windows:
             d["window"] = win

@@ -92,9 +92,9 @@ class CCDSpec:
     sx: float = 1.0
     blur_sigma_px: float = 0.8
     noise_sigma: float = 2.0
-    ambient: float = 200.0
-    laser_peak: float = 240.0
-    supersample: int = 2
+    ambient: float = 150.0
+    laser_peak: float = 120.0
+    supersample: int = 3
 
     def camera(self) -> TsaiCamera:
         """The true :class:`foodvision.camera.TsaiCamera`."""
@@ -219,7 +219,10 @@ class CalibrationModelSpec:
     ``X = dot_x0 + i * dot_pitch``, ``Y = dot_y0 - j * dot_pitch`` (row 0 at the
     top).  Steel pins of diameter ``pin_diameter`` run along Z_w through the
     block at ``pins`` = [[X, Y], ...] (cell centres of the dot grid, so they
-    never touch a dot) and end flush with both faces.
+    never touch a dot) and end flush with both faces.  The default pins sit in
+    every other cell column, at cell rows chosen by a search so that no
+    symmetry or shift of the square lattice maps more than 4 of any 7
+    consecutive pins onto pins: the pins register the grid unambiguously.
 
     Manufacturing imperfections of the twin (truth only, never in the
     recording): ``print_sigma_mm`` (dot placement error, per axis),
@@ -243,9 +246,9 @@ class CalibrationModelSpec:
     pin_diameter: float = 2.0
     pins: list = field(default_factory=lambda: [
         [-140.0 + 20.0 * i, -10.0 - 10.0 * r] for i, r in
-        enumerate([1, 3, 0, 4, 2, 2, 0, 3, 1, 4, 0, 2, 4, 1, 3])])
+        enumerate([4, 0, 0, 1, 2, 1, 2, 4, 2, 2, 3, 0, 4, 4, 0])])
     print_sigma_mm: float = 0.06
-    pin_sigma_mm: float = 0.05
+    pin_sigma_mm: float = 0.08
     missing_fraction: float = 0.02
     smudges: int = 1
     back_face_start_mm: float = -3.2

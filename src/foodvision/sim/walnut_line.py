@@ -336,6 +336,16 @@ class SimulatedLine:
         self._prev: _Placement | None = None
         self.render_seconds = 0.0
         self.faults: list[tuple[int, int, str]] = []
+        self.feeding = True
+
+    def stop_feeder(self) -> None:
+        """Stop the feeder: no more fragments are dropped; the belt runs on (see :attr:`empty`)."""
+        self.feeding = False
+
+    @property
+    def empty(self) -> bool:
+        """True when every fragment on the belt has been imaged completely."""
+        return not self._pending
 
     # ------------------------------------------------------------------ time
     @property
@@ -447,7 +457,7 @@ class SimulatedLine:
         """Place every fragment whose arrival tick is below ``tick``."""
         lam = self.config.arrival_rate_hz / self.config.line_rate_hz   # arrivals per tick
         rng = self._rng_feed
-        while self._feed_tick < tick:
+        while self.feeding and self._feed_tick < tick:
             self._feed_tick += rng.exponential(1.0 / lam)
             self._place_one(self._feed_tick)
 

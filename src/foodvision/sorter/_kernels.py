@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["threshold_block", "flat_field_crop", "rbf_decision"]
+__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "select_labels"]
 
 
 @njit(cache=True, nogil=True)
@@ -79,3 +79,44 @@ def rbf_decision(F, mean, scale, sv, coef, intercept, gamma, out, zmax):  # prag
                 d2 += t * t
             s += coef[j] * np.exp(-gamma * d2)
         out[i] = s + intercept
+
+
+@njit(cache=True, nogil=True)
+def component_stats(labels, n):  # pragma: no cover - compiled
+    """Per-label statistics of a label image (labels 1..n-1; 0 is background).
+
+    Returns ``stats`` of shape (n, 7): area, top, bottom, left, right (inclusive),
+    sum of rows, sum of columns.
+    """
+    h, w = labels.shape
+    st = np.zeros((n, 7), np.float64)
+    for q in range(n):
+        st[q, 1] = h
+        st[q, 3] = w
+        st[q, 2] = -1
+        st[q, 4] = -1
+    for r in range(h):
+        for c in range(w):
+            q = labels[r, c]
+            if q > 0:
+                st[q, 0] += 1
+                if r < st[q, 1]:
+                    st[q, 1] = r
+                if r > st[q, 2]:
+                    st[q, 2] = r
+                if c < st[q, 3]:
+                    st[q, 3] = c
+                if c > st[q, 4]:
+                    st[q, 4] = c
+                st[q, 5] += r
+                st[q, 6] += c
+    return st
+
+
+@njit(cache=True, nogil=True)
+def select_labels(labels, keep, out):  # pragma: no cover - compiled
+    """``out = keep[labels]`` as uint8 0/1 (the carry of the open components)."""
+    h, w = labels.shape
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = 1 if keep[labels[r, c]] else 0

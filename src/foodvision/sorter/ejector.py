@@ -59,7 +59,9 @@ class NozzleBank:
         air off), seconds.  10 ms by default (a typical fast solenoid valve).
     margin_ticks : int
         Air on this many ticks before the leading edge and after the trailing
-        edge of the object (covers latency jitter and the speed estimate's error).
+        edge of the object (covers latency jitter and the speed estimate's
+        error): 12 ticks = 2.4 mm = 2.4 ms at 1 m/s, four standard deviations of
+        a 0.5 ms valve jitter plus the speed estimate's error over the latency.
     col_margin_px : int
         Columns added either side of the object before choosing nozzles.
     """
@@ -68,7 +70,7 @@ class NozzleBank:
     n_nozzles: int = 64
     distance_ticks: int = 750
     valve_latency_s: float = 0.010
-    margin_ticks: int = 6
+    margin_ticks: int = 12
     col_margin_px: int = 4
 
     def __post_init__(self) -> None:

@@ -186,8 +186,23 @@ class LatencyHistogram:
         return min((k + 1) * self.bin_ms, self.max_seen)
 
 
-def _fill_holes(mask: np.ndarray) -> np.ndarray:
-    return ndi.binary_fill_holes(mask)
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """Fill the holes of a boolean mask (background not 4-connected to the border), like
+    ``scipy.ndimage.binary_fill_holes`` but with one OpenCV flood fill.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (H, W)
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+    """
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    pad = cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
+    ff = np.zeros((pad.shape[0] + 2, pad.shape[1] + 2), np.uint8)
+    cv2.floodFill(pad, ff, (0, 0), 2, flags=4)
+    return (pad[1:-1, 1:-1] != 2)
 
 
 def _solidity(mask: np.ndarray) -> float:
@@ -375,7 +390,7 @@ class WalnutSorter:
 
     def _parts(self, seg: Segment) -> list[np.ndarray]:
         """Masks (in the crop frame) of the parts of an object to classify."""
-        mask = _fill_holes(seg.mask)
+        mask = fill_holes(seg.mask)
         seg.mask = mask
         c = self.config
         if c.split_touching and mask.sum() >= 2 * self.min_area_px and _solidity(mask) < c.solidity_split:

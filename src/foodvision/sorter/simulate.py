@@ -10,9 +10,12 @@ which sees only line blocks) -> fire commands -> the line's simulated valves
   column lies within the jet's nozzles and the jet is on when the centroid
   passes the nozzle line (tick ``centroid + distance_ticks``);
 * ``shell_escapes``: shells not ejected; ``meat_lost``: meat ejected;
-* ``mistimed_rejects``: executed per-object jets that covered no fragment's
-  centroid (the air fired when no fragment was under the nozzle); region
-  rejects of bad blocks are counted apart (``region_rejects``);
+* ``mistimed_rejects``: executed per-object jets during which no fragment was
+  under the nozzles (the jet's ticks at the nozzle line and its columns meet
+  no fragment's extent): the air fired at empty belt.  Stricter,
+  ``off_centre_jets``: jets that covered no fragment's centroid (a jet on the
+  piece of a fragment cut by a bad block counts here, not as mistimed).
+  Region rejects of bad blocks are counted apart (``region_rejects``);
 * ``shell_pieces_per_ton_meat``: shell escapes per tonne of meat kept (the
   meat that passes), the buyers' figure.
 
@@ -49,7 +52,7 @@ class Accountant:
         self._truth: list[FragmentTruth] = []
         self._jets: list[Jet] = []
         self.counts = {"truth_fragments": 0, "shells": 0, "meats": 0, "shell_escapes": 0, "meat_lost": 0,
-                       "shells_ejected": 0, "meat_kept": 0, "mistimed_rejects": 0, "jets": 0, "region_jets": 0,
+                       "shells_ejected": 0, "meat_kept": 0, "mistimed_rejects": 0, "off_centre_jets": 0, "jets": 0, "region_jets": 0,
                        "not_executed": 0, "touching_fragments": 0, "chips": 0}
         self.mass = {"meat_kept_g": 0.0, "meat_lost_g": 0.0}
         self.escaped: list[dict[str, Any]] = []   # the last few escapes (bounded)
@@ -76,6 +79,21 @@ class Accountant:
         r = rc[None, :] + D
         return (on <= r) & (r <= off) & (lo <= cc[None, :]) & (cc[None, :] <= hi)
 
+    @staticmethod
+    def _under(jets: list[Jet], truth: list[FragmentTruth], D: int) -> np.ndarray:
+        """(n_jets, n_truth) bool: the fragment's extent meets the jet (ticks at the nozzles and columns)."""
+        if not jets or not truth:
+            return np.zeros((len(jets), len(truth)), bool)
+        on = np.array([j.tick_on for j in jets])[:, None]
+        off = np.array([j.tick_off for j in jets])[:, None]
+        lo = np.array([j.col_lo for j in jets])[:, None]
+        hi = np.array([j.col_hi for j in jets])[:, None]
+        t0 = np.array([t.tick0 for t in truth])[None, :] + D
+        t1 = np.array([t.tick1 for t in truth])[None, :] + D
+        c0 = np.array([t.col0 for t in truth])[None, :]
+        c1 = np.array([t.col1 for t in truth])[None, :]
+        return (on <= t1) & (t0 <= off) & (lo <= c1) & (c0 <= hi)
+
     def settle(self, horizon: float) -> None:
         """Finalise fragments with centroid before ``horizon`` and jets aimed before ``horizon - 400``.
 
@@ -98,12 +116,16 @@ class Accountant:
             rc = np.array([t.centroid[0] for t in self._truth]) if self._truth else np.zeros(0)
             cc = np.array([t.centroid[1] for t in self._truth]) if self._truth else np.zeros(0)
             cov = self._covers(jets_done, rc, cc, D).any(axis=1)
-            for j, c in zip(jets_done, cov):
+            under = self._under(jets_done, self._truth, D).any(axis=1)
+            for j, c, u in zip(jets_done, cov, under):
                 self.counts["jets"] += 1
                 if j.command.fragment_id < 0:
                     self.counts["region_jets"] += 1
-                elif not c:
+                    continue
+                if not u:
                     self.counts["mistimed_rejects"] += 1
+                if not c:
+                    self.counts["off_centre_jets"] += 1
             done_j = {id(j) for j in jets_done}
             self._jets = [j for j in self._jets if id(j) not in done_j]
         old = [t for t in self._truth if t.centroid[0] < horizon - self.keep_ticks]
@@ -153,7 +175,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     Parameters
     ----------
     seconds : float
-        Belt time to simulate, s.
+        Feeder time to simulate, s; the belt then runs on (feeder stopped)
+        until every fragment has passed the camera, so that none is cut.
     seed : int
         Seed of the simulated line.
     model : WalnutModel
@@ -186,7 +209,13 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     carry = sorter.segmenter.max_object_lines + 2 * cfg.block_lines + 200
     wall0 = time.perf_counter()
     last_block = None
-    for _ in range(n_blocks):
+    i = 0
+    while True:
+        if i == n_blocks:
+            line.stop_feeder()            # run-out: the belt runs on until every fragment has been imaged
+        if i >= n_blocks and line.empty:
+            break
+        i += 1
         block = line.next_block()
         if block is None:
             continue
@@ -242,6 +271,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "meat_loss_mass_fraction": acc.mass["meat_lost_g"] / max(acc.mass["meat_lost_g"] + acc.mass["meat_kept_g"],
                                                                  1e-12),
         "jets": c["jets"],
+        "off_centre_jets": c["off_centre_jets"],
         "commands_not_executed": c["not_executed"],
         "touching_fragments": c["touching_fragments"],
         "chips": c["chips"],
@@ -253,4 +283,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "seed": int(seed),
         "line": line.describe(),
     }
+    for k, v in list(summary.items()):
+        if isinstance(v, float) and not np.isfinite(v):
+            summary[k] = None     # e.g. no latency measured: JSON has no NaN
     return summary

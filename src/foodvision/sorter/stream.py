@@ -266,11 +266,30 @@ class StreamSegmenter:
                        (tick0 + float(cents[k, 1]), float(cents[k, 0])), fl, self.blocks_seen,
                        tick0 + ya, xa)
 
+    @staticmethod
+    def _label(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        """8-connected labelling with OpenCV-style stats (x, y, w, h, area) and centroids (x, y).
+
+        ``cv2.connectedComponents`` without its stats plus one compiled pass
+        for them is about 3 times faster than ``connectedComponentsWithStats``.
+        """
+        n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+        st = _kernels.component_stats(labels, n)
+        stats = np.empty((n, 5), np.int64)
+        stats[:, 0] = st[:, 3]
+        stats[:, 1] = st[:, 1]
+        stats[:, 2] = st[:, 4] - st[:, 3] + 1
+        stats[:, 3] = st[:, 2] - st[:, 1] + 1
+        stats[:, 4] = st[:, 0]
+        area = np.maximum(st[:, 0], 1)
+        cents = np.stack([st[:, 6] / area, st[:, 5] / area], axis=1)
+        return n, labels, stats, cents
+
     def _drain_carry(self, flag: str) -> list[Segment]:
         """Emit whatever is carried (it can no longer continue) flagged ``flag``."""
         out: list[Segment] = []
         if self._carry_mask.shape[0]:
-            n, labels, stats, cents = cv2.connectedComponentsWithStats(self._carry_mask, connectivity=8)
+            n, labels, stats, cents = self._label(self._carry_mask)
             for k in range(1, n):
                 if stats[k, cv2.CC_STAT_AREA] >= self.min_area:
                     out.append(self._emit(labels, self._carry_img, stats, cents, k, self._carry_tick0, [flag]))
@@ -335,7 +354,7 @@ class StreamSegmenter:
             tick0 = self._carry_tick0
         else:
             buf_img, buf_mask, tick0 = flat, fg, block.tick0
-        n, labels, stats, cents = cv2.connectedComponentsWithStats(buf_mask, connectivity=8, ltype=cv2.CV_32S)
+        n, labels, stats, cents = self._label(buf_mask)
         rows = buf_mask.shape[0]
         bottom = stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]
         open_ids = []
@@ -351,10 +370,11 @@ class StreamSegmenter:
                 out.append(self._emit(labels, buf_img, stats, cents, k, tick0, []))
         if open_ids:
             r0 = max(int(min(stats[k, cv2.CC_STAT_TOP] for k in open_ids)) - self.crop_margin, 0)
-            lab = labels[r0:]
-            keep = np.zeros(n, bool)
+            keep = np.zeros(n, np.bool_)
             keep[open_ids] = True
-            self._carry_mask = np.ascontiguousarray(keep[lab].view(np.uint8))
+            carry = np.empty((rows - r0, self.width), np.uint8)
+            _kernels.select_labels(labels[r0:], keep, carry)
+            self._carry_mask = carry
             self._carry_img = np.ascontiguousarray(buf_img[r0:])
             self._carry_tick0 = tick0 + r0
         else:

@@ -237,70 +237,173 @@ def fill_centered(img, mask, use_mask, mean, out):
                 out[r, c] = img[r, c] - mean
 
 
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _haar_level(x, y, s, r0, r1, c0, c1):
+    """One undecimated Haar level at dilation s on rows [r0, r1), columns [c0, c1).
+
+    y[r, c] = low-pass of the 2 x 2 block x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s];
+    returns the sum over these block positions of HL^2 + LH^2 + HH^2.
+    """
+    e = 0.0
+    for r in range(r0, r1):
+        x0 = x[r]
+        x1 = x[r + s]
+        yr = y[r]
+        for c in range(c0, c1):
+            a = x0[c]
+            b = x0[c + s]
+            cc = x1[c]
+            d = x1[c + s]
+            u0 = a + b
+            u1 = cc + d
+            v0 = a - b
+            v1 = cc - d
+            du = u0 - u1
+            e += 0.5 * (v0 * v0 + v1 * v1) + 0.25 * du * du
+            yr[c] = 0.5 * (u0 + u1)
+    return e
+
+
 @njit(cache=True, nogil=True)
-def haar_band_energies(x, levels):
+def haar_band_energies(x, pad, h, w, levels):
     """Band energies of the 2-D Haar DWT averaged over every placement of the dyadic grid.
 
-    ``x`` (L x W) holds the signal with at least ``2**levels - 1`` zero rows and
-    columns before and after it; it is overwritten.  Level j (dilation
-    s = 2**(j-1)) replaces ``x[r, c]`` by the Haar low-pass of the 2 x 2 block
-    ``x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s]`` and accumulates the squared
-    HL, LH and HH coefficients of every block position; dividing by 4**j gives
-    the mean over the 4**j grid placements of the decimated DWT's level-j
-    detail energy.  Returns ``[E_LL_levels, E_H1, ..., E_H_levels]``; they add
-    up to ``sum(x**2)`` (Parseval).
+    ``x`` holds the h x w signal at offset (pad, pad), with pad >= 2**levels - 1
+    zero rows/columns around it (so nothing wraps).  Level j (dilation
+    s = 2**(j-1)) computes the Haar low-pass of the 2 x 2 block
+    ``x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s]`` at every block position that
+    touches the signal and accumulates the squared HL, LH and HH coefficients;
+    dividing by 4**j gives the mean over the 4**j grid placements of the
+    decimated DWT's level-j detail energy.  Returns ``[E_LL_levels, E_H1, ...,
+    E_H_levels]``; they add up to ``sum(x**2)`` (Parseval).
     """
     out = np.zeros(levels + 1, dtype=np.float64)
-    h, w = x.shape
+    buf = [x, np.zeros_like(x)]
     s = 1
     scale = 1.0
+    lo = pad
     for lev in range(levels):
         scale *= 0.25
-        hh = h - s
-        ww = w - s
-        e = 0.0
-        for r in range(hh):
-            for c in range(ww):
-                a = x[r, c]
-                b = x[r, c + s]
-                cc = x[r + s, c]
-                d = x[r + s, c + s]
-                d1 = a - b + cc - d
-                d2 = a + b - cc - d
-                d3 = a - b - cc + d
-                e += d1 * d1 + d2 * d2 + d3 * d3
-                x[r, c] = 0.5 * (a + b + cc + d)   # in place: later positions only read ahead
-        out[lev + 1] = 0.25 * e * scale
-        h = hh
-        w = ww
+        lo -= s                              # block positions touching the support start s earlier
+        src = buf[lev % 2]
+        dst = buf[(lev + 1) % 2]
+        out[lev + 1] = _haar_level(src, dst, s, lo, pad + h, lo, pad + w) * scale
         s *= 2
+    final = buf[levels % 2]
     e = 0.0
-    for r in range(h):
-        for c in range(w):
-            e += x[r, c] * x[r, c]
+    for r in range(lo, pad + h):
+        for c in range(lo, pad + w):
+            e += final[r, c] * final[r, c]
     out[0] = e * scale
     return out
 
 
-@njit(cache=True, nogil=True)
-def gabor_moments(z, mask, use_mask, h, w):
-    """Mean and population standard deviation of |z| over the foreground of the top-left h x w block.
+@njit(cache=True, nogil=True, fastmath=True)
+def gabor_moments(zf, row_len, mask8):
+    """Mean and population standard deviation of |z| over the foreground.
 
-    ``z`` is a (P, Q, 2) float32 array of (real, imaginary) parts, as OpenCV's
-    DFT returns it; the sums are accumulated in float64.
+    ``zf`` is the flat float32 view of OpenCV's (P, Q, 2) complex DFT output
+    (``row_len = 2 Q`` floats per row); ``mask8`` (h x w, uint8 0/1) is the
+    foreground of the top-left h x w block.  Two passes (mean, then squared
+    deviations) avoid the cancellation of E|z|^2 - mean^2; each row is summed in
+    float32 (vectorised; 1e-7 relative) and the rows in float64.
     """
-    s1 = 0.0
-    s2 = 0.0
+    h, w = mask8.shape
+    t1 = 0.0
     n = 0
     for r in range(h):
+        s1 = np.float32(0.0)
+        base = r * row_len
         for c in range(w):
-            if (not use_mask) or mask[r, c]:
-                re = np.float64(z[r, c, 0])
-                im = np.float64(z[r, c, 1])
-                m2 = re * re + im * im
-                s2 += m2
-                s1 += np.sqrt(m2)
-                n += 1
-    mean = s1 / n
-    var = s2 / n - mean * mean
+            re = zf[base + 2 * c]
+            im = zf[base + 2 * c + 1]
+            s1 += np.float32(mask8[r, c]) * np.sqrt(re * re + im * im)
+            n += mask8[r, c]
+        t1 += s1
+    mean = t1 / n
+    m32 = np.float32(mean)
+    t2 = 0.0
+    for r in range(h):
+        s2 = np.float32(0.0)
+        base = r * row_len
+        for c in range(w):
+            re = zf[base + 2 * c]
+            im = zf[base + 2 * c + 1]
+            d = np.sqrt(re * re + im * im) - m32
+            s2 += np.float32(mask8[r, c]) * d * d
+        t2 += s2
+    var = t2 / n
     return mean, np.sqrt(var) if var > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def glcm_props(counts, mu, sigma):
+    """Entropy (bits), energy, contrast, homogeneity, correlation of symmetric-ised ``counts`` (appendix A).
+
+    ``counts`` (16 x 16 int64) holds one offset of each opposite pair; the
+    matrix used is ``(counts + counts.T) / sum``.  ``mu`` and ``sigma`` are the
+    mean and population standard deviation of the quantised foreground;
+    sigma = 0 gives correlation 1.
+    """
+    total = 0.0
+    for i in range(16):
+        for j in range(16):
+            total += counts[i, j] + counts[j, i]
+    ent = 0.0
+    eng = 0.0
+    con = 0.0
+    hom = 0.0
+    cor = 0.0
+    for i in range(16):
+        for j in range(16):
+            p = (counts[i, j] + counts[j, i]) / total
+            if p > 0.0:
+                ent -= p * np.log2(p)
+                eng += p * p
+                d = i - j
+                con += d * d * p
+                hom += p / (1.0 + abs(d))
+                cor += (i - mu) * (j - mu) * p
+    cor = cor / (sigma * sigma) if sigma > 0.0 else 1.0
+    return ent, eng, con, hom, cor
+
+
+@njit(cache=True, nogil=True)
+def hist_stats(hist256, bin_of_grey, values):
+    """7 normalised bins and mean, variance, entropy (bits), energy, skewness, kurtosis (appendix B).
+
+    ``bin_of_grey`` maps grey 0..255 to bin 0..6, ``values`` holds Val_k.
+    Variance 0 gives skewness = kurtosis = 0.
+    """
+    nb = values.shape[0]
+    out = np.zeros(nb + 6, dtype=np.float64)
+    total = 0.0
+    for g in range(256):
+        out[bin_of_grey[g]] += hist256[g]
+        total += hist256[g]
+    mean = 0.0
+    for k in range(nb):
+        out[k] /= total
+        mean += values[k] * out[k]
+    m2 = 0.0
+    m3 = 0.0
+    m4 = 0.0
+    ent = 0.0
+    eng = 0.0
+    for k in range(nb):
+        p = out[k]
+        d = values[k] - mean
+        m2 += d * d * p
+        m3 += d * d * d * p
+        m4 += d * d * d * d * p
+        if p > 0.0:
+            ent -= p * np.log2(p)
+        eng += p * p
+    out[nb] = mean
+    out[nb + 1] = m2
+    out[nb + 2] = ent
+    out[nb + 3] = eng
+    if m2 > 0.0:
+        out[nb + 4] = m3 / m2 ** 1.5
+        out[nb + 5] = m4 / (m2 * m2) - 3.0
+    return out

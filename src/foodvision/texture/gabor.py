@@ -102,9 +102,20 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     return spec
 
 
+#: DFT sizes used for the square FFT grid (fast in OpenCV: 2^a 3^b 5^c with few odd factors); a
+#: fragment uses the smallest >= its size + the kernel radius, so only a few filter spectra are cached.
+_LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 120, 128, 144, 160, 192, 240, 256, 288, 320,
+                            384, 480, 512)
+
+
 def _fft_shape(h: int, w: int, radius: int) -> tuple[int, int]:
-    """Smallest fast DFT sizes with no wrap-around into the h x w block (>= h + R, w + R)."""
-    return cv2.getOptimalDFTSize(h + radius), cv2.getOptimalDFTSize(w + radius)
+    """Square DFT grid with no wrap-around into the h x w block (side >= max(h, w) + R)."""
+    need = max(h, w) + radius
+    for p in _LADDER:
+        if p >= need:
+            return p, p
+    p = cv2.getOptimalDFTSize(need)
+    return p, p
 
 
 def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
@@ -120,10 +131,11 @@ def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
     _kernels.fill_centered(frag.image, frag.mask, frag.use_mask, frag.grey_mean, x)
     # (P, P, 2) float32 <-> (P, P) complex64 views: no copies between OpenCV and numpy
     spec_img = cv2.dft(x, flags=cv2.DFT_COMPLEX_OUTPUT, nonzeroRows=h).view(np.complex64)[..., 0]
+    mask8 = frag.mask.view(np.uint8) if frag.use_mask else np.ones((h, w), dtype=np.uint8)
     for i in which:
         prod = spec_img * _spectrum(shape, i)
         z = cv2.idft(prod.view(np.float32).reshape(shape[0], shape[1], 2), flags=cv2.DFT_COMPLEX_OUTPUT)
-        mean, std = _kernels.gabor_moments(z, frag.mask, frag.use_mask, h, w)
+        mean, std = _kernels.gabor_moments(z.reshape(-1), 2 * shape[1], mask8)
         k = GABOR_LABELS[i]
         out[f"gabor_mean_f{k}"] = mean
         out[f"gabor_std_f{k}"] = std

@@ -21,6 +21,8 @@ Dealing with Texture", Wiley 2006, doi:10.1002/047003534X.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from foodvision.texture import _kernels
@@ -39,10 +41,9 @@ def _half_ring(r: int) -> np.ndarray:
 
 #: r -> the half ring of offsets (dr, dc) counted by the kernel (4 for r=1, 8 for r=2).
 HALF_RINGS: dict[int, np.ndarray] = {1: _half_ring(1), 2: _half_ring(2)}
-_IJ = np.subtract.outer(np.arange(16.0), np.arange(16.0))
-_CON_W = _IJ ** 2
-_HOM_W = 1.0 / (1.0 + np.abs(_IJ))
 _PROPS = ("entropy", "energy", "contrast", "homogeneity", "correlation")
+_NAMES1 = tuple(f"glcm_{p}_r1" for p in _PROPS)
+_NAMES2 = tuple(f"glcm_{p}_r2" for p in _PROPS)
 
 
 def _matrices(frag: Fragment, radii: list[int]) -> dict[int, np.ndarray]:
@@ -55,33 +56,25 @@ def _matrices(frag: Fragment, radii: list[int]) -> dict[int, np.ndarray]:
     return out
 
 
-def _props(c: np.ndarray, mu: float, sigma: float) -> tuple[float, ...]:
-    nz = c[c > 0]
-    ent = float(-(nz * np.log2(nz)).sum())
-    eng = float((c * c).sum())
-    con = float((c * _CON_W).sum())
-    hom = float((c * _HOM_W).sum())
-    if sigma > 0.0:
-        d = np.arange(16.0) - mu
-        cor = float(d @ c @ d) / (sigma * sigma)
-    else:
-        cor = 1.0
-    return ent, eng, con, hom, cor
+_H16 = np.repeat(np.arange(16), 16)          # grey -> level, as a 256-vector
+_LEV = np.arange(16.0)
 
 
 def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
     out: dict[str, float] = {}
-    radii = [r for r in (1, 2) if any(f"glcm_{p}_r{r}" in want for p in _PROPS)]
-    if not radii:
+    do1 = any(f"glcm_{p}_r1" in want for p in _PROPS)
+    do2 = any(f"glcm_{p}_r2" in want for p in _PROPS)
+    if not (do1 or do2):
         return out
-    h16 = frag.hist256.reshape(16, 16).sum(axis=1).astype(np.float64)
+    h16 = np.bincount(_H16, weights=frag.hist256, minlength=16)
     n = h16.sum()
-    lev = np.arange(16.0)
-    mu = float(h16 @ lev) / n
-    sigma = float(np.sqrt(max(float(h16 @ (lev - mu) ** 2) / n, 0.0)))
-    for r, c in _matrices(frag, radii).items():
-        vals = _props(c, mu, sigma)
-        out.update((f"glcm_{p}_r{r}", v) for p, v in zip(_PROPS, vals))
+    mu = float(h16 @ _LEV) / n
+    sigma = math.sqrt(max(float(h16 @ (_LEV - mu) ** 2) / n, 0.0))
+    c1, c2 = _kernels.glcm_counts(frag.image, frag.mask, frag.use_mask, do1, do2)
+    if do1:
+        out.update(zip(_NAMES1, _kernels.glcm_props(c1, mu, sigma)))
+    if do2:
+        out.update(zip(_NAMES2, _kernels.glcm_props(c2, mu, sigma)))
     return out
 
 

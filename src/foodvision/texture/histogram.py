@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from foodvision.texture import _kernels
 from foodvision.texture._fragment import Fragment, prepare
 from foodvision.texture._names import FEATURE_FAMILIES
 
@@ -31,27 +32,14 @@ __all__ = ["histogram_features", "BIN_EDGES", "BIN_VALUES"]
 BIN_EDGES: np.ndarray = 256.0 * np.arange(8) / 7.0
 #: Val_k: the centre of each bin in grey levels.
 BIN_VALUES: np.ndarray = (np.arange(7) + 0.5) * 256.0 / 7.0 - 0.5
-_BIN_OF_GREY = (7 * np.arange(256)) >> 8
+_BIN_OF_GREY = ((7 * np.arange(256)) >> 8).astype(np.int64)
 
 
 def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
     names = FEATURE_FAMILIES["histogram"]
     if not any(n in want for n in names):
         return {}
-    counts = np.bincount(_BIN_OF_GREY, weights=frag.hist256, minlength=7)
-    nh = counts / counts.sum()
-    mean = float(nh @ BIN_VALUES)
-    d = BIN_VALUES - mean
-    var = float(nh @ d ** 2)
-    nz = nh[nh > 0]
-    ent = float(-(nz * np.log2(nz)).sum())
-    eng = float(nh @ nh)
-    if var > 0.0:
-        ske = float(nh @ d ** 3) / var ** 1.5
-        kur = float(nh @ d ** 4) / var ** 2 - 3.0
-    else:
-        ske = kur = 0.0
-    return dict(zip(names, nh.tolist() + [mean, var, ent, eng, ske, kur]))
+    return dict(zip(names, _kernels.hist_stats(frag.hist256, _BIN_OF_GREY, BIN_VALUES).tolist()))
 
 
 def histogram_features(image, mask=None) -> np.ndarray:

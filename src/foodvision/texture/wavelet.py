@@ -66,7 +66,8 @@ def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
     names = FEATURE_FAMILIES["wavelet"]
     if not any(n in want for n in names):
         return {}
-    e = _kernels.haar_band_energies(_padded(frag), LEVELS)
+    h, w = frag.image.shape
+    e = _kernels.haar_band_energies(_padded(frag), _PAD, h, w, LEVELS)
     total = float(e.sum())
     p = e / total if total > 0.0 else np.zeros_like(e)
     return dict(zip(names, p.tolist()))

@@ -43,7 +43,7 @@ MODEL_FORMAT_VERSION = 1
 #: Integer label -> class name (1 = shell is the positive, rejected class).
 CLASS_NAMES: tuple[str, str] = ("meat", "shell")
 
-#: The only non-builtin types a model file may contain.
+#: The only types a model file may contain (every node of its skops schema is checked).
 TRUSTED_TYPES: list[str] = [
     "sklearn.preprocessing._data.StandardScaler",
     "sklearn.svm._classes.SVC",
@@ -52,8 +52,38 @@ TRUSTED_TYPES: list[str] = [
     "numpy.float64",
     "numpy.int64",
     "numpy.int32",
+    "builtins.dict",
+    "builtins.list",
+    "builtins.tuple",
     "builtins.str",
+    "builtins.int",
+    "builtins.float",
+    "builtins.bool",
+    "builtins.NoneType",
 ]
+
+
+def _types_in_file(data: bytes) -> set[str]:
+    """Every ``module.class`` named in a skops file's schema (not only those skops distrusts)."""
+    import io
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        schema = json.loads(z.read("schema.json"))
+    found: set[str] = set()
+
+    def walk(node: Any) -> None:
+        if isinstance(node, dict):
+            if "__class__" in node:
+                found.add(f"{node.get('__module__')}.{node['__class__']}")
+            for v in node.values():
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+
+    walk(schema)
+    return found
 
 
 def label_to_int(labels: Sequence[Any], name: str = "labels") -> np.ndarray:
@@ -309,10 +339,10 @@ class WalnutModel:
             raise FileNotFoundError(f"model file '{path}' does not exist")
         data = path.read_bytes()
         try:
-            untrusted = sio.get_untrusted_types(data=data)
+            present = _types_in_file(data) | set(sio.get_untrusted_types(data=data))
         except Exception as exc:
             raise ValueError(f"'{path}' is not a foodvision model file (skops): {exc}") from None
-        extra = sorted(set(untrusted) - set(TRUSTED_TYPES))
+        extra = sorted(present - set(TRUSTED_TYPES))
         if extra:
             raise ValueError(f"refusing to load '{path}': it contains types outside the trusted list: {extra}")
         state = sio.loads(data, trusted=TRUSTED_TYPES)

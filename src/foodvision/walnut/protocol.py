@@ -375,17 +375,28 @@ def _method_summary(rows: list[dict[str, Any]], n_features: int) -> dict[str, An
     return out
 
 
-def _recall_loss_curve(scores: np.ndarray, labels: np.ndarray, n_points: int = 200) -> dict[str, list[float]]:
-    """Shell recall against meat loss, pooled over trials (reject when score >= t)."""
+def _recall_loss_curve(scores: np.ndarray, labels: np.ndarray, n_points: int = 121) -> dict[str, Any]:
+    """Shell recall against meat loss, pooled over trials (reject when score >= t).
+
+    ``meat_loss`` is a grid (0 and log-spaced 1e-4..1); ``shell_recall[i]`` is
+    the best recall of any threshold whose meat loss is <= ``meat_loss[i]``.
+    """
     from foodvision.walnut.model import _roc
 
     r = _roc(scores, labels)
-    keep = np.unique(np.linspace(0, r["threshold"].size - 1, min(n_points, r["threshold"].size)).astype(int))
-    thr = r["threshold"][keep]
-    return {"threshold": [float(t) if np.isfinite(t) else None for t in thr],
-            "shell_recall": r["shell_recall"][keep].tolist(), "meat_loss": r["meat_loss"][keep].tolist(),
+    grid = np.r_[0.0, np.logspace(-4, 0, n_points - 1)]
+    # r["meat_loss"] is non-decreasing along the thresholds, and so is the recall
+    idx = np.searchsorted(r["meat_loss"], grid + 1e-12, side="right") - 1
+    rec = r["shell_recall"][np.clip(idx, 0, None)]
+
+    def loss_at(target: float) -> float:
+        ok = np.flatnonzero(r["shell_recall"] >= target - 1e-12)
+        return float(r["meat_loss"][ok[0]]) if ok.size else 1.0
+
+    return {"meat_loss": grid.tolist(), "shell_recall": rec.tolist(),
             "at_zero": {"shell_recall": float(np.mean(scores[labels == 1] > 0)),
-                        "meat_loss": float(np.mean(scores[labels == 0] > 0))}}
+                        "meat_loss": float(np.mean(scores[labels == 0] > 0))},
+            "meat_loss_at_shell_recall": {"0.99": loss_at(0.99), "0.995": loss_at(0.995), "0.999": loss_at(0.999)}}
 
 
 def summarise(trials: list[dict[str, Any]], y: np.ndarray, feature_names: Sequence[str], config: ProtocolConfig,

@@ -113,8 +113,8 @@ def recall_figure(result: dict[str, Any]):
     fig, ax = plt.subplots(figsize=(6, 4.2))
     for key, name in (("svm_rfe", "SVM-RFE top features"), ("svm_all", "SVM, all 56")):
         cur = result["shell_recall_curve"][key]
-        loss = np.maximum(np.array(cur["meat_loss"]) * 100, 1e-2)
-        ax.plot(loss, np.array(cur["shell_recall"]) * 100, label=name)
+        loss = np.array(cur["meat_loss"]) * 100
+        ax.step(loss[1:], np.array(cur["shell_recall"][1:]) * 100, where="post", label=name)
         z = cur["at_zero"]
         ax.plot([max(z["meat_loss"] * 100, 1e-2)], [z["shell_recall"] * 100], "o", color=ax.lines[-1].get_color())
     ax.set_xscale("log")

@@ -1,0 +1,361 @@
+"""Semi-automatic calibration of the rig from one pass of the calibration model (4.5-4.6).
+
+:func:`calibrate_rig` takes any source (a recording or the live twin) and
+
+1. finds the model's back and front faces in the X-ray image and selects each
+   CCD's calibration frame (A cameras: front face; B cameras: back face);
+2. detects and matches the dots in each selected frame, calibrates the CCD
+   (Tsai, pixel re-projection objective), rejects outliers (one at a time,
+   beyond ``outlier_threshold`` robust sigmas) and reports them;
+3. locates the pin shadows on the detector and calibrates the X-ray camera
+   (the shadow-to-pin order is fixed by trying both detector orientations);
+4. checks CCD against X-ray on the pins every CCD sees (section 4.6.3): pin
+   end pixel -> laser plane (CCD) -> detector coordinate (X-ray) versus the
+   extracted shadow;
+5. estimates the laser-sheet / fan-beam misalignment (chapter 7) from the
+   laser stripe on the model's faces next to the calibration frames
+   (:mod:`foodvision.rig.coplanarity`).
+
+The result saves as one JSON (``RIG.json``) whose ``ccd`` / ``xray`` blocks
+have the schema of ``truth.json`` written by the twin.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCamera, SensorConstants,
+                               TsaiCalibration, TsaiCamera, build_ccd_xray_luts, calibrate_linescan, calibrate_tsai,
+                               error_statistics)
+from foodvision.camera.stats import find_outliers
+from foodvision.io.atomic import atomic_write_bytes, atomic_write_json
+from foodvision.rig.dots import DotMatchError, GridMatch, detect_dots, match_grid
+from foodvision.rig.xray_features import FaceTicks, PinShadows, find_faces, find_pin_shadows, select_frames
+
+__all__ = ["RigCalibration", "RigCalibrationError", "calibrate_rig", "load_rig_calibration", "RIG_CAL_FORMAT",
+           "calibrate_ccd_from_frame"]
+
+RIG_CAL_FORMAT = "foodvision-rig-calibration"
+RIG_CAL_VERSION = 1
+
+
+class RigCalibrationError(RuntimeError):
+    """The rig cannot be calibrated from this source (names camera and frame)."""
+
+
+@dataclass
+class CcdResult:
+    """One CCD's calibration: the frame used, the match, the solve, the outliers dropped."""
+
+    name: str
+    tick: int
+    match: GridMatch
+    calibration: TsaiCalibration
+    used: np.ndarray  # indices into match.pixels kept
+    dropped: list[dict]
+    blobs_found: int
+
+
+@dataclass
+class RigCalibration:
+    """Everything :func:`calibrate_rig` found.
+
+    Attributes
+    ----------
+    ccd : dict[str, CcdResult]
+    xray : LineScanCalibration
+    faces : FaceTicks
+    frames : dict[str, int]
+        The selected calibration frame (tick) of each CCD.
+    shadows : PinShadows
+    shadow_pin : ndarray, shape (P,)
+        Pin index of each shadow.
+    xray_dropped : list of dict
+        Pins rejected as outliers of the X-ray calibration.
+    combined : dict[str, dict]
+        Per camera: ``pin_ids``, ``u_extracted``, ``u_estimated`` (detector px).
+    errors : dict
+        Tables 4.1-4.3: ``{A1, A2, B1, B2, xray, combined: {"px": {...}, "mm": {...}}}``.
+    coplanarity : dict or None
+        Laser sheet vs fan beam (chapter 7), see :mod:`foodvision.rig.coplanarity`.
+    seconds : float
+    """
+
+    ccd: dict[str, CcdResult]
+    xray: LineScanCalibration
+    faces: FaceTicks
+    frames: dict[str, int]
+    shadows: PinShadows
+    shadow_pin: np.ndarray
+    xray_dropped: list[dict]
+    combined: dict[str, dict]
+    errors: dict[str, dict]
+    rig_public: dict[str, Any]
+    coplanarity: dict | None = None
+    seconds: float = 0.0
+    notes: list[str] = field(default_factory=list)
+
+    def cameras(self) -> dict[str, TsaiCamera]:
+        return {n: r.calibration.camera for n, r in self.ccd.items()}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``RIG.json`` object (``ccd`` and ``xray`` share the schema of ``truth.json``)."""
+        ccd = {}
+        for n, r in self.ccd.items():
+            d = r.calibration.to_dict()
+            d.update({"width": int(self.rig_public["ccds"][n]["width"]),
+                      "height": int(self.rig_public["ccds"][n]["height"]), "frame_tick": r.tick,
+                      "face": self.rig_public["ccds"][n]["face"], "n_dots": int(len(r.used)),
+                      "outliers_dropped": r.dropped})
+            ccd[n] = d
+        xr = self.xray.to_dict()
+        xr["n_pixels"] = int(self.rig_public["xray"]["n_pixels"])
+        xr["outliers_dropped"] = self.xray_dropped
+        return {"format": RIG_CAL_FORMAT, "format_version": RIG_CAL_VERSION, "units": {"length": "mm",
+                "angle": "rad", "ccd_pixel": "px", "detector": "px"}, "frames": dict(self.frames),
+                "faces": {"back_tick": self.faces.back, "front_tick": self.faces.front},
+                "ccd": ccd, "xray": xr, "errors": self.errors, "coplanarity": self.coplanarity,
+                "pitch_mm": float(self.rig_public["pitch_mm"]),
+                "belt_x_range": list(self.rig_public.get("belt_x_range", [-150.0, 150.0])),
+                "belt_height_range": float(self.rig_public.get("belt_height_range", 60.0)),
+                "combined": {n: {k: np.asarray(v).tolist() for k, v in c.items()} for n, c in self.combined.items()},
+                "seconds": self.seconds, "notes": self.notes}
+
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False, luts: bool = True) -> Path:
+        """Write ``RIG.json`` (and ``RIG.luts.npz`` with LUT_POSITION, LUT_PATH, height per camera)."""
+        path = Path(path)
+        d = self.to_dict()
+        d["input_hash"] = hashlib.sha256(json.dumps({k: d[k] for k in ("ccd", "xray")}, sort_keys=True,
+                                                    default=str).encode()).hexdigest()
+        if luts:
+            lut_path = path.with_suffix(".luts.npz")
+            xr = self.xray.camera
+            arrays = {}
+            hr = (0.0, float(self.rig_public.get("belt_height_range", 60.0)))
+            xrng = tuple(self.rig_public.get("belt_x_range", [-150.0, 150.0]))
+            for n, r in self.ccd.items():
+                c = self.rig_public["ccds"][n]
+                L = build_ccd_xray_luts(r.calibration.camera, xr, image_shape=(c["height"], c["width"]),
+                                        height_range_mm=hr, x_range_mm=xrng)
+                for k, v in L.to_arrays().items():
+                    arrays[f"{n}_{k}"] = v
+            buf = io.BytesIO()
+            np.savez_compressed(buf, **arrays)
+            atomic_write_bytes(lut_path, buf.getvalue(), overwrite=overwrite)
+            d["luts"] = lut_path.name
+        return atomic_write_json(path, d, overwrite=overwrite)
+
+
+def load_rig_calibration(path: str | os.PathLike) -> tuple[dict[str, TsaiCamera], LineScanCamera, dict]:
+    """Read ``RIG.json`` (or ``truth.json``): the four CCD cameras, the X-ray camera and the raw dict.
+
+    Raises
+    ------
+    ValueError
+        Naming what is missing or malformed.
+    """
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"rig calibration '{path}' does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"'{path}' is not valid JSON: {exc}") from None
+    for k in ("ccd", "xray"):
+        if k not in d:
+            raise ValueError(f"'{path}' lacks '{k}': not a RIG.json / truth.json")
+    try:
+        ccd = {n: TsaiCamera.from_dict(c) for n, c in d["ccd"].items()}
+        xray = LineScanCamera.from_dict(d["xray"])
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ValueError(f"'{path}': {exc}") from None
+    return ccd, xray, d
+
+
+def _sensor(pub: dict) -> SensorConstants:
+    return SensorConstants(dx=pub["dx"], dy=pub["dy"], ncx=pub["ncx"], nfx=pub["nfx"], sx=pub.get("sx", 1.0))
+
+
+def calibrate_ccd_from_frame(frame: np.ndarray, model: dict, pub: dict, *, name: str = "?", tick: int = -1,
+                             outlier_threshold: float = 3.5, max_outlier_fraction: float = 0.1,
+                             min_dots: int = 12) -> CcdResult:
+    """Detect, match and calibrate one CCD from its calibration frame, rejecting outliers.
+
+    Parameters
+    ----------
+    frame : ndarray (H, W) uint8
+    model : dict
+        The calibration model's design.
+    pub : dict
+        The camera's public description (sensor constants, ``cx0``, ``cy0``).
+    name, tick : str, int
+        Named in errors and reports.
+    outlier_threshold : float
+        Robust sigmas beyond which the worst point is dropped and the camera re-solved.
+    max_outlier_fraction : float
+        At most this fraction of the dots may be dropped.
+
+    Returns
+    -------
+    CcdResult
+    """
+    blobs = detect_dots(frame)
+    match = match_grid(blobs, model, camera=name, tick=tick, min_dots=min_dots)
+    world = np.column_stack([match.model_xy, np.zeros(len(match.model_xy))])
+    sensor = _sensor(pub)
+    keep = np.arange(len(world))
+    dropped: list[dict] = []
+    where = f"camera {name}, frame (tick) {tick}"
+    while True:
+        try:
+            cal = calibrate_tsai(world[keep], match.pixels[keep], sensor, pub["cx0"], pub["cy0"])
+        except CalibrationError as exc:
+            raise RigCalibrationError(f"{where}: {exc}") from None
+        out, sigma = find_outliers(cal.distances_px, 2, outlier_threshold)
+        if not out or len(dropped) + 1 > max_outlier_fraction * len(world):
+            break
+        worst = int(np.argmax(cal.distances_px))
+        k = int(keep[worst])
+        dropped.append({"camera": name, "tick": tick, "dot": [int(v) for v in match.ids[k]],
+                        "pixel": match.pixels[k].tolist(), "residual_px": float(cal.distances_px[worst]),
+                        "robust_sigma_px": float(sigma)})
+        keep = np.delete(keep, worst)
+    return CcdResult(name=name, tick=tick, match=match, calibration=cal, used=keep, dropped=dropped,
+                     blobs_found=int(len(blobs.xy)))
+
+
+def _calibrate_xray(pins_xy: np.ndarray, shadows: PinShadows, pixel_mm: float, threshold: float
+                    ) -> tuple[LineScanCalibration, np.ndarray, list[dict], np.ndarray]:
+    order = np.argsort(pins_xy[:, 0])
+    best = None
+    for cand in (order, order[::-1]):
+        try:
+            cal = calibrate_linescan(pins_xy[cand], shadows.u, pixel_mm=pixel_mm)
+        except CalibrationError:
+            continue
+        if best is None or cal.errors["px"]["rms"] < best[0].errors["px"]["rms"]:
+            best = (cal, cand)
+    if best is None:
+        raise RigCalibrationError("X-ray camera: no calibration fits the pin shadows in either detector orientation")
+    cal, shadow_pin = best
+    keep = np.arange(len(shadow_pin))
+    dropped: list[dict] = []
+    while len(keep) > 8:
+        out, sigma = find_outliers(np.abs(cal.residuals_px), 1, threshold)
+        if not out:
+            break
+        worst = int(np.argmax(np.abs(cal.residuals_px)))
+        dropped.append({"camera": "xray", "pin": int(shadow_pin[keep[worst]]), "u": float(shadows.u[keep[worst]]),
+                        "residual_px": float(cal.residuals_px[worst]), "robust_sigma_px": float(sigma)})
+        keep = np.delete(keep, worst)
+        cal = calibrate_linescan(pins_xy[shadow_pin[keep]], shadows.u[keep], pixel_mm=pixel_mm)
+    return cal, shadow_pin, dropped, keep
+
+
+def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_threshold: float = 3.5,
+                  progress: Callable[[str], None] | None = None, coplanarity: bool = True) -> RigCalibration:
+    """Calibrate the four CCDs and the X-ray camera from a calibration pass.
+
+    Parameters
+    ----------
+    source : Source
+        A :class:`foodvision.io.sources.Source` (recording or live twin) whose
+        ``calibration_model`` is the model's design.
+    frames : dict, optional
+        Override the automatically selected calibration frame of some cameras
+        (for experiments; the default selects them from the X-ray image).
+    outlier_threshold : float
+        Robust sigmas for outlier rejection (CCD dots and X-ray pins).
+    progress : callable(str), optional
+        Called with a short message after each step.
+    coplanarity : bool
+        Estimate the laser-sheet misalignment (chapter 7).
+
+    Returns
+    -------
+    RigCalibration
+
+    Raises
+    ------
+    FaceDetectionError, PinShadowError, DotMatchError, MissingFrameError, RigCalibrationError
+        Each naming the camera and frame (tick) concerned.
+
+    References
+    ----------
+    Chen, dissertation, sections 4.5-4.6 (figs. 4.11-4.12, tables 4.1-4.3).
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda msg: None)
+    model = source.calibration_model
+    if not model:
+        raise RigCalibrationError("the source has no calibration_model description (dot grid and pins): is it "
+                                  "a calibration pass?")
+    pub = source.rig
+    lines = source.xray_lines()
+    dark, bright = source.xray_references()
+    first = source.ticks.start
+    faces = find_faces(lines, dark, bright, first_tick=first)
+    sel = select_frames(faces, pub["ccds"])
+    if frames:
+        unknown = set(frames) - set(sel)
+        if unknown:
+            raise ValueError(f"frames: unknown camera(s) {sorted(unknown)}; cameras are {sorted(sel)}")
+        sel.update({k: int(v) for k, v in frames.items()})
+    say(f"faces at ticks {faces.back:.2f} (back) and {faces.front:.2f} (front); frames {sel}")
+    ccd: dict[str, CcdResult] = {}
+    for name in sorted(pub["ccds"]):
+        tick = sel[name]
+        frame = source.ccd_frame(name, tick)
+        ccd[name] = calibrate_ccd_from_frame(frame, model, pub["ccds"][name], name=name, tick=tick,
+                                             outlier_threshold=outlier_threshold)
+        say(f"{name}: {len(ccd[name].used)} dots, rms {ccd[name].calibration.errors['px']['rms']:.3f} px")
+    pins = np.asarray(model["pins"], dtype=np.float64).reshape(-1, 2)
+    shadows = find_pin_shadows(lines, dark, bright, faces, len(pins))
+    pixel_mm = float(pub["xray"]["pixel_mm"])
+    xcal, shadow_pin, xdropped, xkeep = _calibrate_xray(pins, shadows, pixel_mm, outlier_threshold)
+    say(f"xray: {len(xkeep)} pins, rms {xcal.errors['px']['rms']:.3f} px")
+    # combined check on the pins (4.6.3)
+    u_of_pin = {int(p): float(u) for p, u in zip(shadow_pin, shadows.u)}
+    combined, all_d = {}, []
+    for name, r in ccd.items():
+        m = r.match
+        if len(m.pin_ids) == 0:
+            continue
+        xy = r.calibration.camera.unproject_to_plane(m.pin_pixels)
+        u_est = xcal.camera.project(xy)
+        u_ext = np.array([u_of_pin[int(p)] for p in m.pin_ids])
+        combined[name] = {"pin_ids": m.pin_ids, "pin_pixels": m.pin_pixels, "u_extracted": u_ext,
+                          "u_estimated": u_est}
+        all_d.append(np.abs(u_est - u_ext))
+    if not all_d:
+        raise RigCalibrationError("combined check: no CCD sees a pin end in its calibration frame")
+    errors = {}
+    for name, r in ccd.items():
+        errors[name] = _strip_n(r.calibration.errors)
+    errors["xray"] = _strip_n(xcal.errors)
+    errors["combined"] = _strip_n(error_statistics(np.concatenate(all_d), pixel_mm))
+    result = RigCalibration(ccd=ccd, xray=xcal, faces=faces, frames=sel, shadows=shadows, shadow_pin=shadow_pin,
+                            xray_dropped=xdropped, combined=combined, errors=errors, rig_public=pub)
+    if coplanarity:
+        from foodvision.rig.coplanarity import estimate_coplanarity
+        try:
+            result.coplanarity = estimate_coplanarity(source, result)
+        except (RuntimeError, ValueError) as exc:  # an estimate we cannot make is reported, not fatal
+            result.coplanarity = {"error": str(exc)}
+            result.notes.append(f"coplanarity not estimated: {exc}")
+    result.seconds = time.perf_counter() - t0
+    return result
+
+
+def _strip_n(stats: dict) -> dict:
+    return {u: {k: float(v) for k, v in s.items()} for u, s in stats.items()}

@@ -1,0 +1,198 @@
+"""Laser sheet versus X-ray fan beam: estimate the misalignment and correct range points (chapter 7).
+
+The whole method of chapter 4 assumes the laser sheet lies in the X-ray beam
+plane Z_w = 0.  We estimate the sheet as the plane
+``Z_w = offset + tan(tilt_y) X_w + tan(tilt_x) Y_w`` from the calibration
+pass itself:
+
+* the world frame is the X-ray's: a CCD calibrated on a face in its selected
+  frame knows its full pose relative to that face, and the X-ray image says
+  where that face was (its sub-tick crossing), so the CCD pose is moved by
+  ``(tick - face_tick) * pitch`` along Z_w into the beam's frame;
+* in frames where the laser meets a surface of known height -- the bare belt
+  (Y_w = 0) before/after the model, and the model's top (Y_w = -height) while
+  it spans the beams -- each stripe pixel's ray, intersected with that
+  surface, gives a 3-D point of the sheet;
+* a least-squares plane through these points (all four cameras) gives offset
+  and tilts with standard errors.
+
+:func:`laser_points` then corrects range measurements: a stripe pixel is
+intersected with the estimated sheet (not Z_w = 0), and its Z_w says how many
+ticks later (``-Z_w / pitch``) the X-ray line sees that point.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.ndimage import uniform_filter1d
+
+from foodvision._validation import as_float_array, check_image_uint8
+from foodvision.camera import TsaiCamera
+
+__all__ = ["stripe_peaks", "pixel_rays", "estimate_coplanarity", "laser_points"]
+
+
+def stripe_peaks(image, *, min_contrast: float = 10.0, half: int = 3) -> np.ndarray:
+    """Sub-pixel laser-stripe row per column (the brightest thin ridge), (N, 2) (col, row).
+
+    A column's ridge response is ``I(r) - (I(r - 5) + I(r + 5)) / 2``; its
+    maximum above ``min_contrast`` grey levels is refined by the centroid of
+    the response over ``+-half`` rows.
+    """
+    img = check_image_uint8(image, "image").astype(np.float32)
+    img = uniform_filter1d(img, 3, axis=1)
+    resp = np.zeros_like(img)
+    resp[5:-5] = img[5:-5] - 0.5 * (img[:-10] + img[10:])
+    r = np.argmax(resp, axis=0)
+    peak = resp[r, np.arange(img.shape[1])]
+    cols = np.flatnonzero((peak > min_contrast) & (r > half + 5) & (r < img.shape[0] - half - 6))
+    out = []
+    for c in cols:
+        rr = np.arange(r[c] - half, r[c] + half + 1)
+        w = np.clip(resp[rr, c], 0.0, None)
+        if w.sum() > 0:
+            out.append((c, float((w * rr).sum() / w.sum())))
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def pixel_rays(cam: TsaiCamera, pixels) -> tuple[np.ndarray, np.ndarray]:
+    """World origin (3,) and unit directions (N, 3) of the rays of (distorted) pixels."""
+    px = as_float_array(pixels, "pixels", shape=(None, 2))
+    s = cam.sensor
+    xd = s.dpx * (px[:, 0] - cam.cx) / s.sx
+    yd = s.dpy * (px[:, 1] - cam.cy)
+    xu = cam.undistort(np.column_stack([xd, yd]))
+    d = np.column_stack([xu, np.full(len(xu), cam.f)]) @ cam.R  # R^T d
+    return cam.center_world, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _hit_y(cam: TsaiCamera, pixels: np.ndarray, y0: float, z_shift: float) -> np.ndarray:
+    C, d = pixel_rays(cam, pixels)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (y0 - C[1]) / d[:, 1]
+    P = C[None, :] + t[:, None] * d
+    P[:, 2] += z_shift
+    P[~(t > 0)] = np.nan
+    return P
+
+
+def estimate_coplanarity(source, cal, *, n_frames: int = 4) -> dict:
+    """Estimate the laser sheet's offset and tilts relative to the beam plane from the calibration pass.
+
+    Parameters
+    ----------
+    source : Source
+        The calibration pass.
+    cal : RigCalibration
+        Its calibration (faces, frames, CCD cameras).
+    n_frames : int
+        Frames per camera and surface used.
+
+    Returns
+    -------
+    dict
+        ``offset_mm``, ``tilt_x`` and ``tilt_y`` (rad), their standard errors
+        ``*_std``, ``rms_mm`` of the plane fit, ``n_points``, and per camera the
+        number of stripe points used.
+    """
+    model = source.calibration_model
+    H = float(model["height"])
+    x_min, x_max = float(model["x_min"]), float(model["x_max"])
+    pitch = float(source.rig["pitch_mm"])
+    kb, kf = cal.faces.back, cal.faces.front
+    ticks = source.ticks
+    pts, per_cam = [], {}
+    for name, r in cal.ccd.items():
+        cam = r.calibration.camera
+        face_tick = kf if source.rig["ccds"][name]["face"] == "front" else kb
+        z_shift = (r.tick - face_tick) * pitch  # calibration plane -> beam frame
+        upstream = source.rig["ccds"][name]["face"] == "front"
+        # bare belt: after the model has passed (upstream cameras) / before it arrives (downstream)
+        if upstream:
+            belt_ticks = [t for t in ticks if t > kf + 3][:n_frames]
+        else:
+            belt_ticks = [t for t in ticks if t < kb - 3][-n_frames:]
+        mid = int(round((kb + kf) / 2))
+        top_ticks = [t for t in range(mid - n_frames // 2, mid - n_frames // 2 + n_frames) if kb + 3 < t < kf - 3]
+        n_cam = 0
+        for y0, tks in ((0.0, belt_ticks), (-H, top_ticks)):
+            for t in tks:
+                try:
+                    fr = source.ccd_frame(name, t)
+                except LookupError:
+                    continue
+                pk = stripe_peaks(fr)
+                if len(pk) < 20:
+                    continue
+                P = _hit_y(cam, pk, y0, z_shift)
+                ok = np.isfinite(P).all(axis=1) & (P[:, 0] > x_min + 3) & (P[:, 0] < x_max - 3)
+                ok &= np.abs(P[:, 2]) < 20.0
+                P = P[ok]
+                if len(P) > 10:
+                    med = np.median(P[:, 2])
+                    P = P[np.abs(P[:, 2] - med) < 2.0]
+                pts.append(P)
+                n_cam += len(P)
+        per_cam[name] = n_cam
+    if not pts:
+        raise RuntimeError("no laser stripe found on the belt or on the model's top")
+    P = np.concatenate(pts)
+    if len(P) < 50 or np.ptp(P[:, 1]) < 1.0:
+        raise RuntimeError(f"too few laser points ({len(P)}) or only one height; cannot fit the sheet")
+    A = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
+    for _ in range(3):  # fit, drop > 4 sigma, refit
+        coef, *_ = np.linalg.lstsq(A, P[:, 2], rcond=None)
+        res = P[:, 2] - A @ coef
+        s = 1.4826 * np.median(np.abs(res))
+        keep = np.abs(res) < max(4 * s, 1e-3)
+        A, P = A[keep], P[keep]
+    coef, *_ = np.linalg.lstsq(A, P[:, 2], rcond=None)
+    res = P[:, 2] - A @ coef
+    dof = max(len(P) - 3, 1)
+    sigma2 = float(res @ res / dof)
+    cov = sigma2 * np.linalg.inv(A.T @ A)
+    std = np.sqrt(np.diag(cov))
+    return {"offset_mm": float(coef[0]), "tilt_y": float(math.atan(coef[1])), "tilt_x": float(math.atan(coef[2])),
+            "offset_mm_std": float(std[0]), "tilt_y_std": float(std[1] / (1 + coef[1] ** 2)),
+            "tilt_x_std": float(std[2] / (1 + coef[2] ** 2)), "rms_mm": float(np.sqrt(np.mean(res ** 2))),
+            "n_points": int(len(P)), "points_per_camera": per_cam,
+            "model": "Z_w = offset_mm + tan(tilt_y) X_w + tan(tilt_x) Y_w"}
+
+
+def laser_points(cam: TsaiCamera, pixels, plane: dict | None, pitch: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """Range points of stripe pixels on the (possibly misaligned) laser sheet.
+
+    Parameters
+    ----------
+    cam : TsaiCamera
+        Calibrated CCD (world = beam frame).
+    pixels : array_like, shape (N, 2)
+        Sub-pixel stripe positions (col, row).
+    plane : dict or None
+        ``offset_mm``, ``tilt_x``, ``tilt_y`` from :func:`estimate_coplanarity`;
+        None means the sheet is the beam plane Z_w = 0 (the text's assumption).
+    pitch : float
+        Encoder pitch, mm.
+
+    Returns
+    -------
+    points : ndarray, shape (N, 3)
+        (X_w, Y_w, Z_w) on the sheet, mm (NaN where the ray misses it).
+    tick_offset : ndarray, shape (N,)
+        ``-Z_w / pitch``: the X-ray line that sees the point comes this many ticks later.
+    """
+    C, d = pixel_rays(cam, pixels)
+    if plane is None:
+        z0, a, b = 0.0, 0.0, 0.0
+    else:
+        z0, a, b = float(plane["offset_mm"]), math.tan(plane["tilt_y"]), math.tan(plane["tilt_x"])
+    # (C + t d)_z = z0 + a (C + t d)_x + b (C + t d)_y
+    num = z0 + a * C[0] + b * C[1] - C[2]
+    den = d[:, 2] - a * d[:, 0] - b * d[:, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = num / den
+    P = C[None, :] + t[:, None] * d
+    P[~(t > 0)] = np.nan
+    return P, -P[:, 2] / pitch

@@ -1,0 +1,138 @@
+"""``foodvision walnut sort``: the real-time sorter on the simulated line."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+__all__ = ["sort"]
+
+
+def _next_run_dir(base: Path) -> Path:
+    base.mkdir(parents=True, exist_ok=True)
+    n = 1
+    while (base / f"run-{n:03d}").exists():
+        n += 1
+    run = base / f"run-{n:03d}"
+    run.mkdir()
+    return run
+
+
+@click.command("sort")
+@click.option("--simulate", is_flag=True, help="Take the line blocks from the simulated line-scan conveyor "
+              "(the only source in this build; a camera driver would be another source).")
+@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
+              help="Seconds of belt to run.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated line.")
+@click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False),
+              help="Trained model (foodvision walnut train). Default: a model trained on the simulated line, "
+                   "cached in ~/.cache/foodvision (or $FOODVISION_CACHE).")
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as one JSON object (no progress bar).")
+@click.option("--out", "out_base", type=click.Path(file_okay=False), default="foodvision-sort", show_default=True,
+              help="Base folder; each run writes audit.jsonl and summary.json into a new run-NNN folder inside.")
+@click.option("--audit", "audit_path", type=click.Path(dir_okay=False),
+              help="Audit log path (default: RUN/audit.jsonl). An existing file is an error unless --force.")
+@click.option("--force", is_flag=True, help="Replace an existing audit log given with --audit.")
+@click.option("--target-shell-recall", type=click.FloatRange(0, 1, min_open=True), default=0.999, show_default=True,
+              help="Operating point: threshold with at least this out-of-fold shell recall.")
+@click.option("--threshold", type=float, default=None, help="Explicit decision threshold (overrides the target).")
+@click.option("--rate", "arrival_rate", type=click.FloatRange(min=0, min_open=True), default=200.0,
+              show_default=True, help="Fragments per second from the feeder.")
+@click.option("--speed", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="Belt speed, m/s (the line rate follows it).")
+@click.option("--valve-latency-ms", type=click.FloatRange(min=0), default=10.0, show_default=True,
+              help="Valve latency of the machine, ms.")
+@click.option("--nozzle-distance-mm", type=click.FloatRange(min=0, min_open=True), default=150.0, show_default=True,
+              help="Camera line to nozzle line, mm.")
+@click.option("--bad-block-rate", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+              help="Probability of a faulty block (dropped, dark or saturated) on the simulated line.")
+@click.option("--late-policy", type=click.Choice(["reject", "accept"]), default="reject", show_default=True,
+              help="What a decision that comes too late does.")
+@click.option("--live", is_flag=True, help="Show a live terminal dashboard (stderr).")
+@click.option("--n-jobs", type=int, default=1, show_default=True, help="Feature extraction threads.")
+def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
+         audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
+         arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
+         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int) -> None:
+    """Run the real-time walnut sorter and account for every fragment.
+
+    Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
+    shell_escapes, meats, meat_lost, latency_ms_p99, decisions_logged, mistimed_rejects and
+    shell_pieces_per_ton_meat; every decision is in the hash-chained audit log
+    (check it with `foodvision audit verify LOG`).
+    """
+    from rich.console import Console
+
+    from foodvision.io.atomic import atomic_write_json
+    from foodvision.io.audit import AuditLog
+    from foodvision.sim.walnut_line import LineConfig
+    from foodvision.sorter.dashboard import Dashboard, accounting_table
+    from foodvision.sorter.pipeline import SorterConfig
+    from foodvision.sorter.simulate import simulate_sort
+    from foodvision.sorter.training import default_model
+    from foodvision.walnut.model import WalnutModel
+
+    err = Console(stderr=True, quiet=as_json)
+    if not simulate:
+        raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor "
+                               "(no camera driver is part of this build)")
+    if audit_path is not None:
+        ap = Path(audit_path)
+        if ap.exists():
+            if not force:
+                raise click.UsageError(f"audit log '{ap}' exists: pass --force to replace it, or choose another "
+                                       "path (an audit log is never overwritten silently)")
+            ap.unlink()
+        if not ap.parent.exists():
+            raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
+    run_dir = _next_run_dir(Path(out_base))
+    ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
+
+    if model_path is not None:
+        try:
+            model = WalnutModel.load(model_path)
+        except (ValueError, FileNotFoundError) as exc:
+            raise click.UsageError(f"--model: {exc}") from None
+        err.print(f"model {model_path} ({model.sha256[:12]}...)")
+    else:
+        from rich.progress import Progress
+
+        with Progress(console=err, transient=True, disable=as_json) as prog:
+            task = prog.add_task("training the default model", total=None)
+            model, mpath = default_model(seed=0, progress=lambda n: prog.advance(task, n),
+                                         log=lambda m: err.print(m))
+        err.print(f"default model {mpath} ({model.sha256[:12]}...): features {', '.join(model.feature_names)}")
+
+    line_cfg = LineConfig(arrival_rate_hz=arrival_rate, belt_speed_m_s=speed, valve_latency_s=valve_latency_ms / 1e3,
+                          nozzle_distance_mm=nozzle_distance_mm, bad_block_rate=bad_block_rate)
+    sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
+                              n_jobs=n_jobs)
+    n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
+    with AuditLog(ap, fsync=False) as audit:
+        if live and not as_json:
+            with Dashboard(err) as dash:
+                summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
+                                        audit=audit, on_block=dash)
+        else:
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                          TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
+                task = prog.add_task("sorting (blocks)", total=n_blocks)
+                summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
+                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+    summary["audit_log"] = str(ap)
+    summary["run_dir"] = str(run_dir)
+    summary["model"] = str(model_path) if model_path else "default"
+    atomic_write_json(run_dir / "summary.json", summary)
+    if as_json:
+        click.echo(json.dumps(summary, default=str, allow_nan=True))
+    else:
+        out = Console()
+        out.print(accounting_table(summary))
+        out.print(f"audit log: {ap}  (check: foodvision audit verify {ap})")
+        out.print(f"summary:   {run_dir / 'summary.json'}")
+    sys.exit(0)

@@ -1,0 +1,233 @@
+"""Contaminant detection on a (compensated) X-ray image: noise-based threshold, components, decisions.
+
+Method
+------
+1. The residual image ``r`` (extra attenuation: the compensated image, or the
+   X-ray image minus an X-ray-only background for the baseline) is smoothed
+   with a Gaussian matched to the smallest objects of interest (normalised
+   convolution over the valid pixels).
+2. Local noise: ``sigma(u, t)`` is predicted per pixel from the photon
+   statistics, ``sigma_q^2 / T`` (T the predicted transmission; Poisson noise
+   of ``-ln I`` has variance ``1 / (N0 T)``), plus a model-uncertainty term
+   ``(registration_px * |grad f_XL(D)|)^2`` that grows where the pseudo image
+   is steep (fillet rims, where a fraction of a pixel of range misregistration
+   changes the prediction).  ``sigma_q`` and the smoothing gain are then fixed
+   from the data: ``z = r_s / (c sigma)`` with ``c`` the robust (MAD) scale
+   of ``r_s / sigma`` over the product, so ``z`` is N(0, 1) on clean meat.
+3. Threshold for a chosen false-alarm rate: with ``n`` pixels searched and
+   resolution cells of ``4 pi s^2`` pixels (s the total smoothing: matched
+   filter and detector blur), the per-cell tail probability is
+   ``alpha / n_cells`` (Bonferroni), ``t = Phi^-1(1 - alpha / n_cells)``;
+   ``alpha`` is the expected rate of noise-only detections per product.
+4. Seeds ``z > t`` grown into the connected region ``z > hysteresis * t``
+   (8-connectivity); regions smaller than ``min_size_px`` are dropped.
+5. Every detection has its position (tick, detector pixel, and mm), size
+   (largest extent, mm), contrast (peak and integrated extra attenuation) and
+   score; a product with any detection is rejected.
+
+References: Worsley et al. (1996), "A unified statistical approach for
+determining significant signals in images of cerebral activation"
+(resolution cells and Bonferroni thresholds), doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import ndimage as ndi
+from scipy.special import ndtri
+
+from foodvision._validation import check_positive
+
+__all__ = ["Detection", "detection_threshold", "noise_sigma", "detect_contaminants", "xray_background"]
+
+
+@dataclass
+class Detection:
+    """One detected blob.
+
+    Attributes
+    ----------
+    tick : float
+        Centroid, encoder ticks (absolute).
+    u : float
+        Centroid, detector pixels.
+    along_mm, across_mm : float
+        Position along the belt (tick * pitch) and across (u times the
+        detector pitch projected to the belt), mm.
+    size_mm : float
+        Largest extent of the region (the larger of its along and across extents), mm.
+    area_px : int
+    contrast : float
+        Peak extra attenuation (units of -ln I) in the region.
+    integrated : float
+        Sum of the extra attenuation over the region times the pixel area (mm^2).
+    score : float
+        Peak z (noise standard deviations).
+    bbox : list of 4 int
+        (tick0, tick1, u0, u1), inclusive.
+    """
+
+    tick: float
+    u: float
+    along_mm: float
+    across_mm: float
+    size_mm: float
+    area_px: int
+    contrast: float
+    integrated: float
+    score: float
+    bbox: list
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+
+def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px: float) -> float:
+    """z threshold giving ``false_alarm_rate`` noise detections per image of ``n_pixels`` (Bonferroni over cells).
+
+    Parameters
+    ----------
+    false_alarm_rate : float
+        Expected noise-only detections per image, in (0, 1).
+    n_pixels : int
+        Pixels searched.
+    smooth_sigma_px : float
+        Total Gaussian smoothing (pixels); a resolution cell covers ``4 pi s^2`` pixels.
+
+    Returns
+    -------
+    float
+    """
+    if not 0.0 < false_alarm_rate < 1.0:
+        raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
+    s = max(float(smooth_sigma_px), 0.5)
+    cells = max(1.0, n_pixels / (4.0 * math.pi * s * s))
+    return float(ndtri(1.0 - false_alarm_rate / cells))
+
+
+def noise_sigma(transmission, pseudo=None, registration_px: float = 0.5) -> np.ndarray:
+    """Relative local noise of an attenuation image (arbitrary scale; see module notes).
+
+    ``sqrt(1 / T + (registration_px * |grad pseudo| / s0)^2)`` with ``s0`` the
+    photon noise at T = 1 absorbed later by the data-driven scale; here the
+    gradient term is expressed relative to a nominal ``s0 = 0.02``.
+    """
+    T = np.clip(np.asarray(transmission, np.float64), 1e-4, None)
+    var = 1.0 / T
+    if pseudo is not None and registration_px > 0:
+        gu = np.gradient(pseudo, axis=1)
+        gt = np.gradient(pseudo, axis=0) if pseudo.shape[0] > 1 else 0.0
+        var = var + (registration_px * np.hypot(gu, gt) / 0.02) ** 2
+    return np.sqrt(var)
+
+
+def xray_background(A, mask, size: int = 15) -> np.ndarray:
+    """X-ray-only background: separable median of the attenuation over ``size`` pixels (baseline).
+
+    Pixels outside ``mask`` (belt) are set to 0 first, so the background
+    drops at the product's rim as a plain X-ray inspector's would.
+    """
+    a = np.where(mask, A, 0.0)
+    b = ndi.median_filter(a, size=(1, size), mode="nearest")
+    return ndi.median_filter(b, size=(size, 1), mode="nearest")
+
+
+def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.01, smooth_sigma_px: float = 1.0,
+                        blur_sigma_px: float = 0.6, min_size_px: int = 3, hysteresis: float = 0.6,
+                        tick0: int = 0, u0: int = 0, pitch_mm: float = 0.4, pixel_mm: float = 0.368,
+                        max_detections: int = 50) -> tuple[list[Detection], dict]:
+    """Detect blobs of extra attenuation.
+
+    Parameters
+    ----------
+    residual : ndarray, shape (T, U)
+        Extra attenuation image (ticks x detector pixels).
+    sigma : ndarray, shape (T, U)
+        Relative local noise (:func:`noise_sigma`).
+    valid : ndarray of bool, shape (T, U)
+        Pixels to search (the product, with known range).
+    false_alarm_rate : float
+        Expected noise-only detections per image.
+    smooth_sigma_px : float
+        Matched-filter Gaussian sigma (pixels).
+    blur_sigma_px : float
+        Detector blur (pixels), enters the resolution-cell size.
+    min_size_px : int
+        Smallest region kept (pixels).
+    hysteresis : float
+        Region-growing threshold as a fraction of the seed threshold.
+    tick0, u0 : int
+        Absolute tick and detector pixel of ``residual[0, 0]``.
+    pitch_mm, pixel_mm : float
+        mm per tick along the belt and per detector pixel across (at the belt).
+
+    Returns
+    -------
+    detections : list of Detection
+    info : dict
+        ``threshold`` (z), ``scale`` (the data-driven noise scale c),
+        ``n_pixels`` searched, ``z_max``.
+    """
+    r = np.asarray(residual, np.float64)
+    s = np.asarray(sigma, np.float64)
+    v = np.asarray(valid, bool)
+    if r.ndim != 2 or r.shape != s.shape or r.shape != v.shape:
+        raise ValueError(f"residual, sigma and valid must be 2-D arrays of one shape, got {r.shape}, {s.shape}, {v.shape}")
+    check_positive(smooth_sigma_px, "smooth_sigma_px")
+    if not 0 < hysteresis <= 1:
+        raise ValueError(f"hysteresis must be in (0, 1], got {hysteresis}")
+    n = int(v.sum())
+    info = {"threshold": float("nan"), "scale": float("nan"), "n_pixels": n, "z_max": float("nan")}
+    if n < 16:
+        return [], info
+    rv = np.where(v, np.nan_to_num(r), 0.0)
+    wv = v.astype(np.float64)
+    num = ndi.gaussian_filter(rv, smooth_sigma_px, mode="constant")
+    den = ndi.gaussian_filter(wv, smooth_sigma_px, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rs = np.where(den > 0.3, num / den, 0.0)
+    zr = np.where(v, rs / np.where(s > 0, s, np.inf), 0.0)
+    vals = zr[v]
+    med = float(np.median(vals))
+    scale = 1.4826 * float(np.median(np.abs(vals - med)))
+    if not scale > 0:
+        return [], info
+    z = np.where(v, (zr - med) / scale, 0.0)
+    total = math.hypot(smooth_sigma_px, blur_sigma_px)
+    t = detection_threshold(false_alarm_rate, n, total)
+    info.update(threshold=t, scale=scale, z_max=float(z.max()))
+    seeds = z > t
+    if not seeds.any():
+        return [], info
+    low = z > hysteresis * t
+    lab, nlab = ndi.label(low, structure=np.ones((3, 3), bool))
+    keep = np.unique(lab[seeds])
+    keep = keep[keep > 0]
+    dets = []
+    objs = ndi.find_objects(lab)
+    for k in keep:
+        sl = objs[k - 1]
+        m = lab[sl] == k
+        area = int(m.sum())
+        if area < int(min_size_px):
+            continue
+        tt, uu = np.nonzero(m)
+        tt = tt + sl[0].start
+        uu = uu + sl[1].start
+        rr = r[tt, uu]
+        zz = z[tt, uu]
+        w = np.clip(rr, 0, None) + 1e-12
+        ext_t = (tt.max() - tt.min() + 1) * pitch_mm
+        ext_u = (uu.max() - uu.min() + 1) * pixel_mm
+        tc = float(np.sum(w * tt) / np.sum(w)) + tick0
+        uc = float(np.sum(w * uu) / np.sum(w)) + u0
+        dets.append(Detection(tick=tc, u=uc, along_mm=tc * pitch_mm, across_mm=uc * pixel_mm,
+                              size_mm=float(max(ext_t, ext_u)), area_px=area, contrast=float(np.nanmax(rr)),
+                              integrated=float(np.nansum(rr) * pitch_mm * pixel_mm), score=float(zz.max()),
+                              bbox=[int(tt.min() + tick0), int(tt.max() + tick0), int(uu.min() + u0),
+                                    int(uu.max() + u0)]))
+    dets.sort(key=lambda d: -d.score)
+    return dets[:max_detections], info
