@@ -8,8 +8,15 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-# so that tests can `from tolerances import TOL`
-sys.path.insert(0, str(Path(__file__).parent))
+# Tests run with --import-mode=importlib (test files of different subsystems may
+# share a basename).  So that tests can `from tolerances import TOL` and import
+# their folder's helper modules (uniquely named across folders), put the tests
+# folder first on sys.path and every subfolder after it.
+_TESTS = Path(__file__).parent
+sys.path.insert(0, str(_TESTS))
+for _sub in sorted(p for p in _TESTS.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))):
+    if str(_sub) not in sys.path:
+        sys.path.insert(1, str(_sub))
 
 # the shared reference data (sibling of the repository checkout)
 SHARED = Path(os.environ.get("FOODVISION_SHARED", Path(__file__).resolve().parents[2] / "shared"))

@@ -34,27 +34,56 @@ from foodvision.camera import TsaiCamera
 __all__ = ["stripe_peaks", "pixel_rays", "estimate_coplanarity", "laser_points"]
 
 
-def stripe_peaks(image, *, min_contrast: float = 10.0, half: int = 3) -> np.ndarray:
+def stripe_peaks(image, *, expected_rows=None, window: int = 30, min_contrast: float = 10.0,
+                 half: int = 3) -> np.ndarray:
     """Sub-pixel laser-stripe row per column (the brightest thin ridge), (N, 2) (col, row).
 
     A column's ridge response is ``I(r) - (I(r - 5) + I(r + 5)) / 2``; its
     maximum above ``min_contrast`` grey levels is refined by the centroid of
     the response over ``+-half`` rows.
+
+    Parameters
+    ----------
+    image : ndarray (H, W) uint8
+    expected_rows : ndarray (W,), optional
+        Predicted stripe row per column (NaN: skip the column); the search is
+        limited to ``+-window`` rows around it, so that other bright ridges
+        (the face between two rows of dots) are not taken for the stripe.
     """
     img = check_image_uint8(image, "image").astype(np.float32)
+    Himg, W = img.shape
     img = uniform_filter1d(img, 3, axis=1)
     resp = np.zeros_like(img)
     resp[5:-5] = img[5:-5] - 0.5 * (img[:-10] + img[10:])
+    if expected_rows is not None:
+        e = np.asarray(expected_rows, dtype=np.float64)
+        rows = np.arange(Himg)[:, None]
+        allowed = np.abs(rows - e[None, :]) <= window
+        allowed &= np.isfinite(e)[None, :]
+        resp = np.where(allowed, resp, -np.inf)
     r = np.argmax(resp, axis=0)
-    peak = resp[r, np.arange(img.shape[1])]
-    cols = np.flatnonzero((peak > min_contrast) & (r > half + 5) & (r < img.shape[0] - half - 6))
+    peak = resp[r, np.arange(W)]
+    cols = np.flatnonzero((peak > min_contrast) & (r > half + 5) & (r < Himg - half - 6))
     out = []
     for c in cols:
         rr = np.arange(r[c] - half, r[c] + half + 1)
         w = np.clip(resp[rr, c], 0.0, None)
-        if w.sum() > 0:
+        if np.isfinite(w).all() and w.sum() > 0:
             out.append((c, float((w * rr).sum() / w.sum())))
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def _expected_rows(cam: TsaiCamera, y0: float, x_min: float, x_max: float, width: int) -> np.ndarray:
+    X = np.linspace(x_min, x_max, 400)
+    px = cam.project(np.column_stack([X, np.full_like(X, y0), np.zeros_like(X)]))
+    ok = np.isfinite(px).all(axis=1)
+    px = px[ok]
+    if len(px) < 2:
+        return np.full(width, np.nan)
+    o = np.argsort(px[:, 0])
+    cols = np.arange(width, dtype=float)
+    e = np.interp(cols, px[o, 0], px[o, 1], left=np.nan, right=np.nan)
+    return e
 
 
 def pixel_rays(cam: TsaiCamera, pixels) -> tuple[np.ndarray, np.ndarray]:
@@ -123,7 +152,7 @@ def estimate_coplanarity(source, cal, *, n_frames: int = 4) -> dict:
                     fr = source.ccd_frame(name, t)
                 except LookupError:
                     continue
-                pk = stripe_peaks(fr)
+                pk = stripe_peaks(fr, expected_rows=_expected_rows(cam, y0, x_min, x_max, fr.shape[1]))
                 if len(pk) < 20:
                     continue
                 P = _hit_y(cam, pk, y0, z_shift)

@@ -377,6 +377,69 @@ class FilletLayout:
     pitch_mm: float
     n_ticks: int
 
+    # --- the twin's Scene protocol (foodvision.sim.scene) -----------------------------
+    def surface_height(self, x, z) -> np.ndarray:
+        """Height (mm) of the top surface above the belt at scene (x, z); 0 on the bare belt."""
+        x = np.asarray(x, float)
+        z = np.asarray(z, float)
+        xb, zb = np.broadcast_arrays(x, z)
+        out = np.zeros(xb.shape)
+        for f in self.fillets:
+            x0, x1, z0, z1 = f.bbox_xz()
+            m = (xb >= x0) & (xb <= x1) & (zb >= z0) & (zb <= z1)
+            if m.any():
+                out[m] = np.maximum(out[m], f.height(xb[m], zb[m]))
+        return out
+
+    def xray_path_lengths(self, z, source_xy, directions) -> dict[str, np.ndarray]:
+        """Length (mm) of each fan-beam ray inside each material, per scene slice.
+
+        Parameters
+        ----------
+        z : array_like, shape (M,)
+            Scene slices (the beam plane at a tick, plus sub-slices).
+        source_xy : array_like, shape (2,)
+            Focal spot (X_w, Y_w).
+        directions : array_like, shape (N, 2)
+            Unit ray directions.
+
+        Returns
+        -------
+        dict
+            ``{material: (M, N)}``: ``meat`` and every contaminant material
+            present (a contaminant replaces meat; partly calcified bone counts
+            its calcified fraction as ``bone`` and the rest as meat).  Pass
+            :func:`foodvision.sim.materials.transmission` as the twin's
+            transmission model to get the beam-hardened line.
+        """
+        zs = np.ascontiguousarray(np.asarray(z, float).ravel())
+        src = np.asarray(source_xy, float)
+        dirs = np.ascontiguousarray(np.asarray(directions, float))
+        M, N = zs.size, dirs.shape[0]
+        meat = np.zeros((M, N))
+        other: dict[str, np.ndarray] = {}
+        for f in self.fillets:
+            x0, x1, z0, z1 = f.bbox_xz()
+            sel = (zs >= z0 - 1) & (zs <= z1 + 1)
+            if not sel.any():
+                continue
+            zz = np.ascontiguousarray(zs[sel])
+            meat[sel] = np.maximum(meat[sel], _meat_paths(f.grid, f.params(), zz, *_slice_extents(f, zz),
+                                                          src[0], src[1], dirs))
+            for c in f.contaminants:
+                ext = c.half_extent()
+                csel = np.abs(zs - c.center[2]) <= ext[2]
+                if not csel.any():
+                    continue
+                ch = np.zeros((M, N))
+                ch[csel] = _chords(c.quadric(), np.asarray(c.center, float), np.ascontiguousarray(zs[csel]),
+                                   src[0], src[1], dirs)
+                meat -= c.fraction * ch
+                other[c.material] = other.get(c.material, 0.0) + c.fraction * ch
+        out = {"meat": np.clip(meat, 0.0, None)} if (meat > 0).any() else {}
+        out.update(other)
+        return out
+
     def tick_range(self, f: Fillet, margin: int = 2) -> tuple[int, int]:
         """Ticks [k0, k1) during which fillet ``f`` (bbox) crosses the beam plane."""
         _, _, z0, z1 = f.bbox_xz()
@@ -701,7 +764,7 @@ def true_path_lengths(layout: FilletLayout, xray_spec, ticks) -> np.ndarray:
 
 
 def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np.random.Generator,
-                      spectrum: Spectrum | None = None, gain_px=None, dark_px=None) -> dict[str, np.ndarray]:
+                      spectrum: Spectrum | None = None, gain_adu_px=None, dark_px=None) -> dict[str, np.ndarray]:
     """Render X-ray lines for ticks [k0, k1).
 
     Parameters
@@ -714,8 +777,10 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
     rng : numpy.random.Generator
     spectrum : Spectrum, optional
         Tube spectrum (beam hardening); default ``Spectrum()``.
-    gain_px, dark_px : ndarray, shape (n_pixels,), optional
-        Fixed-pattern per-pixel gain factor and dark level (ADU).
+    gain_adu_px, dark_px : ndarray, shape (n_pixels,), optional
+        Fixed-pattern per-pixel gain (ADU per photon) and dark level (ADU), as
+        the twin's :class:`~foodvision.sim.xray_render.XrayDetector` holds
+        them (default: the spec's nominal values).
 
     Returns
     -------
@@ -787,12 +852,13 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
             lm = np.maximum(m - tot, 0.0)
             att += mu_meat[:, None, None] * lm[None]
             T[ii, jj] = np.einsum("k,khs->h", w, np.exp(-att)) / (ss * ss)
-    gain_px = np.ones(n) if gain_px is None else gain_px
-    dark_px = np.full(n, float(xray_spec.dark_adu)) if dark_px is None else dark_px
-    photons = rng.poisson(float(xray_spec.i0_photons) * T).astype(np.float64)
-    if xray_spec.blur_sigma_px > 0:
-        photons = gaussian_filter1d(photons, float(xray_spec.blur_sigma_px), axis=1, mode="nearest")
-    adu = dark_px[None, :] + gain_px[None, :] * float(xray_spec.gain_adu) * photons + rng.normal(0, 2.0, (nt, n))
+    gain = np.full(n, float(xray_spec.gain_adu)) if gain_adu_px is None else np.asarray(gain_adu_px, float)
+    dark_px = np.full(n, float(xray_spec.dark_adu)) if dark_px is None else np.asarray(dark_px, float)
+    # as the twin's detector: scintillator blur of the expected signal, then photon noise
+    Tb = gaussian_filter1d(T, float(xray_spec.blur_sigma_px), axis=1, mode="nearest") \
+        if xray_spec.blur_sigma_px > 0 else T
+    photons = rng.poisson(float(xray_spec.i0_photons) * Tb).astype(np.float64)
+    adu = dark_px[None, :] + gain[None, :] * photons + rng.normal(0, 2.0, (nt, n))
     adu = np.clip(np.rint(adu), 0, 65535).astype(np.uint16)
     return {"adu": adu, "transmission": T, "meat_path": meat}
 
@@ -992,7 +1058,7 @@ def render_stripe_windows(layout: FilletLayout, rig, k0: int, k1: int, seed: int
 # ============================================================================ the pass
 def _fixed_pattern(xray_spec, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     n = xray_spec.n_pixels
-    gain = 1.0 + float(xray_spec.gain_spread) * rng.standard_normal(n)
+    gain = float(xray_spec.gain_adu) * (1.0 + float(xray_spec.gain_spread) * rng.standard_normal(n))
     dark = float(xray_spec.dark_adu) + float(xray_spec.dark_spread) * rng.standard_normal(n)
     return gain, dark
 
@@ -1002,9 +1068,7 @@ def _references(xray_spec, gain, dark, rng) -> tuple[np.ndarray, np.ndarray]:
     m = max(1, int(xray_spec.n_reference_lines))
     dark_lines = dark[None] + rng.normal(0, 2.0, (m, n))
     ph = rng.poisson(float(xray_spec.i0_photons), (m, n)).astype(float)
-    if xray_spec.blur_sigma_px > 0:
-        ph = gaussian_filter1d(ph, float(xray_spec.blur_sigma_px), axis=1, mode="nearest")
-    bright = dark[None] + gain[None] * float(xray_spec.gain_adu) * ph + rng.normal(0, 2.0, (m, n))
+    bright = dark[None] + gain[None] * ph + rng.normal(0, 2.0, (m, n))
     return (np.clip(np.rint(dark_lines.mean(0)), 0, 65535).astype(np.uint16),
             np.clip(np.rint(bright.mean(0)), 0, 65535).astype(np.uint16))
 
@@ -1037,108 +1101,128 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
         yield item
 
 
-def simulate_fillets(out, rig, n_fillets: int, seed: int = 0, *, overwrite: bool = False,
-                     progress: Callable[[int, int], None] | None = None, layout_kwargs: dict | None = None,
-                     optics: StripeOptics | None = None, spectrum: Spectrum | None = None) -> dict[str, Any]:
-    """Simulate ``n_fillets`` fillets crossing the rig and record them under ``out/fillets``.
+def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | None = None,
+                     progress: Callable[[int, int], None] | None = None, *, segment: str = "fillets",
+                     layout_kwargs: dict | None = None, optics: StripeOptics | None = None,
+                     spectrum: Spectrum | None = None, drop_lines: list | None = None,
+                     drop_frames: dict | None = None) -> dict[str, Any]:
+    """Simulate ``n_fillets`` fillets crossing the rig into a ``"profiles"`` segment of a recording.
+
+    Called by ``foodvision rig simulate --fillets K`` after the calibration pass
+    (:func:`foodvision.sim.twin.simulate_recording`).
 
     Parameters
     ----------
-    out : path-like
-        Recording folder (exists; the calibration pass may already be in it).
-        The fillet pass goes into ``out/fillets/`` (format in
-        ``docs/recording.md``, "Fillet pass"); its truth into
-        ``out/fillets_truth.json`` (never read by the pipeline).
-    rig : RigDescription
-        The twin (true geometry and image formation).
+    writer : foodvision.io.recording.RecordingWriter
+        The open recording; a segment ``segment`` of kind ``"profiles"`` is
+        added (layout in ``docs/recording.md``, "Fillet pass") and the truth
+        goes to ``fillets_truth.json`` in the recording (never read by the pipeline).
+    twin : foodvision.sim.twin.RigTwin
+        The twin: true geometry, detector fixed pattern, noise.
     n_fillets : int
         Number of fillets (>= 1).
-    seed : int
-        Seed of everything random.
-    overwrite : bool
-        Replace an existing fillet pass (else ``FileExistsError``).
-    progress : callable(done_ticks, total_ticks), optional
-        Called after every block.
+    rng : numpy.random.Generator, optional
+        Randomness of the layout and the noise (default ``twin.rng``).
+    progress : callable(done, total), optional
+        Called after every block with units of the whole simulation (the
+        calibration ticks already written plus one unit per fillet passed).
+    segment : str
+        Segment name.
     layout_kwargs : dict, optional
         Passed to :func:`make_layout`.
+    drop_lines : list of int, optional
+        Segment ticks whose X-ray line is recorded as dropped (zeros), to
+        exercise the pipeline's error path.
+    drop_frames : dict camera -> list of int, optional
+        Segment ticks whose stripe profile of that camera is recorded as missing.
 
     Returns
     -------
     dict
-        Summary: ``n_fillets``, ``n_ticks``, ``n_contaminants`` per category,
-        ``bytes`` written, ``seconds``.
+        ``segment``, ``n_fillets``, ``n_ticks``, ``n_contaminants`` per category, ``seconds``.
     """
     import tifffile
 
     t0 = time.perf_counter()
-    out = Path(out)
     if int(n_fillets) < 1:
         raise ValueError(f"n_fillets must be >= 1, got {n_fillets}")
-    if not out.is_dir():
-        raise FileNotFoundError(f"recording folder '{out}' does not exist: create it (or run the calibration pass) first")
-    fdir = out / "fillets"
-    truth_path = out / "fillets_truth.json"
-    if (fdir.exists() or truth_path.exists()) and not overwrite:
-        raise FileExistsError(f"'{fdir}' already holds a fillet pass: pass overwrite=True (--force) to replace it")
-    rng = np.random.default_rng(seed)
+    rng = rng if rng is not None else twin.rng
+    rig = twin.rig
     kw = {"belt_x_range": tuple(rig.belt_x_range), "pitch_mm": rig.pitch_mm}
     kw.update(layout_kwargs or {})
     layout = make_layout(rng, n_fillets, **kw)
-    tmp = out / f".fillets.tmp.{os.getpid()}"
-    if tmp.exists():
-        import shutil
-        shutil.rmtree(tmp)
-    tmp.mkdir()
+    segs = writer.manifest["segments"]
+    # the open frames segment (if any) is closed by add_segment_entry; ticks continue after it
+    writer._close_segment()
+    first = max([int(sg["first_tick"]) + int(sg["n_ticks"]) for sg in segs], default=0)
+    done_units = first
+    total_units = first + int(n_fillets)
     nt = layout.n_ticks
     n = rig.xray.n_pixels
-    xr_mm = tifffile.memmap(tmp / "xray.tif", shape=(nt, n), dtype=np.uint16, photometric="minisblack")
-    prof = {}
-    for name, spec in rig.ccds.items():
-        prof[name] = (np.lib.format.open_memmap(tmp / f"profile_{name}_row.npy", mode="w+", dtype=np.uint16,
-                                                shape=(nt, spec.width)),
-                      np.lib.format.open_memmap(tmp / f"profile_{name}_amp.npy", mode="w+", dtype=np.uint8,
-                                                shape=(nt, spec.width)))
-    refs = None
-    for item in iter_fillet_pass(layout, rig, seed=int(rng.integers(2 ** 31)), optics=optics, spectrum=spectrum):
-        if item["k1"] == 0:
-            refs = (item["dark"], item["bright"])
-            continue
-        k0, k1 = item["k0"], item["k1"]
-        xr_mm[k0:k1] = item["xray"]
-        for name, (row, amp) in item["profiles"].items():
-            prof[name][0][k0:k1] = encode_rows(row)
-            prof[name][1][k0:k1] = amp
-        if progress:
-            progress(k1, nt)
+    entry = {"name": segment, "kind": "profiles", "first_tick": first, "n_ticks": nt,
+             "format_version": FILLET_FORMAT_VERSION, "n_pixels": n,
+             "xray": f"{segment}/xray.tif", "xray_dark": f"{segment}/xray_dark.tif",
+             "xray_bright": f"{segment}/xray_bright.tif",
+             "profiles": {c: {"row": f"{segment}/profile_{c}_row.npy", "amp": f"{segment}/profile_{c}_amp.npy",
+                              "width": sp.width, "height": sp.height} for c, sp in rig.ccds.items()},
+             "row_scale": ROW_SCALE, "row_missing": ROW_MISSING,
+             "dropped_lines": sorted(int(t) + first for t in (drop_lines or [])),
+             "dropped_frames": {c: sorted(int(t) + first for t in v) for c, v in (drop_frames or {}).items()},
+             "meta": {"scene": "fillets", "n_fillets": int(n_fillets)}}
+    folder = writer.add_segment_entry(entry)
+    det = twin.detector
+    dark_ref, bright_ref = twin.xray_references()
+    tifffile.imwrite(folder / "xray_dark.tif", dark_ref[None], photometric="minisblack")
+    tifffile.imwrite(folder / "xray_bright.tif", bright_ref[None], photometric="minisblack")
+    xr_mm = tifffile.memmap(folder / "xray.tif", shape=(nt, n), dtype=np.uint16, photometric="minisblack")
+    prof = {c: (np.lib.format.open_memmap(folder / f"profile_{c}_row.npy", mode="w+", dtype=np.uint16,
+                                          shape=(nt, sp.width)),
+                np.lib.format.open_memmap(folder / f"profile_{c}_amp.npy", mode="w+", dtype=np.uint8,
+                                          shape=(nt, sp.width)))
+            for c, sp in rig.ccds.items()}
+    drop_l = set(int(t) for t in (drop_lines or []))
+    drop_f = {c: set(int(t) for t in v) for c, v in (drop_frames or {}).items()}
+    optics = optics or StripeOptics()
+    cams = {c: _CameraStripe(sp, rig.belt_x_range, optics.sample_mm) for c, sp in rig.ccds.items()}
+    ends = sorted(layout.tick_range(f, margin=0)[1] for f in layout.fillets)
+    block = 512
+    for k0 in range(0, nt, block):
+        k1 = min(nt, k0 + block)
+        xr = render_xray_lines(layout, rig.xray, k0, k1, rng, spectrum, gain_adu_px=det.gain, dark_px=det.dark)
+        adu = xr["adu"]
+        for t in drop_l:
+            if k0 <= t < k1:
+                adu[t - k0] = 0
+        xr_mm[k0:k1] = adu
+        st = render_stripe_windows(layout, rig, k0, k1, seed=int(rng.integers(2 ** 31)), optics=optics, cams=cams,
+                                   want_windows=False)
+        for c, d in st.items():
+            code = encode_rows(d["profile_row"])
+            amp = d["profile_amp"]
+            for t in drop_f.get(c, ()):
+                if k0 <= t < k1:
+                    code[t - k0] = ROW_MISSING
+                    amp[t - k0] = 0
+            prof[c][0][k0:k1] = code
+            prof[c][1][k0:k1] = amp
+        if progress is not None:
+            progress(done_units + sum(1 for e in ends if e <= k1), total_units)
     xr_mm.flush()
     del xr_mm
-    for a, b in prof.values():
-        a.flush()
-        b.flush()
+    for a_, b_ in prof.values():
+        a_.flush()
+        b_.flush()
     prof.clear()
-    np.save(tmp / "xray_dark.npy", refs[0])
-    np.save(tmp / "xray_bright.npy", refs[1])
-    manifest = {"format": "foodvision-fillet-pass", "format_version": FILLET_FORMAT_VERSION, "n_ticks": nt,
-                "pitch_mm": rig.pitch_mm, "n_pixels": n, "row_scale": ROW_SCALE, "row_missing": ROW_MISSING,
-                "cameras": {name: {"width": s.width, "height": s.height} for name, s in rig.ccds.items()},
-                "files": {"xray": "xray.tif", "dark": "xray_dark.npy", "bright": "xray_bright.npy",
-                          "profiles": {name: {"row": f"profile_{name}_row.npy", "amp": f"profile_{name}_amp.npy"}
-                                       for name in rig.ccds}},
-                "xray_blur_sigma_px": float(rig.xray.blur_sigma_px), "seed": int(seed), "n_fillets": int(n_fillets)}
-    atomic_write_json(tmp / "manifest.json", manifest)
-    if fdir.exists():
-        import shutil
-        shutil.rmtree(fdir)
-    os.replace(tmp, fdir)
     truth = layout.truth(rig.xray)
-    atomic_write_json(truth_path, truth, overwrite=overwrite)
+    truth["segment"] = segment
+    truth["first_tick"] = first
+    writer.write_json("fillets_truth.json", truth)
     counts = {c: 0 for c in CATEGORIES}
     for f in layout.fillets:
         for c in f.contaminants:
             counts[c.category] += 1
-    size = sum(p.stat().st_size for p in fdir.iterdir())
-    return {"n_fillets": int(n_fillets), "n_ticks": nt, "n_contaminants": counts, "bytes": int(size),
-            "seconds": round(time.perf_counter() - t0, 2), "path": str(fdir)}
+    return {"segment": segment, "n_fillets": int(n_fillets), "n_ticks": nt, "n_contaminants": counts,
+            "seconds": round(time.perf_counter() - t0, 2)}
 
 
 #: Stripe rows are stored as uint16 in 1/ROW_SCALE pixel; ROW_MISSING marks a column without stripe.
