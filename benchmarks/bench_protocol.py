@@ -1,6 +1,7 @@
 """Benchmark: the full evaluation protocol of section 5.5 (issue 7: <= 120 s on 2 cores).
 
     python benchmarks/bench_protocol.py [--trials 100] [--n-jobs 2] [--peer-trials 3] [--seed 0]
+    python benchmarks/bench_protocol.py --sensitivity      # chapter 7: blur, illumination, small fragments
 
 1. generates the default synthetic set (table 5.1: 851 fragments) in memory;
 2. segments it and computes the 56 features once (timed);
@@ -62,13 +63,46 @@ def plain_trial(F, y, seed, n_top=6):
     return out, curve
 
 
+def sensitivity(seed: int, n_jobs: int) -> None:
+    """Chapter 7's open problems: a model trained on nominal images, tested on shifted ones."""
+    from foodvision.sim.walnut import DEFAULT_COUNTS, GeneratorConfig
+    from foodvision.walnut.dataset import synthesize
+    from foodvision.walnut.model import train_model
+
+    train = synthesize(seed)
+    model = train_model(train.features(n_jobs=n_jobs), train.labels, n_features=6, seed=seed)
+    model_all = train_model(train.features(n_jobs=n_jobs), train.labels, n_features=56, seed=seed)
+    print(f"model trained on the nominal default set: {', '.join(model.feature_names)}")
+    half = {k: v // 2 for k, v in DEFAULT_COUNTS.items()}
+    cases = [("nominal", {}), ("motion blur 2 px", {"motion_blur_px": 2.0}),
+             ("motion blur 5 px", {"motion_blur_px": 5.0}), ("motion blur 10 px", {"motion_blur_px": 10.0}),
+             ("illumination 0.7", {"illumination": 0.7}), ("illumination 1.1", {"illumination": 1.1}),
+             ("fragments 2-5 mm", {"min_size_mm": 2.0, "max_size_mm": 5.0}),
+             ("difficulty 2", {"difficulty": 2.0})]
+    print(f"{'test set (425 fragments, new seed)':<36} {'top-6 acc %':>11} {'shell %':>8} {'meat %':>8} "
+          f"{'all-56 acc %':>12}")
+    for name, kw in cases:
+        ds = synthesize(seed + 1000, GeneratorConfig(counts=half, **kw))
+        F = ds.features(n_jobs=n_jobs)
+        y = ds.y
+        p = model.predict_features(F)
+        q = model_all.predict_features(F)
+        print(f"{name:<36} {100 * np.mean(p == y):>11.2f} {100 * np.mean(p[y == 1] == 1):>8.2f} "
+              f"{100 * np.mean(p[y == 0] == 0):>8.2f} {100 * np.mean(q == y):>12.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--n-jobs", type=int, default=2)
     ap.add_argument("--peer-trials", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--sensitivity", action="store_true",
+                    help="Instead: chapter 7's motion blur / illumination / small-fragment study.")
     args = ap.parse_args()
+    if args.sensitivity:
+        sensitivity(args.seed, args.n_jobs)
+        return
 
     from foodvision.texture import FEATURE_NAMES
     from foodvision.walnut.dataset import synthesize

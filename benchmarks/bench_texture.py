@@ -131,13 +131,94 @@ def fragments(n: int, size: int = 100, seed: int = 0) -> tuple[list[np.ndarray],
     return imgs, masks
 
 
-def best_time(fn, repeat: int) -> float:
+def best_time(fn, repeat: int, clock=time.perf_counter) -> float:
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return best
+
+
+def invariance(shared: str) -> dict:
+    """Measurements quoted in docs/texture.md: arbitrary angles, the plain DWT, skimage's LBP."""
+    import csv
+    from pathlib import Path
+
+    import tifffile
+    from skimage.feature import local_binary_pattern
+    from skimage.transform import rotate
+
+    from foodvision.texture import FEATURE_FAMILIES
+    from foodvision.texture.lbp import riu2_labels
+
+    base = Path(shared) / "data" / "brodatz_rotated"
+    with open(base / "labels.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    tiles = {(r["class"], int(r["angle_deg"]), r["path"]): np.asarray(tifffile.imread(base / r["path"])) for r in rows}
+    out: dict = {}
+    # (1) digital rotation of the 0-degree tiles by arbitrary angles, central disc of radius 44 px
+    yy, xx = np.mgrid[:128, :128] - 63.5
+    disc = xx ** 2 + yy ** 2 <= 44 ** 2
+    zero = [img for (c, a, p), img in tiles.items() if a == 0][::4]
+    fam_idx = {f: [FEATURE_NAMES.index(n) for n in names] for f, names in FEATURE_FAMILIES.items()}
+    ref = np.array([extract(t, disc) for t in zero])
+    scale = ref.std(axis=0) + 1e-12            # spread of each feature over the textures
+    for angle in (10, 30, 45, 60, 80):
+        rot = np.array([extract((rotate(t, angle, order=3, preserve_range=True) + 0.5).clip(0, 255).astype(np.uint8),
+                                disc) for t in zero])
+        shift = np.abs(rot - ref) / scale      # change in units of the between-texture spread
+        out[f"digital_rotation_{angle}deg_median_shift_per_family"] = {
+            f: round(float(np.median(shift[:, i])), 3) for f, i in fam_idx.items()}
+        rel = np.abs(rot - ref) / np.maximum(np.abs(ref), 1e-12)
+        out[f"digital_rotation_{angle}deg_median_rel_change_per_family"] = {
+            f: round(float(np.median(rel[:, i])), 3) for f, i in fam_idx.items()}
+    # (2) physical rotations of the USC-SIPI set: class-mean shift / within-class std at 30, 60 deg
+    classes = sorted({c for c, _, _ in tiles})
+    feats = {key: extract(img) for key, img in tiles.items()}
+    for angle in (30, 60):
+        shifts = []
+        for c in classes:
+            a0 = np.array([v for (cc, a, _), v in feats.items() if cc == c and a == 0])
+            a1 = np.array([v for (cc, a, _), v in feats.items() if cc == c and a == angle])
+            shifts.append(np.abs(a1.mean(0) - a0.mean(0)) / (a0.std(0) + 1e-12))
+        med = np.median(shifts, axis=0)
+        out[f"physical_{angle}deg_median_class_shift_per_family"] = {
+            f: round(float(np.median(med[i])), 3) for f, i in fam_idx.items()}
+    # (3) the plain (one-placement) Haar DWT under rot90/flips on 24-80 px elliptical fragments
+    rng = np.random.default_rng(1)
+    worst = np.zeros(4)
+    for _ in range(40):
+        h, w = rng.integers(24, 80, 2)
+        t = ndi.gaussian_filter(rng.normal(size=(h, w)), rng.uniform(0, 3))
+        img = np.clip(128 + 40 * t / t.std(), 0, 255).astype(np.uint8)
+        y, x = np.mgrid[:h, :w]
+        m = ((y - h / 2) / (h / 2)) ** 2 + ((x - w / 2) / (w / 2)) ** 2 <= 1
+
+        def plain_dwt(im, mk):
+            xx_ = np.where(mk, im - im[mk].mean(), 0.0)
+            hh, ww = xx_.shape
+            xx_ = np.pad(xx_, ((0, (-hh) % 8), (0, (-ww) % 8)))
+            c = pywt.wavedec2(xx_, "haar", mode="periodization", level=3)
+            e = np.array([np.sum(c[0] ** 2)] + [sum(np.sum(d ** 2) for d in c[k]) for k in (3, 2, 1)])
+            return e / e.sum()
+
+        p0 = plain_dwt(img, m)
+        for f in (np.rot90, np.fliplr, np.flipud, np.transpose):
+            worst = np.maximum(worst, np.abs(plain_dwt(f(img), f(m)) - p0) / p0)
+    out["plain_dwt_max_rel_change_rot90_flips"] = dict(zip(["L3", "H1", "H2", "H3"], np.round(worst, 3).tolist()))
+    # (4) skimage.feature.local_binary_pattern(P=8, R=1, 'uniform') vs our 3 x 3 riu2
+    diff, l1 = [], []
+    for img in zero:
+        ours = riu2_labels(img)
+        sk = local_binary_pattern(img, 8, 1, method="uniform").astype(int)
+        inner = ours >= 0
+        diff.append(np.mean(ours[inner] != sk[inner]))
+        l1.append(np.abs(np.bincount(ours[inner], minlength=10) - np.bincount(sk[inner], minlength=10)).sum()
+                  / inner.sum())
+    out["skimage_lbp_pixels_labelled_differently"] = round(float(np.mean(diff)), 3)
+    out["skimage_lbp_histogram_l1_distance"] = round(float(np.mean(l1)), 3)
+    return out
 
 
 SUBSET6 = ["lbp_9", "var_c06", "gabor_mean_f8", "glcm_contrast_r1", "hist_mean", "hist_bin_3"]
@@ -148,7 +229,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--n", type=int, default=200, help="fragments per timing pass")
     ap.add_argument("--repeat", type=int, default=5, help="passes; the best is reported")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    ap.add_argument("--invariance", metavar="SHARED", default=None,
+                    help="instead of timing, print the invariance measurements of docs/texture.md "
+                         "(SHARED: the shared/ folder holding data/brodatz_rotated)")
     args = ap.parse_args(argv)
+    if args.invariance:
+        res = invariance(args.invariance)
+        print(json.dumps(res, indent=1))
+        return res
 
     imgs, masks = fragments(args.n)
     # warm-up (numba compilation or cache load, filter spectra) and agreement check
@@ -160,8 +248,18 @@ def main(argv: list[str] | None = None) -> dict:
     extract_batch(imgs[:8], masks[:8], features=SUBSET6)
 
     n = args.n
-    t_peer = best_time(lambda: [plain_features(i, m) for i, m in zip(imgs, masks)], max(1, args.repeat // 2)) / n
-    t_ours = best_time(lambda: [extract(i, m) for i, m in zip(imgs, masks)], args.repeat) / n
+    # interleave the passes of the peer and of foodvision so that a change in the machine's
+    # load hits both; keep the best pass of each
+    # wall time, and the process's CPU time (steadier when other jobs share the cores)
+    t_peer = t_ours = c_peer = c_ours = math.inf
+    for _ in range(args.repeat):
+        for clock, kind in ((time.perf_counter, "wall"), (time.process_time, "cpu")):
+            tp = best_time(lambda: [plain_features(i, m) for i, m in zip(imgs, masks)], 1, clock) / n
+            to = best_time(lambda: [extract(i, m) for i, m in zip(imgs, masks)], 1, clock) / n
+            if kind == "wall":
+                t_peer, t_ours = min(t_peer, tp), min(t_ours, to)
+            else:
+                c_peer, c_ours = min(c_peer, tp), min(c_ours, to)
     cores = os.cpu_count() or 1
     t_batch = best_time(lambda: extract_batch(imgs, masks, n_jobs=-1), args.repeat) / n
     t_sub = best_time(lambda: extract_batch(imgs, masks, features=SUBSET6), args.repeat) / n
@@ -171,6 +269,9 @@ def main(argv: list[str] | None = None) -> dict:
         "peer_ms_per_fragment": round(t_peer * 1e3, 3),
         "foodvision_ms_per_fragment": round(t_ours * 1e3, 3),
         "speedup": round(t_peer / t_ours, 1),
+        "peer_cpu_ms_per_fragment": round(c_peer * 1e3, 3),
+        "foodvision_cpu_ms_per_fragment": round(c_ours * 1e3, 3),
+        "speedup_cpu": round(c_peer / c_ours, 1),
         "batch_fragments_per_s": round(1 / t_batch), "batch_cores": cores,
         "subset6": SUBSET6,
         "subset6_fragments_per_s_1_thread": round(1 / t_sub),
@@ -184,9 +285,13 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"  plain skimage/PyWavelets/SciPy composition : {out['peer_ms_per_fragment']:8.3f} ms/fragment")
         print(f"  foodvision.texture.extract (1 thread)      : {out['foodvision_ms_per_fragment']:8.3f} ms/fragment")
         print(f"  speed-up                                   : {out['speedup']:8.1f} x")
+        print(f"  same in process CPU time                   : {out['peer_cpu_ms_per_fragment']:8.3f} vs "
+              f"{out['foodvision_cpu_ms_per_fragment']:.3f} ms/fragment, {out['speedup_cpu']:.1f} x")
         print(f"  extract_batch on {cores} cores                  : {out['batch_fragments_per_s']:8d} fragments/s")
-        print(f"  6-feature subset, 1 thread                 : {out['subset6_fragments_per_s_1_thread']:8d} fragments/s")
-        print(f"  6-feature subset, {cores} cores                 : {out['subset6_fragments_per_s_all_cores']:8d} fragments/s")
+        print(f"  6-feature subset, 1 thread                 : "
+              f"{out['subset6_fragments_per_s_1_thread']:8d} fragments/s")
+        print(f"  6-feature subset, {cores} cores                 : "
+              f"{out['subset6_fragments_per_s_all_cores']:8d} fragments/s")
         print(f"  agreement with the peer: max relative difference {rel.max():.2e} ({FEATURE_NAMES[worst]})")
     return out
 

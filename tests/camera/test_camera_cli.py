@@ -66,6 +66,8 @@ def test_bad_point_files(tmp_path):
     f.write_text("0 0 0 1 1\n1 0 0 2 1\n0 1 0 1 2\n1 1 0 2 2\n")
     r = CliRunner().invoke(main, ["calib", "tsai", str(f), *TSAI_ARGS])
     assert r.exit_code != 0 and "at least 5 points, got 4" in r.output
+    r = CliRunner().invoke(main, ["calib", "tsai", str(CC.with_name("ncc_cd.dat")), *TSAI_ARGS, "--json"])
+    assert r.exit_code != 0 and "not coplanar" in r.output and "non-coplanar calibration" in r.output
     f.write_text("# nothing\n\n")
     r = CliRunner().invoke(main, ["calib", "tsai", str(f), *TSAI_ARGS])
     assert r.exit_code != 0 and "no points found" in r.output

@@ -67,7 +67,8 @@ def test_project_jacobian_matches_finite_differences(seed):
         h = 1e-6 * max(abs(p0[i]), 1e-2)
         e = np.zeros(5)
         e[i] = h
-        num[:, i] = (LineScanCamera.from_params(p0 + e).project(P) - LineScanCamera.from_params(p0 - e).project(P)) / (2 * h)
+        plus, minus = LineScanCamera.from_params(p0 + e).project(P), LineScanCamera.from_params(p0 - e).project(P)
+        num[:, i] = (plus - minus) / (2 * h)
     scale = np.abs(num).max(axis=0)
     assert np.all(np.abs(J - num).max(axis=0) / scale < TOL["jacobian_rel"])
     numx = np.stack([(cam.project(P + [h, 0]) - cam.project(P - [h, 0])) / (2 * h) for h in [1e-4]] +
@@ -158,7 +159,7 @@ def test_bad_inputs():
     cam = random_xray(np.random.default_rng(0))
     P = pins()
     u = cam.project(P)
-    with pytest.raises(CalibrationError, match="at least 6 pins, got 5"):
+    with pytest.raises(CalibrationError, match="at least 6 pins, got 5; give at least 6 pins spread"):
         calibrate_linescan(P[:5], u[:5])
     flat = np.column_stack([np.linspace(-100, 100, 10), np.full(10, -30.0)])
     with pytest.raises(CalibrationError, match="one height"):
@@ -180,6 +181,19 @@ def test_bad_inputs():
         LineScanCamera(0.0, 1, 0, 0, 1)
     with pytest.raises(ValueError, match="source_xy lies on the detector line"):
         LineScanCamera.from_geometry((0, 60), (256, 60), (-1, 0))
+
+
+def test_near_degenerate_pin_layout_warns():
+    # two rows of pins 0.5 mm apart in height: f' and the depth barely separate
+    cam = random_xray(np.random.default_rng(5))
+    rng = np.random.default_rng(6)
+    thin = pins(heights=(-30.0, -29.5))
+    cal = calibrate_linescan(thin, cam.project(thin) + rng.normal(0, 0.3, len(thin)))
+    assert cal.std["f"] > 0.1 * abs(cal.camera.f)
+    assert any("near-degenerate pin layout" in w for w in cal.warnings)
+    good = pins()
+    cal = calibrate_linescan(good, cam.project(good) + rng.normal(0, 0.3, len(good)))
+    assert not any("near-degenerate" in w for w in cal.warnings)
 
 
 def test_pins_on_both_sides_of_the_source_raise():

@@ -60,6 +60,20 @@ def test_nan_outside_belt_region(rig, luts):
     assert np.all(~np.isfinite(h) | (h < 0.0) | (h > 60.0))
 
 
+def test_nan_outside_x_range(rig):
+    ccd, _ = rig
+    lut = build_ccd_xray_luts(*rig, image_shape=(480, 640), height_range_mm=(0.0, 60.0), x_range_mm=(-20.0, 30.0))
+    assert lut.valid.sum() > 1000
+    assert np.nanmin(lut.x_w) >= -20.0 and np.nanmax(lut.x_w) <= 30.0
+    rows, cols = np.nonzero(~lut.valid)
+    xy = ccd.unproject_to_plane(np.column_stack([cols, rows]).astype(float))
+    h = -xy[:, 1]
+    inside = np.isfinite(h) & (h >= 0.0) & (h <= 60.0) & (xy[:, 0] >= -20.0) & (xy[:, 0] <= 30.0)
+    # a NaN pixel sees a point outside the region (up to round-off at the region's boundary)
+    gap = np.min(np.abs(np.column_stack([xy[:, 0] + 20.0, xy[:, 0] - 30.0, h, h - 60.0])), axis=1)
+    assert not np.any(inside & (gap > TOL["lut_region_edge_mm"]))
+
+
 def test_bilinear_lookup(rig, luts):
     ccd, xr = rig
     rng = np.random.default_rng(1)

@@ -54,9 +54,26 @@ def test_covariance_of_linear_fit():
     assert cond > 1
 
 
+def test_covariance_of_an_undetermined_direction_is_huge_not_zero():
+    # two identical columns: only their sum is determined, their difference is not
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal(40)
+    J = np.column_stack([x, x, np.ones(40)])
+    cov, _, cond = covariance_from_jacobian(J, rng.normal(0, 0.1, 40))
+    assert cond > 1e15
+    assert np.all(np.diag(cov)[:2] > 1e20) and np.isfinite(cov).all()
+    # the determined combination (sum of the first two) keeps a sensible variance
+    v = np.array([1.0, 1.0, 0.0])
+    assert v @ cov @ v < 1.0
+
+
 def test_find_outliers():
     d = np.abs(np.random.default_rng(0).normal(0, 1, 200))
     d[17] = 20.0
     idx, sigma = find_outliers(d, 1)
     assert 17 in idx and 0.7 < sigma < 1.3
     assert find_outliers(np.zeros(10), 2)[0] == []
+    with pytest.raises(ValueError, match="dims must be 1, 2 or 3"):
+        find_outliers(d, 4)
+    with pytest.raises(ValueError, match="distances contains"):
+        find_outliers(np.array([1.0, np.nan]), 1)

@@ -44,6 +44,13 @@ def test_willson_regression(willson):
     assert cal.input_hash.startswith("sha256:")
 
 
+def test_non_coplanar_willson_data_is_refused_with_the_reason():
+    d = np.loadtxt(WILLSON / "ncc_cd.dat")
+    with pytest.raises(CalibrationError, match=r"world_points: the points are not coplanar \(3 distinct Zw values.*"
+                                               "non-coplanar calibration"):
+        calibrate_tsai(d[:, :3], d[:, 3:], WILLSON_SENSOR, 258.0, 204.0)
+
+
 def test_willson_tsai_objective_option(willson):
     P, px = willson
     cal = calibrate_tsai(P, px, WILLSON_SENSOR, 258.0, 204.0, objective="tsai")
@@ -111,14 +118,33 @@ def test_monte_carlo_spread_matches_predicted_std(seed):
     assert np.all(bias < TOL["mc_bias_sigmas"]), dict(zip(TSAI_PARAM_NAMES, np.round(bias, 3)))
 
 
-def test_degenerate_parallel_target_warns():
-    # target almost parallel to the image plane: f and Tz cannot be separated
-    cam = TsaiCamera.look_at(PULNIX, 12.0, 1e-3, eye=[3.0, -30.0, -400.0], target=[0.0, -30.0, 0.0],
+@pytest.mark.parametrize("eye_x", [3.0, 0.0])
+def test_degenerate_parallel_target_warns(eye_x):
+    # target almost (eye_x = 3 mm: 0.4 deg) or exactly parallel to the image plane: f and Tz cannot be separated
+    cam = TsaiCamera.look_at(PULNIX, 12.0, 1e-3, eye=[eye_x, -30.0, -400.0], target=[0.0, -30.0, 0.0],
                              up=[0.0, -1.0, 0.0], cx=320.0, cy=240.0)
     P = visible_grid(cam, pitch=10.0)
     rng = np.random.default_rng(0)
     cal = calibrate_tsai(P, cam.project(P) + rng.normal(0, 0.1, (len(P), 2)), cam.sensor, 320, 240)
     assert any("parallel to the image plane" in w for w in cal.warnings)
+    if eye_x == 0.0:  # not determined at all: the reported std must say so (huge, never ~0)
+        assert cal.std["f"] > 10 * cam.f and cal.std["Tz"] > 10 * abs(cam.T[2])
+
+
+def test_eq_4_20_residual_jacobian_matches_finite_differences():
+    from foodvision.camera.tsai import _tsai_residuals
+    cam = random_ccd(np.random.default_rng(8))
+    P = visible_grid(cam, pitch=40.0)
+    px = cam.project(P) + np.random.default_rng(9).normal(0, 0.5, (len(P), 2))
+    p0 = cam.params
+    _, J = _tsai_residuals(p0, P, px, cam.sensor, jac=True)
+    num = np.empty_like(J)
+    for i in range(10):
+        e = np.zeros(10)
+        e[i] = 1e-9 if i == 1 else 1e-6 * max(abs(p0[i]), 1e-3)
+        plus, minus = _tsai_residuals(p0 + e, P, px, cam.sensor), _tsai_residuals(p0 - e, P, px, cam.sensor)
+        num[:, i] = (plus - minus) / (2 * e[i])
+    assert np.all(np.abs(J - num).max(axis=0) / np.abs(num).max(axis=0) < TOL["jacobian_rel"])
 
 
 def test_outlier_is_reported():
@@ -140,7 +166,7 @@ def _ok_data():
 def test_bad_inputs():
     cam, P, px = _ok_data()
     s = cam.sensor
-    with pytest.raises(CalibrationError, match="at least 5 points, got 4"):
+    with pytest.raises(CalibrationError, match="at least 5 points, got 4; give at least 5 non-collinear"):
         calibrate_tsai(P[:4], px[:4], s, 320, 240)
     line = np.column_stack([np.linspace(-50, 50, 10), np.full(10, -20.0), np.zeros(10)])
     with pytest.raises(CalibrationError, match="collinear"):
@@ -157,7 +183,7 @@ def test_bad_inputs():
         calibrate_tsai(P, px[:-1], s, 320, 240)
     off = P.copy()
     off[:, 2] = 5.0
-    with pytest.raises(CalibrationError, match="Zw = 0"):
+    with pytest.raises(CalibrationError, match="coplanar but not on the plane Zw = 0"):
         calibrate_tsai(off, px, s, 320, 240)
     with pytest.raises(ValueError, match="objective must be 'pixel' or 'tsai'"):
         calibrate_tsai(P, px, s, 320, 240, objective="mle")
@@ -184,17 +210,20 @@ def test_ty_magnitude_eq_4_12_and_vanishing_case():
         _ty_magnitude(0.0, 0.0, 0.0, 0.0)
 
 
-def test_both_branches_of_tsai_sign_rule_recover():
-    seen = set()
+def test_both_branches_of_tsai_sign_rules_recover():
+    # both branches of the f < 0 rule (step 5) and of the sign of Ty (step 3)
+    seen_f, seen_ty = set(), set()
     for seed in range(30):
         cam = random_ccd(np.random.default_rng(1000 + seed))
         P = visible_grid(cam, pitch=20.0)
         cal = calibrate_tsai(P, cam.project(P), cam.sensor, 320.0, 240.0)
-        seen.add(cal.steps["sign_rule_applied"])
+        seen_f.add(cal.steps["sign_rule_applied"])
+        seen_ty.add(bool(cal.steps["linear"]["Ty"] < 0))  # Ty > 0 is tried first: < 0 means it was negated
+        assert np.sign(cal.steps["linear"]["Ty"]) == np.sign(cam.T[1])
         assert np.allclose(cal.camera.R, cam.R, atol=1e-7)
-        if seen == {True, False} and seed >= 5:
+        if seen_f == seen_ty == {True, False} and seed >= 5:
             break
-    assert seen == {True, False}
+    assert seen_f == {True, False} and seen_ty == {True, False}
 
 
 def test_recovery_with_non_square_sensor_and_fixed_sx():

@@ -4,22 +4,42 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from sklearn.metrics.pairwise import linear_kernel, rbf_kernel
+from sklearn.metrics.pairwise import linear_kernel
 from sklearn.svm import SVC
 from tolerances import TOL
 
-from foodvision.selection._kernels import linear_dj, ovo_dual_matrix, rbf_dj, rbf_dj_numpy
+from foodvision.selection._kernels import linear_dj, ovo_dual_matrix, rbf_dj
+
+
+def _rbf_direct(A, gamma):
+    """exp(-gamma ||a_i - a_j||^2) from explicit differences (no ||a||^2 + ||b||^2 - 2ab cancellation)."""
+    return np.exp(-gamma * np.sum((A[:, None, :] - A[None, :, :]) ** 2, axis=-1))
+
+
+def rbf_dj_literal(X, M, gamma):
+    """The multiplicative update in its literal matrix form: ``K(-v) = K * exp(gamma (x_v - x_v^T)^2)``."""
+    K = _rbf_direct(X, gamma)
+    dj = np.empty(X.shape[1])
+    for v in range(X.shape[1]):
+        K_minus_v = K * np.exp(gamma * (X[:, v, None] - X[None, :, v]) ** 2)
+        dj[v] = 0.5 * np.sum(M * (K - K_minus_v))
+    return dj
 
 
 def dj_from_scratch(X, d, gamma, kernel="rbf"):
-    """Eq. 5.20 by definition: every reduced kernel recomputed from the other features."""
+    """Eq. 5.20 by definition: every reduced kernel recomputed from the other features.
+
+    ``DJ(v) = 1/2 d^T (K - K(-v)) d``, the difference taken entry by entry: ``J - J(-v)``
+    would subtract two O(sum d_i^2) numbers and leave their round-off (~1e-16) in the
+    small DJ of weak features, which is the reference's error, not the kernel's.
+    """
     def kern(A):
         if A.shape[1] == 0:  # no feature left: every distance is 0, every product 0
             return np.ones((len(A), len(A))) if kernel == "rbf" else np.zeros((len(A), len(A)))
-        return rbf_kernel(A, gamma=gamma) if kernel == "rbf" else linear_kernel(A)
+        return _rbf_direct(A, gamma) if kernel == "rbf" else linear_kernel(A)
 
-    J = 0.5 * d @ kern(X) @ d
-    return np.array([J - 0.5 * d @ kern(np.delete(X, v, axis=1)) @ d for v in range(X.shape[1])])
+    K = kern(X)
+    return np.array([0.5 * d @ (K - kern(np.delete(X, v, axis=1))) @ d for v in range(X.shape[1])])
 
 
 @settings(max_examples=25, deadline=None)
@@ -31,9 +51,9 @@ def test_rbf_dj_matches_definition(n, p, seed, log_gamma):
     d = rng.standard_normal(n)
     gamma = 10.0 ** log_gamma
     ref = dj_from_scratch(X, d, gamma)
-    scale = max(np.max(np.abs(ref)), np.abs(d).sum() ** 2 * 1e-12)
+    scale = np.max(np.abs(ref))
     got = rbf_dj(X, np.outer(d, d), gamma)
-    lit = rbf_dj_numpy(X, np.outer(d, d), gamma)
+    lit = rbf_dj_literal(X, np.outer(d, d), gamma)
     np.testing.assert_allclose(got, ref, rtol=0, atol=TOL["selection.dj_rel"] * scale)
     np.testing.assert_allclose(lit, ref, rtol=0, atol=TOL["selection.dj_rel"] * scale)
 

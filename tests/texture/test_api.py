@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from _strategies import make_case
+from _texture_strategies import make_case
 from tolerances import TOL
 
 import foodvision.texture as tex

@@ -1,7 +1,7 @@
 """Real data: the rotated Brodatz tiles (train at 0 degrees, test at 30 and 60 degrees)."""
 
 import numpy as np
-from _brodatz import brodatz  # noqa: F401  (fixture)
+from _texture_brodatz import brodatz  # noqa: F401  (fixture)
 from sklearn.model_selection import GridSearchCV, StratifiedKFold
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
@@ -15,9 +15,11 @@ def test_rbf_svm_trained_at_0_deg_classifies_30_and_60_deg(brodatz):
     images, classes, angles = brodatz
     X = extract_batch(images, n_jobs=2)
     train = angles == 0
-    # standardised RBF SVM; C and gamma by 4-fold CV on the 0-degree tiles only
+    # standardised RBF SVM; C and gamma by 4-fold CV on the 0-degree tiles only, on the usual
+    # half-decade grid (C 0.1 .. 1e4, gamma 1e-4 .. 1); ties (CV accuracy saturates at 100 %)
+    # go to the first, i.e. smallest C, then smallest gamma
     grid = GridSearchCV(make_pipeline(StandardScaler(), SVC(kernel="rbf")),
-                        {"svc__C": [1, 10, 100, 1000], "svc__gamma": [1e-3, 3e-3, 1e-2, 3e-2]},
+                        {"svc__C": np.logspace(-1, 4, 11), "svc__gamma": np.logspace(-4, 0, 9)},
                         cv=StratifiedKFold(4, shuffle=True, random_state=0))
     grid.fit(X[train], classes[train])
     for angle in (30, 60):

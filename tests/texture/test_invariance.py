@@ -1,8 +1,8 @@
 """Rotation invariance: exact under the 8 symmetries of the pixel grid (rot90, flips)."""
 
 import numpy as np
-from _brodatz import brodatz, brodatz_tile  # noqa: F401  (fixtures)
-from _strategies import cases
+from _texture_brodatz import brodatz, brodatz_tile  # noqa: F401  (fixtures)
+from _texture_strategies import cases
 from hypothesis import given, settings
 from tolerances import TOL
 
@@ -38,9 +38,10 @@ def test_dihedral_invariance(case):
         np.testing.assert_array_equal(got[EXACT], base[EXACT], err_msg=name)
         np.testing.assert_allclose(got[GABOR], base[GABOR], rtol=TOL["texture_gabor_dihedral_rtol"],
                                    atol=TOL["texture_gabor_dihedral_atol"], err_msg=name)
-        # the issue's bound for the wavelet energies (ours are exact up to rounding)
-        assert np.all(np.abs(got[WAVELET] - base[WAVELET]) <= TOL["texture_wavelet_dihedral_rel"]
-                      * np.abs(base[WAVELET]) + TOL["texture_wavelet_sum_atol"]), name
+        # issue 5 allows the wavelet energies 10 %; the grid-averaged Haar energies are exactly
+        # invariant (up to float64 summation order), which is what we check
+        np.testing.assert_allclose(got[WAVELET], base[WAVELET], rtol=TOL["texture_reference_rtol"],
+                                   atol=TOL["texture_reference_atol"], err_msg=name)
 
 
 @settings(max_examples=20, deadline=None)

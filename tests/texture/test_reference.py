@@ -1,9 +1,9 @@
-"""Agreement with an independent straightforward implementation (tests/texture/_reference.py)."""
+"""Agreement with an independent straightforward implementation (tests/texture/_texture_reference.py)."""
 
-import _reference as ref
+import _texture_reference as ref
 import numpy as np
 import pywt
-from _strategies import cases
+from _texture_strategies import cases
 from hypothesis import given, settings
 from tolerances import TOL
 

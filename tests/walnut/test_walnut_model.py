@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import skops.io as sio
 from _walnut_fixtures import small_dataset, small_features
+from tolerances import TOL
 
 from foodvision.texture import FEATURE_NAMES, extract
 from foodvision.walnut.model import WalnutModel, label_to_int, train_model
@@ -22,9 +23,21 @@ def test_selected_features_and_scores(model):
     assert model.scaler.n_features_in_ == 4 and model.svc.n_features_in_ == 4
     cols = [FEATURE_NAMES.index(n) for n in model.feature_names]
     s56 = model.decision_function_features(F)
+    ref = model.svc.decision_function(model.scaler.transform(F[:, cols]))
+    assert np.abs(s56 - ref).max() < TOL["walnut.decision_abs"]
     assert np.array_equal(s56, model.decision_function_features(F[:, cols]))
     assert np.mean((s56 > 0) == (y == 1)) > 0.9     # it learned something on its own training data
     assert model.oof_scores.shape == y.shape and np.array_equal(model.oof_labels, y)
+
+
+def test_features_keep_column_order_so_a_full_model_reads_all_56():
+    F, y = small_features()
+    full = train_model(F, y, n_features=F.shape[1], seed=0)
+    assert full.feature_names == tuple(FEATURE_NAMES)
+    assert sorted(full.metadata["rfe_order_best_first"]) == sorted(FEATURE_NAMES)
+    s = full.decision_function_features(F)
+    assert np.abs(s - full.svc.decision_function(full.scaler.transform(F))).max() < TOL["walnut.decision_abs"]
+    assert np.mean((s > 0) == (y == 1)) > 0.9
 
 
 def test_score_fragments_computes_only_the_selected_features(model, monkeypatch):

@@ -56,6 +56,20 @@ def test_numpy_decision_equals_svc():
     assert np.abs(P._svc_decision(svc, X) - svc.decision_function(X)).max() < TOL["walnut.decision_abs"]
 
 
+@pytest.mark.parametrize("first", [0, 1])
+def test_precomputed_svc_equals_scikit_learn(first):
+    X, y = blobs(30, 4, 1, seed=5)
+    order = np.argsort(y != first, kind="stable")   # libsvm numbers classes by first appearance
+    X, y = X[order], y[order]
+    K = np.exp(-0.2 * P._sqdist(X, X))
+    Kt = np.exp(-0.2 * P._sqdist(X[::3] + 0.1, X))
+    ref = SVC(kernel="precomputed", C=2.0).fit(K, y)
+    ours = P._PrecomputedSVC(2.0).fit(K, y)
+    assert np.array_equal(np.sort(ours.support_), np.sort(ref.support_))
+    assert np.abs(ours.decision_function(Kt) - ref.decision_function(Kt)).max() < TOL["walnut.decision_abs"]
+    assert np.array_equal(ours.predict(Kt), ref.predict(Kt))
+
+
 def test_path_accuracy_equals_path_score():
     X, y = blobs(40, 7, 2, seed=3)
     rfe = SVMRFE(C=10.0, n_features_to_select=2).fit(X[:60], y[:60])
@@ -142,3 +156,30 @@ def test_bad_inputs():
         G = F.copy()
         G[0, 0] = np.nan
         P.evaluate(G, y)
+
+
+def test_split_sizes_of_table_5_1():
+    y = np.r_[np.ones(421, int), np.zeros(430, int)]
+    tr, te = P.stratified_split(y, 1 / 3, np.random.default_rng(0))
+    assert (y[tr] == 1).sum() == 281 and (y[te] == 1).sum() == 140
+    assert (y[tr] == 0).sum() == 287 and (y[te] == 0).sum() == 143
+
+
+@settings(max_examples=40, deadline=None)
+@given(scores=st.lists(st.integers(-5, 5), min_size=4, max_size=40), seed=st.integers(0, 1000))
+def test_roc_equals_brute_force(scores, seed):
+    from foodvision.walnut.model import _roc
+
+    s = np.asarray(scores, float)
+    y = np.random.default_rng(seed).integers(0, 2, s.size)
+    y[0], y[1] = 0, 1
+    r = _roc(s, y)
+    for t, rec, loss in zip(r["threshold"], r["shell_recall"], r["meat_loss"]):
+        rej = s >= t
+        assert rec == rej[y == 1].mean() and loss == rej[y == 0].mean()
+    assert set(np.unique(s)) <= set(r["threshold"][1:])
+    cur = P._recall_loss_curve(s, y)
+    for loss, rec in zip(cur["meat_loss"], cur["shell_recall"]):
+        ok = [rej_rec for t in np.r_[np.inf, np.unique(s)]
+              for rej_rec in [(s[y == 1] >= t).mean()] if (s[y == 0] >= t).mean() <= loss + 1e-12]
+        assert rec == max(ok)

@@ -8,7 +8,7 @@
 * :func:`build_ccd_xray_luts`: LUT_POSITION, LUT_PATH and a height LUT for
   every CCD pixel (sections 4.4, 4.5.3).
 * :func:`error_statistics`: MEAN / RMS / STD / MAX in pixels and mm (tables
-  4.1-4.3).
+  4.1-4.3); :func:`find_outliers`: points beyond 3 robust sigmas.
 
 Frames, units and pixel origin: ``docs/conventions.md``; the API:
 ``docs/camera.md``.
@@ -16,7 +16,7 @@ Frames, units and pixel origin: ``docs/conventions.md``; the API:
 
 from foodvision.camera.linescan import LINESCAN_PARAM_NAMES, LineScanCalibration, LineScanCamera, calibrate_linescan
 from foodvision.camera.lut import CcdXrayLuts, build_ccd_xray_luts
-from foodvision.camera.stats import error_statistics, flatten_errors
+from foodvision.camera.stats import error_statistics, find_outliers, flatten_errors
 from foodvision.camera.tsai import (TSAI_PARAM_NAMES, CalibrationError, SensorConstants, TsaiCalibration, TsaiCamera,
                                    calibrate_tsai)
 
@@ -25,5 +25,5 @@ __all__ = [
     "TsaiCalibration", "calibrate_tsai",
     "LineScanCamera", "LINESCAN_PARAM_NAMES", "LineScanCalibration", "calibrate_linescan",
     "CcdXrayLuts", "build_ccd_xray_luts",
-    "error_statistics", "flatten_errors",
+    "error_statistics", "flatten_errors", "find_outliers",
 ]

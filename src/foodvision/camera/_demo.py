@@ -18,6 +18,7 @@ import numpy as np
 
 from foodvision.camera import (LineScanCamera, SensorConstants, TsaiCamera, build_ccd_xray_luts, calibrate_linescan,
                                calibrate_tsai, error_statistics)
+from foodvision.camera.cli import errors_table
 
 __all__ = ["run", "demo_ccd", "demo_xray", "dot_grid", "pin_grid"]
 
@@ -64,17 +65,6 @@ def _truth_table(title, names, truth, est, std, scale=None):
     return t, devs
 
 
-def _errors_table(title, e):
-    from rich.table import Table
-    t = Table(title=title)
-    t.add_column("Unit")
-    for k in ("MEAN", "RMS", "STD", "MAX"):
-        t.add_column(k, justify="right")
-    for unit, label in (("px", "Pixel"), ("mm", "mm")):
-        t.add_row(label, *(f"{e[unit][k]:.3f}" for k in ("mean", "rms", "std", "max")))
-    return t
-
-
 def _report(out: Path, cal, xcal, comb, px, pins, u) -> None:
     """HTML page with tables 4.1-4.3 and figures 4.14 / 4.17 (error vs radius / detector position)."""
     import matplotlib.pyplot as plt
@@ -116,7 +106,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     cal = calibrate_tsai(P, px, ccd_true.sensor, 320.0, 240.0)
     t_ccd = time.perf_counter() - t0
     console.print(f"CCD: {len(P)} dots, noise {noise_ccd} px, calibrated in {t_ccd * 1e3:.1f} ms")
-    console.print(_errors_table("Table 4.1 style: CCD camera calibration error", cal.errors))
+    console.print(errors_table("Table 4.1 style: CCD camera calibration error", cal.errors, digits=3))
     scale = [1, 1, 180 / np.pi, 180 / np.pi, 180 / np.pi, 1, 1, 1, 1, 1]
     tt, dev_ccd = _truth_table("CCD truth comparison (angles in deg)", cal.param_names, ccd_true.params,
                                cal.camera.params, cal.std, scale)
@@ -133,7 +123,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     xcal = calibrate_linescan(pins, u, pixel_mm=0.4)
     t_xr = time.perf_counter() - t0
     console.print(f"X-ray: {len(pins)} pins, noise {noise_xray} px, calibrated in {t_xr * 1e3:.1f} ms")
-    console.print(_errors_table("Table 4.2 style: X-ray line-scan camera calibration error", xcal.errors))
+    console.print(errors_table("Table 4.2 style: X-ray line-scan camera calibration error", xcal.errors, digits=3))
     names = ("f", "u0", "theta", "tx", "ty")
     tx_, dev_xr = _truth_table("X-ray truth comparison (theta in deg)", names, xr_true.params, xcal.camera.params,
                                xcal.std, [1, 1, 180 / np.pi, 1, 1])
@@ -151,8 +141,8 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     inside = (pins_ccd[:, 0] >= 0) & (pins_ccd[:, 0] <= 639) & (pins_ccd[:, 1] >= 0) & (pins_ccd[:, 1] <= 479)
     ok = np.isfinite(u_hat) & inside  # only pins the CCD actually sees
     comb = error_statistics(np.abs(u_hat[ok] - u[ok]), 0.4)
-    console.print(_errors_table(f"Table 4.3 style: combined CCD -> X-ray mapping error ({int(ok.sum())} pins)",
-                                comb))
+    console.print(errors_table(f"Table 4.3 style: combined CCD -> X-ray mapping error ({int(ok.sum())} pins)",
+                               comb, digits=3))
 
     # --- LUTs from the estimates vs from the truth
     build_ccd_xray_luts(cal.camera, xcal.camera, image_shape=(2, 2))  # load the compiled kernel first

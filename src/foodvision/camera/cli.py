@@ -18,7 +18,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-__all__ = ["calib", "read_points"]
+__all__ = ["calib", "read_points", "errors_table"]
 
 
 def read_points(path: str | Path, ncols: int, what: str) -> np.ndarray:
@@ -57,7 +57,17 @@ def _emit_json(d: dict) -> None:
     click.echo(json.dumps(_clean(d), indent=2, allow_nan=False))
 
 
-def _errors_table(title: str, errors: dict):
+def errors_table(title: str, errors: dict, digits: int = 4):
+    """A rich table of :func:`~foodvision.camera.error_statistics` (tables 4.1-4.3 layout).
+
+    Parameters
+    ----------
+    title : str
+    errors : dict
+        ``{"px": {"mean", "rms", "std", "max"}, "mm": {...}}``.
+    digits : int
+        Decimals printed.
+    """
     from rich.table import Table
     t = Table(title=title)
     t.add_column("Unit")
@@ -65,18 +75,50 @@ def _errors_table(title: str, errors: dict):
         t.add_column(k, justify="right")
     for unit, label in (("px", "Pixel"), ("mm", "mm")):
         e = errors[unit]
-        t.add_row(label, *(f"{e[k]:.4f}" for k in ("mean", "rms", "std", "max")))
+        t.add_row(label, *(f"{e[k]:.{digits}f}" for k in ("mean", "rms", "std", "max")))
     return t
 
 
-def _save(out: str | None, result, name: str | None, force: bool, extra: dict) -> str | None:
-    if out is None:
-        return None
-    from foodvision.io.calibration import save_calibration
-    try:
-        return str(save_calibration(out, result, name=name, extra=extra, overwrite=force))
-    except (FileExistsError, FileNotFoundError) as exc:
-        raise click.ClickException(str(exc)) from None
+def _save_and_describe(result, points: str, out: str | None, name: str | None, force: bool) -> dict:
+    """Save ``result`` to ``--out`` (never over an existing file unless ``--force``); its ``--json`` dict."""
+    saved = None
+    if out is not None:
+        from foodvision.io.calibration import save_calibration
+        try:
+            saved = str(save_calibration(out, result, name=name, extra={"points_file": str(points)},
+                                         overwrite=force))
+        except (FileExistsError, FileNotFoundError) as exc:
+            raise click.ClickException(str(exc)) from None
+    d = result.to_dict()
+    d["points_file"] = str(points)
+    d["saved"] = saved
+    return d
+
+
+def _print_parameters(title: str, rows, std: dict, extra_rows=()) -> None:
+    """Print the parameter table (value and std; angles converted to degrees), then the extra rows."""
+    from rich.console import Console
+    from rich.table import Table
+    t = Table(title=title)
+    for c in ("parameter", "value", "std", "unit"):
+        t.add_column(c, justify="left" if c in ("parameter", "unit") else "right")
+    for label, v, key, unit in rows:
+        s = std[key] * (180 / np.pi if unit == "deg" else 1.0)
+        t.add_row(label, f"{v:.6g}", f"{s:.3g}", unit)
+    for row in extra_rows:
+        t.add_row(*row)
+    Console().print(t)
+
+
+def _print_footer(result, saved: str | None, lines=()) -> None:
+    from rich.console import Console
+    con = Console()
+    for line in lines:
+        con.print(line)
+    for w in result.warnings:
+        con.print(f"[yellow]warning:[/] {w}")
+    if saved:
+        con.print(f"saved {saved}")
 
 
 @click.group("calib")
@@ -108,40 +150,23 @@ def tsai_cmd(points, ncx, nfx, dx, dy, cx, cy, sx, objective, as_json, out, name
         result = calibrate_tsai(data[:, :3], data[:, 3:], sensor, cx, cy, objective=objective)
     except (CalibrationError, ValueError, TypeError) as exc:
         raise click.ClickException(str(exc)) from None
-    saved = _save(out, result, name, force, {"points_file": str(points)})
-    d = result.to_dict()
-    d["points_file"] = str(points)
-    d["saved"] = saved
+    d = _save_and_describe(result, points, out, name, force)
     if as_json:
         _emit_json(d)
         return
-    from rich.console import Console
-    from rich.table import Table
-    con = Console()
     cam = result.camera
-    t = Table(title=f"Tsai calibration of {points} ({result.n_points} points, objective: {objective})")
-    t.add_column("parameter")
-    t.add_column("value", justify="right")
-    t.add_column("std", justify="right")
-    t.add_column("unit")
     rx, ry, rz = cam.euler
     rows = [("f", cam.f, "f", "mm"), ("kappa1", cam.kappa1, "kappa1", "1/mm^2"),
             ("Rx", np.degrees(rx), "Rx", "deg"), ("Ry", np.degrees(ry), "Ry", "deg"),
             ("Rz", np.degrees(rz), "Rz", "deg"), ("Tx", cam.T[0], "Tx", "mm"), ("Ty", cam.T[1], "Ty", "mm"),
             ("Tz", cam.T[2], "Tz", "mm"), ("cx", cam.cx, "cx", "px"), ("cy", cam.cy, "cy", "px")]
-    for label, v, key, unit in rows:
-        s = result.std[key] * (180 / np.pi if unit == "deg" else 1.0)
-        t.add_row(label, f"{v:.6g}", f"{s:.3g}", unit)
-    t.add_row("Tz/f", f"{cam.T[2] / cam.f:.5g}", "", "")
-    con.print(t)
-    con.print(_errors_table("Error statistics (extracted vs re-projected, table 4.1 style)", result.errors))
+    _print_parameters(f"Tsai calibration of {points} ({result.n_points} points, objective: {objective})", rows,
+                      result.std, [("Tz/f", f"{cam.T[2] / cam.f:.5g}", "", "")])
     alt = result.alternatives["tsai" if objective == "pixel" else "pixel"]
     other = "eq. 4.20 (tsai)" if objective == "pixel" else "pixel"
-    con.print(f"other objective ({other}): pixel RMS {alt['errors']['px']['rms']:.4f} px")
-    for w in result.warnings:
-        con.print(f"[yellow]warning:[/] {w}")
-    if saved:
-        con.print(f"saved {saved}")
+    _print_footer(result, d["saved"], [
+        errors_table("Error statistics (extracted vs re-projected, table 4.1 style)", result.errors),
+        f"other objective ({other}): pixel RMS {alt['errors']['px']['rms']:.4f} px"])
 
 
 @calib.command("linescan")
@@ -159,30 +184,14 @@ def linescan_cmd(points, pixel_mm, as_json, out, name, force) -> None:
         result = calibrate_linescan(data[:, :2], data[:, 2], pixel_mm=pixel_mm)
     except (CalibrationError, ValueError, TypeError) as exc:
         raise click.ClickException(str(exc)) from None
-    saved = _save(out, result, name, force, {"points_file": str(points)})
-    d = result.to_dict()
-    d["points_file"] = str(points)
-    d["saved"] = saved
+    d = _save_and_describe(result, points, out, name, force)
     if as_json:
         _emit_json(d)
         return
-    from rich.console import Console
-    from rich.table import Table
-    con = Console()
     cam = result.camera
-    t = Table(title=f"X-ray line-scan calibration of {points} ({result.n_points} pins)")
-    for c in ("parameter", "value", "std", "unit"):
-        t.add_column(c, justify="left" if c in ("parameter", "unit") else "right")
-    for label, v, key, unit in (("f'", cam.f, "f", "px"), ("u0'", cam.u0, "u0", "px"),
-                                ("theta", np.degrees(cam.theta), "theta", "deg"), ("tx", cam.tx, "tx", "mm"),
-                                ("ty", cam.ty, "ty", "mm"), ("source X", cam.source_xy[0], "source_x", "mm"),
-                                ("source Y", cam.source_xy[1], "source_y", "mm")):
-        s = result.std[key] * (180 / np.pi if unit == "deg" else 1.0)
-        t.add_row(label, f"{v:.6g}", f"{s:.3g}", unit)
-    t.add_row("source-detector", f"{cam.source_detector_mm:.5g}", "", "mm")
-    con.print(t)
-    con.print(_errors_table("Error statistics (table 4.2 style)", result.errors))
-    for w in result.warnings:
-        con.print(f"[yellow]warning:[/] {w}")
-    if saved:
-        con.print(f"saved {saved}")
+    rows = (("f'", cam.f, "f", "px"), ("u0'", cam.u0, "u0", "px"), ("theta", np.degrees(cam.theta), "theta", "deg"),
+            ("tx", cam.tx, "tx", "mm"), ("ty", cam.ty, "ty", "mm"),
+            ("source X", cam.source_xy[0], "source_x", "mm"), ("source Y", cam.source_xy[1], "source_y", "mm"))
+    _print_parameters(f"X-ray line-scan calibration of {points} ({result.n_points} pins)", rows, result.std,
+                      [("source-detector", f"{cam.source_detector_mm:.5g}", "", "mm")])
+    _print_footer(result, d["saved"], [errors_table("Error statistics (table 4.2 style)", result.errors)])

@@ -18,6 +18,10 @@ The focal spot is ``-R^T t`` in world coordinates (the text's
 
 References
 ----------
+R. I. Hartley, "In defense of the eight-point algorithm", IEEE Trans. Pattern
+Analysis and Machine Intelligence 19(6), 580-593, 1997 (the normalisation of
+the DLT). doi:10.1109/34.601246
+
 R. Hartley and A. Zisserman, Multiple View Geometry in Computer Vision, 2nd
 ed., Cambridge University Press, 2004 (section 4.4: normalised DLT; 6.1:
 projective cameras). doi:10.1017/CBO9780511811685
@@ -30,8 +34,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.optimize import least_squares
 
-from foodvision._validation import as_float_array, check_positive
+from foodvision._validation import as_float_array, check_positive, check_same_length
+from foodvision.camera.stats import (covariance_from_jacobian, error_statistics, find_outliers, flatten_errors,
+                                    input_hash)
+from foodvision.camera.tsai import CalibrationError
 
 __all__ = ["LineScanCamera", "LineScanCalibration", "calibrate_linescan", "LINESCAN_PARAM_NAMES"]
 
@@ -361,7 +369,6 @@ class LineScanCalibration:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``calib linescan --json``."""
-        from foodvision.camera.stats import flatten_errors
         d = self.camera.to_dict()
         d.update({"errors": flatten_errors(self.errors), "std": dict(self.std), "sigma_px": self.sigma_px,
                   "source_detector_mm": self.camera.source_detector_mm,
@@ -397,13 +404,13 @@ def _params_from_h(H: np.ndarray, pixel_mm: float) -> LineScanCamera:
     # same number and does not divide by cos(theta)
     f = -(h1 * c + h2 * s)
     if f == 0:
-        from foodvision.camera.tsai import CalibrationError
         raise CalibrationError("the homography gives f' = 0: the points do not determine the X-ray camera")
     tx = -(h3 - u0 * ty) / f                             # eq. 4.32
     return LineScanCamera(f=f, u0=u0, theta=theta, tx=tx, ty=ty, pixel_mm=pixel_mm)
 
 
-def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000) -> LineScanCalibration:
+def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000,
+                       degenerate_rel_std: float = 0.1) -> LineScanCalibration:
     """Calibrate the X-ray line-scan camera from steel-pin correspondences (section 4.3).
 
     Hartley-normalised DLT for the 2 x 3 homography H (eq. 4.25-4.26), sign
@@ -424,6 +431,10 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000) ->
         Detector pitch, mm (for mm errors and the source-detector distance).
     max_nfev : int
         LM evaluation budget.
+    degenerate_rel_std : float, default 0.1
+        A warning calls the pin layout near-degenerate when the standard
+        deviation of f' exceeds this fraction of |f'| (pins over too small a
+        height range: f' and the depth cannot be separated).
 
     Returns
     -------
@@ -439,21 +450,18 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000) ->
 
     References
     ----------
-    Hartley and Zisserman 2004, algorithm 4.2 (normalised DLT),
+    Hartley 1997, doi:10.1109/34.601246 (normalisation); Hartley and
+    Zisserman 2004, algorithm 4.2 (normalised DLT),
     doi:10.1017/CBO9780511811685; Chen, dissertation, 4.3.2-4.3.3.
     """
-    from scipy.optimize import least_squares
-
-    from foodvision._validation import check_same_length
-    from foodvision.camera.stats import covariance_from_jacobian, error_statistics, find_outliers
-    from foodvision.camera.tsai import CalibrationError, _input_hash
-
     P = as_float_array(xy, "xy", shape=(None, 2))
     uu = as_float_array(u, "u", ndim=1)
     n = check_same_length(xy=P, u=uu)
     pixel_mm = check_positive(pixel_mm, "pixel_mm")
+    degenerate_rel_std = check_positive(degenerate_rel_std, "degenerate_rel_std")
     if n < 6:
-        raise CalibrationError(f"xy: the X-ray camera calibration needs at least 6 pins, got {n}")
+        raise CalibrationError(f"xy: the X-ray camera calibration needs at least 6 pins, got {n}; give at least 6 "
+                               "pins spread across the beam and over two or more heights")
     yscale = max(float(np.ptp(P[:, 0])), 1.0)
     if np.ptp(P[:, 1]) <= 1e-9 * yscale:
         raise CalibrationError(f"xy: all {n} pins are at one height (Yw = {P[0, 1]:g} mm); the X-ray camera "
@@ -529,6 +537,11 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000) ->
     if cond > 1e10:
         warns.append(f"the Jacobian is ill-conditioned (condition {cond:.2e}): the pins do not determine every "
                      "parameter; add pins at other heights")
+    rel_f = std["f"] / abs(cam.f)
+    if rel_f > degenerate_rel_std:
+        warns.append(f"near-degenerate pin layout: f' is determined only to {100 * rel_f:.0f} % (std {std['f']:.3g} "
+                     f"px); the pins span {np.ptp(P[:, 1]):.3g} mm in height -- spread them over a larger height "
+                     "range (and across the beam)")
     if n < 8:
         warns.append(f"only {n} pins for 5 parameters: the uncertainty rests on {n - 5} degrees of freedom")
     outliers, _ = find_outliers(dist, 1)
@@ -537,4 +550,4 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000) ->
     return LineScanCalibration(
         camera=cam, camera_linear=cam_lin, H_dlt=H, std=std, covariance=cov, correlation=corr, errors=errors,
         residuals_px=r, sigma_px=float(math.sqrt(sigma2)), outliers=outliers, warnings=warns, condition=cond,
-        input_hash=_input_hash(P, uu, extra=f"{pixel_mm}"))
+        input_hash=input_hash(P, uu, extra=f"{pixel_mm}"))

@@ -10,11 +10,13 @@ Zisserman 2004, section 5.2; mrcal's "uncertainty" in the same spirit).
 
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from foodvision._validation import as_float_array
 
-__all__ = ["error_statistics", "flatten_errors", "covariance_from_jacobian", "find_outliers"]
+__all__ = ["error_statistics", "flatten_errors", "covariance_from_jacobian", "find_outliers", "input_hash"]
 
 _KEYS = ("mean", "rms", "std", "max")
 
@@ -88,8 +90,10 @@ def covariance_from_jacobian(J: np.ndarray, residuals: np.ndarray) -> tuple[np.n
     Returns
     -------
     cov : ndarray, shape (p, p)
-        ``sigma^2 (J^T J)^+`` (pseudo-inverse through a scaled SVD, so a
-        singular direction gives huge, not garbage, variances).
+        ``sigma^2 (J^T J)^-1`` through the SVD of the column-scaled ``J``.
+        Singular values below ``eps * s_max`` are raised to that floor, so a
+        direction the data do not determine gets a huge (finite) variance --
+        never zero, which would claim certainty where there is none.
     sigma2 : float
         Residual variance ``SSR / (m - p)`` (the a-posteriori variance factor).
     cond : float
@@ -104,8 +108,8 @@ def covariance_from_jacobian(J: np.ndarray, residuals: np.ndarray) -> tuple[np.n
     Js = J / scale
     U, sv, Vt = np.linalg.svd(Js, full_matrices=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-    tiny = sv <= sv[0] * 1e-15
-    inv2 = np.where(tiny, 0.0, 1.0 / np.where(tiny, 1.0, sv) ** 2)
+    floor = sv[0] * np.finfo(np.float64).eps if sv[0] > 0 else 1.0
+    inv2 = 1.0 / np.maximum(sv, floor) ** 2
     cov_s = (Vt.T * inv2) @ Vt
     cov = sigma2 * cov_s / np.outer(scale, scale)
     cov = 0.5 * (cov + cov.T)
@@ -123,14 +127,51 @@ def find_outliers(distances: np.ndarray, dims: int, threshold: float = 3.0,
     round-off on exact data flags nothing) -- a report only, the solvers never
     drop points silently.
 
+    Parameters
+    ----------
+    distances : ndarray, shape (N,)
+        Residual norms (px or mm), >= 0.
+    dims : {1, 2, 3}
+        Dimension of each residual (2 for image points, 1 for the line-scan
+        detector).
+    threshold : float, default 3.0
+        In robust sigmas.
+    floor : float, default 1e-6
+        Smallest distance ever flagged (same unit as ``distances``).
+
     Returns
     -------
     indices : list of int
     sigma : float
         The robust per-axis sigma.
     """
+    distances = as_float_array(distances, "distances", ndim=1)
+    if distances.size == 0:
+        raise ValueError("distances must hold at least one residual norm, got an empty array")
+    factors = {1: 0.6744897501960817, 2: 1.1774100225154747, 3: 1.5381722544550522}
+    if dims not in factors:
+        raise ValueError(f"dims must be 1, 2 or 3 (the dimension of each residual), got {dims!r}")
     med = float(np.median(distances))
-    factor = {1: 0.6744897501960817, 2: 1.1774100225154747, 3: 1.5381722544550522}[dims]
+    factor = factors[dims]
     sigma = med / factor
     limit = max(threshold * sigma * np.sqrt(dims), floor)  # floor: exact data has no outliers
     return [int(i) for i in np.flatnonzero(distances > limit)], sigma
+
+
+def input_hash(*arrays: np.ndarray, extra: str = "") -> str:
+    """SHA-256 of the calibration inputs, ``"sha256:<64 hex digits>"``.
+
+    Parameters
+    ----------
+    *arrays : ndarray
+        The input arrays (hashed as C-ordered float64 with their shapes).
+    extra : str
+        Further inputs that change the result (sensor constants, options).
+    """
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(extra.encode())
+    return "sha256:" + h.hexdigest()

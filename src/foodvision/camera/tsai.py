@@ -21,7 +21,6 @@ Robotics and Automation 3(4), 323-344, 1987. doi:10.1109/JRA.1987.1087109
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -31,7 +30,8 @@ from scipy.optimize import least_squares
 
 from foodvision._validation import as_float_array, check_positive, check_same_length
 from foodvision.camera import _kernels as K
-from foodvision.camera.stats import covariance_from_jacobian, error_statistics, find_outliers
+from foodvision.camera.stats import (covariance_from_jacobian, error_statistics, find_outliers, flatten_errors,
+                                    input_hash)
 
 __all__ = ["SensorConstants", "TsaiCamera", "TsaiCalibration", "calibrate_tsai", "TSAI_PARAM_NAMES",
            "CalibrationError"]
@@ -345,6 +345,11 @@ class TsaiCamera:
         return pixels, J, J_points
 
     # ----------------------------------------------------------------- back-projection
+    def _ray_directions_camera(self, px: np.ndarray) -> np.ndarray:
+        """Undistorted viewing directions (xu, yu, f) of (N, 2) pixels, camera frame, mm (not unit)."""
+        xu, yu = K.undistort_sensor(*self._pixels_to_sensor(px), self.kappa1)
+        return np.stack([xu, yu, np.full_like(xu, self.f)], axis=-1)
+
     def unproject_to_plane(self, pixels) -> np.ndarray:
         """Back-project pixels onto the world plane Zw = 0 (the laser plane).
 
@@ -363,8 +368,7 @@ class TsaiCamera:
             meets it behind the camera.
         """
         px = as_float_array(pixels, "pixels", shape=(None, 2), finite=False)
-        xu, yu = K.undistort_sensor(*self._pixels_to_sensor(px), self.kappa1)
-        d = np.stack([xu, yu, np.full_like(xu, self.f)], axis=-1)  # ray direction, camera frame
+        d = self._ray_directions_camera(px)
         r3 = self.R[:, 2]  # world z axis in camera coordinates
         num = r3 @ self.T
         den = d @ r3
@@ -390,8 +394,7 @@ class TsaiCamera:
             Unit directions; ``origin + lam * d`` (lam > 0) projects to the pixel.
         """
         px = as_float_array(pixels, "pixels", shape=(None, 2))
-        xu, yu = K.undistort_sensor(*self._pixels_to_sensor(px), self.kappa1)
-        d = np.stack([xu, yu, np.full_like(xu, self.f)], axis=-1) @ self.R  # R^T d
+        d = self._ray_directions_camera(px) @ self.R  # R^T d
         return self.center_world, d / np.linalg.norm(d, axis=1, keepdims=True)
 
     def mm_per_pixel_on_plane(self, pixels) -> np.ndarray:
@@ -450,22 +453,30 @@ class TsaiCamera:
 # ============================================================================= calibration
 
 
-def _input_hash(*arrays: np.ndarray, extra: str = "") -> str:
-    h = hashlib.sha256()
-    for a in arrays:
-        a = np.ascontiguousarray(a, dtype=np.float64)
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    h.update(extra.encode())
-    return "sha256:" + h.hexdigest()
-
-
 def _check_not_collinear(xy: np.ndarray, name: str, what: str) -> None:
     c = xy - xy.mean(axis=0)
     sv = np.linalg.svd(c, compute_uv=False)
     if sv[0] == 0 or sv[-1] / sv[0] < 1e-6:
         raise CalibrationError(f"{name}: the {what} are collinear (singular values {sv[0]:.3g}, {sv[-1]:.3g}); "
                                "coplanar calibration needs points spread over the plane, not along one line")
+
+
+def _check_on_plane_zw0(P: np.ndarray) -> None:
+    """Raise a :class:`CalibrationError` saying why ``P`` is not a coplanar target on Zw = 0."""
+    scale = float(np.abs(P).max()) or 1.0
+    zmax = float(np.abs(P[:, 2]).max())
+    if zmax <= 1e-9 * scale:
+        return
+    c = P - P.mean(axis=0)
+    sv = np.linalg.svd(c, compute_uv=False)
+    if sv[-1] <= 1e-9 * sv[0]:
+        raise CalibrationError(f"world_points: the points are coplanar but not on the plane Zw = 0 (|Zw| up to "
+                               f"{zmax:.3g} mm); express them in the target plane's frame, with Zw = 0 on the plane")
+    n_levels = len(np.unique(np.round(P[:, 2], 9)))
+    raise CalibrationError(f"world_points: the points are not coplanar ({n_levels} distinct Zw values, |Zw| up to "
+                           f"{zmax:.3g} mm); calibrate_tsai is Tsai's coplanar method and needs every point on Zw = 0. "
+                           "Non-coplanar data need Tsai's non-coplanar calibration, which foodvision does not "
+                           "implement: calibrate from the points of one planar face (Zw = 0) instead")
 
 
 def _ty_magnitude(r1p: float, r2p: float, r4p: float, r5p: float) -> float:
@@ -557,7 +568,6 @@ class TsaiCalibration:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``calib tsai --json`` (camera keys + errors, std, ...)."""
-        from foodvision.camera.stats import flatten_errors
         d = self.camera.to_dict()
         d.update({
             "objective": self.objective,
@@ -716,11 +726,9 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     if not (math.isfinite(cx0) and math.isfinite(cy0)):
         raise ValueError(f"cx0, cy0 must be finite, got {cx0!r}, {cy0!r}")
     if n < 5:
-        raise CalibrationError(f"world_points: coplanar Tsai calibration needs at least 5 points, got {n}")
-    scale = float(np.abs(P[:, :2]).max()) or 1.0
-    if np.abs(P[:, 2]).max() > 1e-9 * scale:
-        raise CalibrationError(f"world_points: coplanar calibration needs Zw = 0 for every point, got |Zw| up to "
-                               f"{np.abs(P[:, 2]).max():.3g} mm; express the points in the target plane's frame")
+        raise CalibrationError(f"world_points: coplanar Tsai calibration needs at least 5 points, got {n}; give at "
+                               "least 5 non-collinear target points (more, spread over the image, calibrate better)")
+    _check_on_plane_zw0(P)
     _check_not_collinear(P[:, :2], "world_points", "target points")
     _check_not_collinear(px, "pixels", "image points (target seen edge-on?)")
     warns: list[str] = []
@@ -856,7 +864,7 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
         camera=cam, objective=objective, std=std, covariance=cov, correlation=corr, errors=errors,
         errors_tsai_objective=errors_tsai, residuals_px=res_px, distances_px=dist, sigma_px=sigma_px,
         outliers=outliers, warnings=warns, alternatives=alternatives, steps=steps, condition=cond,
-        input_hash=_input_hash(P, px, extra=f"{sensor.to_dict()}|{cx0}|{cy0}|{objective}"))
+        input_hash=input_hash(P, px, extra=f"{sensor.to_dict()}|{cx0}|{cy0}|{objective}"))
 
 
 def _status_failed(res) -> bool:

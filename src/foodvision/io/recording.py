@@ -95,28 +95,38 @@ class SegmentWriter:
     def add_tick(self, xray_line: np.ndarray | None, frames: dict[str, np.ndarray | None]) -> int:
         """Append one tick: its X-ray line (uint16) and one frame per camera (uint8; None = dropped)."""
         tick = self.next_tick
-        if xray_line is None:
-            self._dropped_lines.append(tick)
+        line_dropped = xray_line is None
+        if line_dropped:
             xray_line = np.zeros(self.n_pixels, np.uint16)
         xray_line = np.asarray(xray_line)
         if xray_line.shape != (self.n_pixels,) or xray_line.dtype != np.uint16:
             raise ValueError(f"xray_line at tick {tick} must be uint16 of shape ({self.n_pixels},), "
                              f"got {xray_line.dtype} {xray_line.shape}")
-        self._lines.append(xray_line)
-        for cam, (h, w) in self.cameras.items():
-            fr = frames.get(cam)
-            if fr is None:
-                self._dropped[cam].append(tick)
-                fr = np.zeros((h, w), np.uint8)
-            fr = np.asarray(fr)
-            if fr.shape != (h, w) or fr.dtype != np.uint8:
-                raise ValueError(f"frame of camera {cam} at tick {tick} must be uint8 of shape ({h}, {w}), "
-                                 f"got {fr.dtype} {fr.shape}")
-            self._tw[cam].write(fr, contiguous=True, photometric="minisblack")
         unknown = set(frames) - set(self.cameras)
         if unknown:
             raise ValueError(f"frames for unknown camera(s) {sorted(unknown)} at tick {tick}; "
                              f"this segment records {sorted(self.cameras)}")
+        checked = {}
+        for cam, (h, w) in self.cameras.items():
+            fr = frames.get(cam)
+            if fr is None:
+                checked[cam] = None
+                continue
+            fr = np.asarray(fr)
+            if fr.shape != (h, w) or fr.dtype != np.uint8:
+                raise ValueError(f"frame of camera {cam} at tick {tick} must be uint8 of shape ({h}, {w}), "
+                                 f"got {fr.dtype} {fr.shape}")
+            checked[cam] = fr
+        # everything validated: write
+        if line_dropped:
+            self._dropped_lines.append(tick)
+        self._lines.append(xray_line)
+        for cam, (h, w) in self.cameras.items():
+            fr = checked[cam]
+            if fr is None:
+                self._dropped[cam].append(tick)
+                fr = np.zeros((h, w), np.uint8)
+            self._tw[cam].write(fr, contiguous=True, photometric="minisblack")
         self._n += 1
         return tick
 

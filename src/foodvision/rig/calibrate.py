@@ -102,6 +102,7 @@ class RigCalibration:
     errors: dict[str, dict]
     rig_public: dict[str, Any]
     coplanarity: dict | None = None
+    frame_offset_mm: dict = field(default_factory=dict)
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
 
@@ -124,6 +125,7 @@ class RigCalibration:
         return {"format": RIG_CAL_FORMAT, "format_version": RIG_CAL_VERSION, "units": {"length": "mm",
                 "angle": "rad", "ccd_pixel": "px", "detector": "px"}, "frames": dict(self.frames),
                 "faces": {"back_tick": self.faces.back, "front_tick": self.faces.front},
+                "frame_offset_mm": dict(self.frame_offset_mm),
                 "ccd": ccd, "xray": xr, "errors": self.errors, "coplanarity": self.coplanarity,
                 "pitch_mm": float(self.rig_public["pitch_mm"]),
                 "belt_x_range": list(self.rig_public.get("belt_x_range", [-150.0, 150.0])),
@@ -294,6 +296,12 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     ----------
     Chen, dissertation, sections 4.5-4.6 (figs. 4.11-4.12, tables 4.1-4.3).
     """
+    from foodvision.io.sources import Source
+
+    if not isinstance(source, Source):
+        raise TypeError(f"source must implement foodvision.io.sources.Source (rig, calibration_model, ticks, "
+                        f"xray_lines(), xray_references(), ccd_frame()), got {type(source).__name__}; open a "
+                        "recording with foodvision.io.sources.open_source(path)")
     t0 = time.perf_counter()
     say = progress or (lambda msg: None)
     model = source.calibration_model
@@ -319,6 +327,10 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         ccd[name] = calibrate_ccd_from_frame(frame, model, pub["ccds"][name], name=name, tick=tick,
                                              outlier_threshold=outlier_threshold)
         say(f"{name}: {len(ccd[name].used)} dots, rms {ccd[name].calibration.errors['px']['rms']:.3f} px")
+    frame_offset = {}
+    for name in ccd:
+        face_tick = faces.front if pub["ccds"][name]["face"] == "front" else faces.back
+        frame_offset[name] = (ccd[name].tick - face_tick) * float(pub["pitch_mm"])
     pins = np.asarray(model["pins"], dtype=np.float64).reshape(-1, 2)
     shadows = find_pin_shadows(lines, dark, bright, faces, len(pins))
     pixel_mm = float(pub["xray"]["pixel_mm"])
@@ -346,6 +358,12 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     errors["combined"] = _strip_n(error_statistics(np.concatenate(all_d), pixel_mm))
     result = RigCalibration(ccd=ccd, xray=xcal, faces=faces, frames=sel, shadows=shadows, shadow_pin=shadow_pin,
                             xray_dropped=xdropped, combined=combined, errors=errors, rig_public=pub)
+    result.frame_offset_mm = frame_offset
+    for name, off in frame_offset.items():
+        if abs(off) > 0.05:
+            result.notes.append(f"camera {name}: its face was {off:+.3f} mm from the beam plane in the calibration "
+                                f"frame (tick {ccd[name].tick}); "
+                                "its laser-plane mapping is off by about that much: align the model to the encoder")
     if coplanarity:
         from foodvision.rig.coplanarity import estimate_coplanarity
         try:

@@ -34,7 +34,7 @@ from foodvision.camera import TsaiCamera
 __all__ = ["stripe_peaks", "pixel_rays", "estimate_coplanarity", "laser_points"]
 
 
-def stripe_peaks(image, *, expected_rows=None, window: int = 30, min_contrast: float = 10.0,
+def stripe_peaks(image, *, expected_rows=None, window: int = 12, min_contrast: float = 10.0,
                  half: int = 3) -> np.ndarray:
     """Sub-pixel laser-stripe row per column (the brightest thin ridge), (N, 2) (col, row).
 
@@ -132,7 +132,7 @@ def estimate_coplanarity(source, cal, *, n_frames: int = 4) -> dict:
     pitch = float(source.rig["pitch_mm"])
     kb, kf = cal.faces.back, cal.faces.front
     ticks = source.ticks
-    pts, per_cam = [], {}
+    pts, per_cam, labels = [], {}, []
     for name, r in cal.ccd.items():
         cam = r.calibration.camera
         face_tick = kf if source.rig["ccds"][name]["face"] == "front" else kb
@@ -140,9 +140,9 @@ def estimate_coplanarity(source, cal, *, n_frames: int = 4) -> dict:
         upstream = source.rig["ccds"][name]["face"] == "front"
         # bare belt: after the model has passed (upstream cameras) / before it arrives (downstream)
         if upstream:
-            belt_ticks = [t for t in ticks if t > kf + 3][:n_frames]
+            belt_ticks = [t for t in ticks if t > kf + 3][-n_frames:]
         else:
-            belt_ticks = [t for t in ticks if t < kb - 3][-n_frames:]
+            belt_ticks = [t for t in ticks if t < kb - 3][:n_frames]
         mid = int(round((kb + kf) / 2))
         top_ticks = [t for t in range(mid - n_frames // 2, mid - n_frames // 2 + n_frames) if kb + 3 < t < kf - 3]
         n_cam = 0
@@ -163,31 +163,60 @@ def estimate_coplanarity(source, cal, *, n_frames: int = 4) -> dict:
                     med = np.median(P[:, 2])
                     P = P[np.abs(P[:, 2] - med) < 2.0]
                 pts.append(P)
+                labels.append(np.full(len(P), len(per_cam)))
                 n_cam += len(P)
         per_cam[name] = n_cam
     if not pts:
         raise RuntimeError("no laser stripe found on the belt or on the model's top")
     P = np.concatenate(pts)
+    lab = np.concatenate(labels)
     if len(P) < 50 or np.ptp(P[:, 1]) < 1.0:
         raise RuntimeError(f"too few laser points ({len(P)}) or only one height; cannot fit the sheet")
-    A = np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]])
-    for _ in range(3):  # fit, drop > 4 sigma, refit
-        coef, *_ = np.linalg.lstsq(A, P[:, 2], rcond=None)
-        res = P[:, 2] - A @ coef
-        s = 1.4826 * np.median(np.abs(res))
-        keep = np.abs(res) < max(4 * s, 1e-3)
-        A, P = A[keep], P[keep]
-    coef, *_ = np.linalg.lstsq(A, P[:, 2], rcond=None)
-    res = P[:, 2] - A @ coef
-    dof = max(len(P) - 3, 1)
-    sigma2 = float(res @ res / dof)
-    cov = sigma2 * np.linalg.inv(A.T @ A)
-    std = np.sqrt(np.diag(cov))
+    coef, keep, res, cov = _fit_plane(P)
+    P, lab = P[keep], lab[keep]
+    std_formal = np.sqrt(np.diag(cov))
+    # the points of one camera share its calibration error: the honest uncertainty is the spread of
+    # leave-one-camera-out fits (jackknife over cameras)
+    cams = np.unique(lab)
+    jk = []
+    for c in cams:
+        sub = P[lab != c]
+        if len(sub) > 50 and np.ptp(sub[:, 1]) > 1.0:
+            jk.append(_fit_plane(sub)[0])
+    if len(jk) >= 2:
+        jk = np.asarray(jk)
+        n = len(jk)
+        std = np.sqrt((n - 1) / n * np.sum((jk - jk.mean(axis=0)) ** 2, axis=0))
+        std = np.maximum(std, std_formal)
+    else:
+        std = std_formal
+
+    def ang_std(v, k):
+        return float(v / (1 + coef[k] ** 2))
+
     return {"offset_mm": float(coef[0]), "tilt_y": float(math.atan(coef[1])), "tilt_x": float(math.atan(coef[2])),
-            "offset_mm_std": float(std[0]), "tilt_y_std": float(std[1] / (1 + coef[1] ** 2)),
-            "tilt_x_std": float(std[2] / (1 + coef[2] ** 2)), "rms_mm": float(np.sqrt(np.mean(res ** 2))),
+            "offset_mm_std": float(std[0]), "tilt_y_std": ang_std(std[1], 1), "tilt_x_std": ang_std(std[2], 2),
+            "offset_mm_std_formal": float(std_formal[0]), "rms_mm": float(np.sqrt(np.mean(res ** 2))),
             "n_points": int(len(P)), "points_per_camera": per_cam,
-            "model": "Z_w = offset_mm + tan(tilt_y) X_w + tan(tilt_x) Y_w"}
+            "model": "Z_w = offset_mm + tan(tilt_y) X_w + tan(tilt_x) Y_w",
+            "uncertainty": "jackknife over cameras (leave one camera out), at least the formal LSQ value"}
+
+
+def _fit_plane(P: np.ndarray):
+    """Robust LSQ plane Z = c0 + c1 X + c2 Y: fit, drop > 4 robust sigmas, refit (x3)."""
+    keep = np.ones(len(P), dtype=bool)
+    for _ in range(3):
+        A = np.column_stack([np.ones(keep.sum()), P[keep, 0], P[keep, 1]])
+        coef, *_ = np.linalg.lstsq(A, P[keep, 2], rcond=None)
+        res_all = P[:, 2] - np.column_stack([np.ones(len(P)), P[:, 0], P[:, 1]]) @ coef
+        s = 1.4826 * np.median(np.abs(res_all[keep]))
+        keep = np.abs(res_all) < max(4 * s, 1e-3)
+    A = np.column_stack([np.ones(keep.sum()), P[keep, 0], P[keep, 1]])
+    coef, *_ = np.linalg.lstsq(A, P[keep, 2], rcond=None)
+    res = P[keep, 2] - A @ coef
+    sigma2 = float(res @ res / max(len(res) - 3, 1))
+    cov = sigma2 * np.linalg.inv(A.T @ A)
+    return coef, keep, res, cov
 
 
 def laser_points(cam: TsaiCamera, pixels, plane: dict | None, pitch: float = 0.4) -> tuple[np.ndarray, np.ndarray]:

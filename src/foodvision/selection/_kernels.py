@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["ovo_dual_matrix", "rbf_dj", "rbf_dj_numpy", "linear_dj"]
+__all__ = ["ovo_dual_matrix", "rbf_dj", "linear_dj"]
 
 # exp(t) overflows float64 beyond ~709.78; above this bound the multiplicative
 # update is evaluated in log space (same value, no overflow).
@@ -122,24 +122,6 @@ def rbf_dj(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
     Xs = np.ascontiguousarray(Xs, dtype=np.float64)
     M = np.ascontiguousarray(M, dtype=np.float64)
     return _rbf_dj_kernel(Xs, M, float(gamma))
-
-
-def rbf_dj_numpy(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
-    """Vectorised numpy version of :func:`rbf_dj` (same formula, literal form).
-
-    Used as an independent check of the compiled kernel: ``K(-v) = K *
-    exp(gamma (x_v - x_v^T)^2)`` formed as a matrix for each feature.
-    """
-    Xs = np.asarray(Xs, dtype=np.float64)
-    sq = np.sum(Xs * Xs, axis=1)
-    d2 = np.maximum(sq[:, None] + sq[None, :] - 2.0 * Xs @ Xs.T, 0.0)
-    K = np.exp(-gamma * d2)
-    dj = np.empty(Xs.shape[1])
-    for v in range(Xs.shape[1]):
-        dv = (Xs[:, v, None] - Xs[None, :, v]) ** 2
-        K_minus_v = K * np.exp(gamma * dv)
-        dj[v] = 0.5 * np.sum(M * (K - K_minus_v))
-    return dj
 
 
 def linear_dj(Xs: np.ndarray, D: np.ndarray) -> np.ndarray:

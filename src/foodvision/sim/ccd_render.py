@@ -95,7 +95,7 @@ def finish_frame(image: np.ndarray, ccd: CCDSpec, rng: np.random.Generator) -> n
     if ccd.blur_sigma_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), float(ccd.blur_sigma_px))
     if ccd.noise_sigma > 0:
-        img = img + rng.normal(0.0, ccd.noise_sigma, img.shape).astype(np.float32)
+        img = img + np.float32(ccd.noise_sigma) * rng.standard_normal(img.shape, dtype=np.float32)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
 

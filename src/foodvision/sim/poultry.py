@@ -241,7 +241,7 @@ def make_fillet(rng: np.random.Generator, index: int = 0, *, length: float | Non
     along = np.sin(np.pi * t ** q) ** 1.1
     with np.errstate(invalid="ignore", divide="ignore"):
         r2 = ((U - bend) / np.where(half_w > 1e-6, half_w, 1e-6)) ** 2
-    cross = np.clip(1.0 - r2, 0.0, None) ** rng.uniform(0.45, 0.6)
+    cross = np.clip(1.0 - r2, 0.0, None) ** rng.uniform(0.75, 1.0)  # finite rim slope (45-60 deg)
     var = 1.0 + 0.05 * _smooth_field(rng, U, V)
     h = along * cross * var
     h = np.where((t > 0) & (t < 1), h, 0.0)
@@ -880,7 +880,7 @@ class StripeOptics:
     albedo_belt: float = 0.35
     sigma_meat_px: float = 1.8
     sigma_belt_px: float = 1.1
-    speckle_looks: float = 6.0
+    speckle_looks: float = 25.0
     half: int = 5
     threshold: float = 0.4
     background: float = 6.0

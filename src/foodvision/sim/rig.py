@@ -126,7 +126,7 @@ class XraySpec:
     Image formation: ``i0_photons`` mean detected photons per pixel and line
     without object (Poisson), ``gain_adu`` ADU per photon, ``dark_adu`` the dark
     level, ``gain_spread`` / ``dark_spread`` the relative / absolute per-pixel
-    fixed-pattern spread (removed by flat-fielding), ``blur_sigma_px`` the
+    fixed-pattern spread (removed by flat-fielding), ``read_noise_adu`` the electronic noise, ``blur_sigma_px`` the
     scintillator blur, ``slice_mm`` the thickness of the beam slice along Z_w
     that one line integrates (belt travel during a line and detector aperture),
     ``supersample`` rays per detector pixel, ``n_slices`` slices per line (even, so that a
@@ -148,6 +148,7 @@ class XraySpec:
     dark_adu: float = 600.0
     gain_spread: float = 0.03
     dark_spread: float = 20.0
+    read_noise_adu: float = 2.0
     blur_sigma_px: float = 0.6
     slice_mm: float = 0.4
     supersample: int = 3
@@ -236,7 +237,7 @@ class CalibrationModelSpec:
     x_min: float = -150.0
     x_max: float = 150.0
     height: float = 60.0
-    length: float = 20.0
+    length: float = 14.0
     dot_pitch: float = 10.0
     dot_diameter: float = 4.0
     dot_x0: float = -145.0
@@ -248,10 +249,10 @@ class CalibrationModelSpec:
         [-140.0 + 20.0 * i, -10.0 - 10.0 * r] for i, r in
         enumerate([4, 0, 0, 1, 2, 1, 2, 4, 2, 2, 3, 0, 4, 4, 0])])
     print_sigma_mm: float = 0.06
-    pin_sigma_mm: float = 0.08
+    pin_sigma_mm: float = 0.05
     missing_fraction: float = 0.02
     smudges: int = 1
-    back_face_start_mm: float = -3.2
+    back_face_start_mm: float = -6.4
     start_offset_mm: float = 0.0
     albedo_face: float = 0.85
     albedo_dot: float = 0.08
@@ -301,7 +302,7 @@ class RigDescription:
     laser: LaserSpec = field(default_factory=LaserSpec)
     model: CalibrationModelSpec = field(default_factory=CalibrationModelSpec)
     pitch_mm: float = 0.4
-    n_margin_ticks: int = 8
+    n_margin_ticks: int = 16
     belt_x_range: list = field(default_factory=lambda: [-145.0, 145.0])
     belt_height_range: float = 55.0
 

@@ -103,6 +103,8 @@ class LiveSource:
 
     def __init__(self, twin: RigTwin, scene, ticks: range, transmission: Callable | None = None,
                  calibration_model: dict | None = None) -> None:
+        if not isinstance(ticks, range):
+            raise TypeError(f"ticks must be a range of encoder ticks, got {type(ticks).__name__}")
         self.twin = twin
         self.scene = scene
         self._ticks = ticks
@@ -111,6 +113,20 @@ class LiveSource:
         self.calibration_model = calibration_model
         self._xray: np.ndarray | None = None
         self._refs: tuple[np.ndarray, np.ndarray] | None = None
+
+    @classmethod
+    def calibration_pass(cls, rig: RigDescription | None = None, seed: int = 0) -> "LiveSource":
+        """The calibration pass of :func:`simulate_recording`, rendered on demand (nothing on disk).
+
+        The model block is available as ``source.scene`` and the truth as ``source.truth()``.
+        """
+        twin = RigTwin(rig, seed)
+        block = twin.calibration_block()
+        return cls(twin, block, range(twin.rig.n_ticks()), calibration_model=twin.rig.model.nominal())
+
+    def truth(self) -> dict[str, Any]:
+        """The twin's truth (tests and demos only)."""
+        return self.twin.truth(self.scene if isinstance(self.scene, CalibrationBlock) else None)
 
     @property
     def ticks(self) -> range:

@@ -5,12 +5,14 @@ optical model of the rig of fig. 5.2: a fragment lies on a glass stage above a
 lit diffusion film and a camera looks down at it.  What the camera records at a
 pixel of the fragment is, relative to the bright film around it,
 
-    a(x) = T(x) + R(x),
+    a(x) = T(x) rim(x) + R(x),
 
 the diffuse **transmittance** T of the fragment (light from the film that
 crosses it) plus the light **reflected** by its top surface, R, which is lit by
 the light escaping the lighting box around the fragment (fig. 5.2b: the rays
-between O-A and O-B).  ``a`` is called the *appearance* (or effective
+between O-A and O-B); ``rim`` is the loss of transmitted light that the steep
+faces at a break refract out of the lens aperture (the dark rim of translucent
+objects in bright field).  ``a`` is called the *appearance* (or effective
 transmittance) below; it is 1 on the bare film.  The camera then sees
 ``illumination * B(x) * a(x)``, with B the film's (slightly non-uniform)
 brightness, through a lens blur, an optional motion blur, photon and read
@@ -24,8 +26,9 @@ each with its physical reason in a comment):
   (Beer-Lambert ``T = exp(-mu_a t)`` with an effective attenuation ``mu_a`` of
   about 0.1-0.25 / mm), so it is bright.  The kernel is convoluted: its lobes
   are separated by folds ~1-2 mm apart, so the thickness, and with it the
-  transmitted light, is modulated in wavy **stripes**.  Thin edges transmit more
-  (the thickness tapers to zero at the outline over ~1 mm).  Sub-surface
+  transmitted light, is modulated in wavy **stripes**.  Edges transmit more
+  (a break leaves a blunt edge: the thickness falls over ~1 mm to 35 % of the
+  core) but lose light to refraction at the outline.  Sub-surface
   scattering blurs the transmitted pattern by a fraction of the thickness.
 * **dark meat**: the same tissue, but thicker (4-7 mm) and covered by the dark,
   tannin-rich pellicle (seed coat) on both faces, an extra optical density of
@@ -62,7 +65,7 @@ for what the protocol gives on these images.
 
 References
 ----------
-Jin, F. (2008), dissertation, section 5.2 and chapter 7 (the specification).
+The specification: ``shared/reference/dissertation.txt``, section 5.2 and chapter 7.
 Farrell, T. J., Patterson, M. S., Wilson, B. (1992). A diffusion theory model of
 spatially resolved, steady-state diffuse reflectance for the noninvasive
 determination of tissue optical properties in vivo. Med. Phys. 19(4), 879-888,
@@ -78,6 +81,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from foodvision._validation import check_positive
+
 __all__ = [
     "SUBTYPES", "LABEL_OF_SUBTYPE", "DEFAULT_COUNTS", "GENERATOR_VERSION", "SUBTYPE_PARAMS",
     "CameraModel", "fragment_transmittance", "backlight_field", "expose", "render_fragment",
@@ -85,7 +90,7 @@ __all__ = [
 ]
 
 #: Version of the generator; stored in every dataset's JSON sidecar.
-GENERATOR_VERSION = "1.0"
+GENERATOR_VERSION = "1.1"
 
 #: The four sample types of table 5.1 / fig. 5.1.
 SUBTYPES: tuple[str, ...] = ("light_meat", "dark_meat", "shell_inner", "shell_outer")
@@ -104,7 +109,7 @@ SUBTYPE_PARAMS: dict[str, dict[str, Any]] = {
         "thickness_mm": (2.0, 5.0),        # kernel lobes are a few mm thick
         "mu_a_per_mm": (0.10, 0.25),        # weakly absorbing oily parenchyma -> T ~ 0.25-0.8
         "pellicle_od": (0.05, 0.35),        # thin, pale seed coat of light meat
-        "edge_taper_mm": (0.6, 1.4),        # thickness falls to zero at the break over ~1 mm
+        "edge_taper_mm": (0.6, 1.4),        # thickness falls towards the blunt edge over ~1 mm
         "fold_period_mm": (1.0, 2.0),       # spacing of the kernel's folds (striped texture)
         "fold_depth": (0.25, 0.45),         # relative thickness modulation by the folds
         "fold_warp_rad": (4.0, 9.0),        # waviness of the folds (phase warp amplitude)
@@ -185,8 +190,9 @@ class CameraModel:
         Gaussian std of the lens point-spread function, pixels (a good lens at
         0.2 mm/px: under one pixel).
     full_well_dn : float
-        Photo-electrons per DN (shot noise: variance = DN / gain); a 2008-era
-        CCD with ~10 ke- full well at 255 DN gives ~40 e-/DN.
+        Conversion gain, photo-electrons per DN (shot noise: variance in DN^2 =
+        DN / full_well_dn); a 2008-era CCD with ~10 ke- full well at 255 DN
+        gives ~40 e-/DN.
     read_noise_dn : float
         Read noise std in DN.
     """
@@ -215,16 +221,6 @@ def _check_subtype(subtype: Any) -> str:
     if subtype not in SUBTYPES:
         raise ValueError(f"subtype must be one of {SUBTYPES}, got {subtype!r}")
     return str(subtype)
-
-
-def _pos(value: Any, name: str, *, strict: bool = True) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(v) or (v <= 0 if strict else v < 0):
-        raise ValueError(f"{name} must be {'> 0' if strict else '>= 0'} and finite, got {value!r}")
-    return v
 
 
 def _u(rng: np.random.Generator, lohi: tuple[float, float]) -> float:
@@ -385,11 +381,11 @@ def fragment_transmittance(rng: Any, subtype: str, size_mm: float | None = None,
     """
     rng = _check_rng(rng)
     subtype = _check_subtype(subtype)
-    mm_per_px = _pos(mm_per_px, "mm_per_px")
-    difficulty = _pos(difficulty, "difficulty", strict=False)
+    mm_per_px = check_positive(mm_per_px, "mm_per_px")
+    difficulty = check_positive(difficulty, "difficulty", strict=False)
     if size_mm is None:
         size_mm = float(rng.uniform(5.0, 25.0))
-    size_mm = _pos(size_mm, "size_mm")
+    size_mm = check_positive(size_mm, "size_mm")
     if canvas is not None and (int(canvas) != canvas or canvas < 16):
         raise ValueError(f"canvas must be an integer >= 16 pixels or None, got {canvas!r}")
     p = SUBTYPE_PARAMS[subtype]
@@ -417,8 +413,10 @@ def fragment_transmittance(rng: Any, subtype: str, size_mm: float | None = None,
         ph = _fold_phase(rng, shape, period_px, _u(rng, p["fold_warp_rad"]))
         c = np.cos(ph)
         folds = np.sign(c) * np.abs(c) ** 0.6      # fold walls: flat-topped lobes, narrow grooves
-        lumps = _smooth_field(rng, shape, 4.0 / mm_per_px) * _u(rng, p["lump_rel"])
-        t = t0 * profile * (1.0 + depth * folds + lumps)
+        lump = _u(rng, p["lump_rel"])
+        lumps = np.exp(_smooth_field(rng, shape, 4.0 / mm_per_px) * lump - 0.5 * lump ** 2)
+        # folds and lumps modulate the thickness multiplicatively: it never reaches zero
+        t = t0 * profile * (1.0 + depth * folds) * lumps
         od = _u(rng, p["pellicle_od"]) * profile   # the pellicle thins out at the broken edge
         trans = np.exp(-(mu * np.clip(t, 0, None) + od)).astype(np.float32)
         blur = _u(rng, p["scatter_blur_frac"]) * t0 / mm_per_px
@@ -428,7 +426,9 @@ def fragment_transmittance(rng: Any, subtype: str, size_mm: float | None = None,
         info.update(fold_period_px=period_px, fold_depth=depth, scatter_blur_px=blur)
     else:
         corr = _smooth_field(rng, shape, _u(rng, p["corrugation_mm"]) / mm_per_px)
-        t = t0 * profile * (1.0 + _u(rng, p["corrugation_rel"]) * corr)
+        rel = _u(rng, p["corrugation_rel"])
+        # log-normal corrugation (mean 1, std ~rel): a shell wall is never pierced
+        t = t0 * profile * np.exp(rel * corr - 0.5 * rel ** 2)
         trans = np.exp(-mu * np.clip(t, 0, None)).astype(np.float32)
         blur = _u(rng, p["scatter_blur_frac"]) * t0 / mm_per_px
         trans = _masked_blur(trans, mask, blur)
@@ -506,8 +506,8 @@ def expose(appearance: np.ndarray, rng: Any, *, background: np.ndarray | float |
     app = np.asarray(appearance, dtype=np.float32)
     if app.ndim != 2:
         raise ValueError(f"appearance must be a 2-D array, got shape {app.shape}")
-    illumination = _pos(illumination, "illumination")
-    motion_blur_px = _pos(motion_blur_px, "motion_blur_px", strict=False)
+    illumination = check_positive(illumination, "illumination")
+    motion_blur_px = check_positive(motion_blur_px, "motion_blur_px", strict=False)
     if background is None:
         background = backlight_field(rng, app.shape, camera)
     radiance = app * np.asarray(background, dtype=np.float32) * np.float32(illumination)
@@ -608,7 +608,7 @@ def generate_fragments(seed: int | np.random.SeedSequence, config: GeneratorConf
         _check_subtype(k)
         if int(v) != v or v < 0:
             raise ValueError(f"config.counts[{k!r}] must be a non-negative integer, got {v!r}")
-    lo, hi = _pos(config.min_size_mm, "min_size_mm"), _pos(config.max_size_mm, "max_size_mm")
+    lo, hi = check_positive(config.min_size_mm, "min_size_mm"), check_positive(config.max_size_mm, "max_size_mm")
     if hi < lo:
         raise ValueError(f"max_size_mm ({hi}) must be >= min_size_mm ({lo})")
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(int(seed))

@@ -81,7 +81,7 @@ class XrayDetector:
         return T.mean(axis=(0, 2))
 
     def _to_adu(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        adu = self.dark + self.gain * photons + rng.normal(0.0, 2.0, photons.shape)
+        adu = self.dark + self.gain * photons + rng.normal(0.0, self.spec.read_noise_adu, photons.shape)
         return np.clip(np.rint(adu), 0, 65535).astype(np.uint16)
 
     def line(self, scene, tick: int, pitch: float, rng: np.random.Generator,

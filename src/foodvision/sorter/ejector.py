@@ -170,6 +170,12 @@ class TickClock:
         self._last = (float(tick), float(t_s))
         return self.rate
 
+    def time_at(self, tick: float) -> float:
+        """Extrapolated camera time (s) of ``tick`` from the last point and the rate (NaN before any point)."""
+        if self._last is None:
+            return float("nan")
+        return self._last[1] + (float(tick) - self._last[0]) / self.rate
+
     def reset(self) -> None:
         """Forget the last point (after an encoder gap) but keep the rate."""
         self._last = None

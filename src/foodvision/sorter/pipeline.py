@@ -15,7 +15,8 @@
    score >= threshold is shell;
 4. **fails safe**: an object is rejected, with the reason logged, when it is
    too small to classify (``too_small``), longer than the longest fragment
-   (``oversize``), cut by a bad block or an encoder gap (``truncated``), when a
+   (``oversize``), touching fragments that the watershed cannot separate or
+   a part larger in area than any single fragment (``cluster``), cut by a bad block or an encoder gap (``truncated``), when a
    feature cannot be computed or the classifier fails (``classifier_error``),
    or when its features lie far outside the training data
    (``out_of_distribution``: any standardised feature beyond ``ood_z``).  A
@@ -78,7 +79,8 @@ class SorterConfig:
     ----------
     target_shell_recall : float
         Operating point: the threshold whose out-of-fold shell recall on the
-        model's training data is at least this (0.99).
+        model's training data is at least this (0.999: with a few hundred
+        training shells, the lowest out-of-fold shell score).
     threshold : float or None
         An explicit decision threshold, overriding ``target_shell_recall``.
     reference_level : float or None
@@ -94,11 +96,19 @@ class SorterConfig:
         reliably and rejected (12 mm^2, a 4 mm chip).
     max_object_mm : float
         Longest object along the belt; longer is a jam (``oversize``).
+    max_single_area_mm2 : float
+        An object (or part) larger than the largest single fragment is touching
+        fragments that could not be separated: rejected (``cluster``), since a
+        shell among them would be scored with the meat's texture.  507 mm^2:
+        a 25 mm fragment (the feeder delivers 5-25 mm) is 491 mm^2, plus one
+        pixel (0.2 mm) of blur all round its outline (16 mm^2).
     split_touching : bool
         Try to separate touching fragments (watershed) before classifying.
     solidity_split : float
-        Objects with solidity (area / convex hull area) below this are
-        candidates for splitting.
+        Objects with solidity (area / convex hull area) below this are taken
+        for touching fragments (0.91: on the simulated line 99 % of single
+        fragments are above 0.92 and 99 % of touching pairs below 0.91); they
+        are split by a watershed, and rejected as ``cluster`` if they cannot be.
     late_policy : {"reject", "accept"}
     ood_z : float
         Doubt: reject when any standardised feature exceeds this in magnitude.
@@ -109,15 +119,16 @@ class SorterConfig:
         Threads for feature extraction.
     """
 
-    target_shell_recall: float = 0.99
+    target_shell_recall: float = 0.999
     threshold: float | None = None
     reference_level: float | None = None
     fg_threshold: float = 0.9
     speck_area_px: int = 12
     min_area_mm2: float = 12.0
     max_object_mm: float = 80.0
+    max_single_area_mm2: float = 507.0
     split_touching: bool = True
-    solidity_split: float = 0.82
+    solidity_split: float = 0.91
     late_policy: str = "reject"
     ood_z: float = 10.0
     audit_sync_blocks: int = 8
@@ -130,7 +141,7 @@ class SorterConfig:
             raise ValueError(f"threshold must be finite or None, got {self.threshold!r}")
         if self.late_policy not in _LATE_POLICIES:
             raise ValueError(f"late_policy must be one of {_LATE_POLICIES}, got {self.late_policy!r}")
-        for name in ("min_area_mm2", "max_object_mm", "ood_z"):
+        for name in ("min_area_mm2", "max_object_mm", "max_single_area_mm2", "ood_z"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.solidity_split <= 1:
@@ -217,28 +228,33 @@ def _solidity(mask: np.ndarray) -> float:
 def split_touching(mask: np.ndarray, min_distance_px: float) -> np.ndarray:
     """Split a mask of touching fragments by a watershed of its distance transform.
 
+    Markers are the maxima of the distance transform within ``min_distance_px``
+    (grey dilation with a square of that half-width) that are at least half as
+    deep as the deepest; the parts are the watershed basins of the inverted
+    distance transform from those markers, inside the mask
+    (:func:`skimage.segmentation.watershed`).
+
     Parameters
     ----------
     mask : ndarray of bool, shape (H, W)
     min_distance_px : float
-        Minimum distance between fragment centres (markers are maxima of the
-        distance transform at least this far apart and at least half as deep
-        as the deepest).
+        Minimum distance between fragment centres, pixels.
 
     Returns
     -------
     labels : ndarray of int32, shape (H, W)
         0 outside, 1..n the parts (n = 1 when no split was found).
     """
-    from skimage.segmentation import watershed
-
-    m8 = mask.view(np.uint8)
+    m8 = np.ascontiguousarray(mask, dtype=np.uint8)
     dist = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
     size = max(3, int(2 * min_distance_px) | 1)
-    peaks = (dist == ndi.maximum_filter(dist, size=size)) & (dist >= 0.5 * float(dist.max())) & mask
-    n, markers = cv2.connectedComponents(peaks.view(np.uint8), connectivity=8)
+    dil = cv2.dilate(dist, np.ones((size, size), np.uint8))
+    peaks = ((dist >= dil) & (dist >= 0.5 * float(dist.max())) & mask).astype(np.uint8)
+    n, markers = cv2.connectedComponents(peaks, connectivity=8, ltype=cv2.CV_32S)
     if n <= 2:
         return mask.astype(np.int32)
+    from skimage.segmentation import watershed
+
     return watershed(-dist, markers, mask=mask).astype(np.int32)
 
 
@@ -302,6 +318,7 @@ class WalnutSorter:
         else:
             self.threshold_ = float(model.threshold_for_shell_recall(c.target_shell_recall))
         self.min_area_px = int(math.ceil(c.min_area_mm2 / self.mm_per_px ** 2))
+        self.max_single_area_px = int(c.max_single_area_mm2 / self.mm_per_px ** 2)
         self._svm = self._compile_svm()
         self._next_id = 0
         self._busy_until = -math.inf      # virtual time at which the previous block was done
@@ -313,11 +330,36 @@ class WalnutSorter:
                                       "region_rejects": 0, "bad_regions": 0, "parts": 0, "split_objects": 0}
         self.reject_reasons: dict[str, int] = {}
         self.decisions_logged = 0
+        #: wall seconds per stage (segment, parts, classify, audit; the rest is scheduling and bookkeeping)
+        self.stage_seconds = {"segment": 0.0, "parts": 0.0, "classify": 0.0, "audit": 0.0}
         if self.audit is not None:
             self.audit.append({"type": "run_start", "model_sha256": self.model_sha256,
                                "features": self.feature_names, "threshold": self.threshold_,
                                "target_shell_recall": c.target_shell_recall, "config": asdict(c),
                                "bank": bank.to_dict(), "reference_level": ref, "mm_per_px": self.mm_per_px})
+
+    def warmup(self) -> float:
+        """Run the whole chain once on synthetic blocks (a bare belt and one dark disc) so that
+        compiled kernels and lazy imports are loaded before the belt starts; the sorter's own
+        state, counters and audit log are untouched.  Returns the seconds it took."""
+        t0 = time.perf_counter()
+        tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
+                           config=self.config, audit=None)
+        W = self.bank.width_px
+        rng = np.random.default_rng(0)
+        img = np.clip(self.reference_level + rng.normal(0, 2, (256, W)), 0, 255).astype(np.uint8)
+        cv2.circle(img, (W // 2, 100), 40, int(0.4 * self.reference_level), -1)      # crosses a block boundary
+        cv2.circle(img, (W // 2 + 79, 100), 40, int(0.5 * self.reference_level), -1)  # touching: the split path
+        for k in range(2):
+            tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
+        tmp.finish()
+        from foodvision.sorter import _kernels
+
+        for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
+            lab = np.zeros((2, 2), dt)
+            _kernels.component_stats(lab, 1)
+            _kernels.select_labels(lab, np.zeros(1, np.bool_), np.zeros((2, 2), np.uint8))
+        return time.perf_counter() - t0
 
     # ------------------------------------------------------------------ classification
     def _classify(self, crops: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, list[str]]:
@@ -388,17 +430,21 @@ class WalnutSorter:
         z = self.model.scaler.transform(F)
         return np.asarray(self.model.decision_function_features(F), np.float64), np.abs(z).max(axis=1)
 
-    def _parts(self, seg: Segment) -> list[np.ndarray]:
-        """Masks (in the crop frame) of the parts of an object to classify."""
+    def _parts(self, seg: Segment) -> tuple[list[np.ndarray], bool]:
+        """Masks (in the crop frame) of the parts of an object to classify, and whether it is a
+        cluster of touching fragments that could not be separated."""
         mask = fill_holes(seg.mask)
         seg.mask = mask
         c = self.config
-        if c.split_touching and mask.sum() >= 2 * self.min_area_px and _solidity(mask) < c.solidity_split:
+        if mask.sum() >= 2 * self.min_area_px and _solidity(mask) < c.solidity_split:
+            if not c.split_touching:
+                return [mask], True
             lab = split_touching(mask, min_distance_px=0.5 * math.sqrt(self.min_area_px * 4 / math.pi) + 2)
             n = int(lab.max())
             if n > 1:
-                return [lab == k for k in range(1, n + 1)]
-        return [mask]
+                return [lab == k for k in range(1, n + 1)], False
+            return [mask], True
+        return [mask], False
 
     # ------------------------------------------------------------------ main loop
     def _tick_at(self, t_s: float, block: LineBlock) -> float:
@@ -422,9 +468,31 @@ class WalnutSorter:
             is after its open tick.
         """
         w0 = time.perf_counter()
-        t_end = float(block.t_end_s) if np.isfinite(block.t_end_s) else self._busy_until
-        rate = self.clock.update(block.tick1, t_end) if np.isfinite(block.t_end_s) else self.clock.rate
-        segments, bad = self.segmenter.push(block)
+        if not isinstance(block, LineBlock) or not isinstance(block.tick0, (int, np.integer)):
+            # no encoder count: the block cannot be placed on the belt; the next good block's
+            # tick gap covers its lines (whole bank fired over them)
+            self.stats["unplaced_blocks"] = self.stats.get("unplaced_blocks", 0) + 1
+            self.processing_seconds += time.perf_counter() - w0
+            return []
+        try:
+            t_ok = math.isfinite(float(block.t_end_s))
+        except (TypeError, ValueError):
+            t_ok = False
+        if not t_ok:
+            # a missing timestamp does not spoil the image: extrapolate it from the encoder
+            t_est = self.clock.time_at(block.tick1)
+            if not math.isfinite(t_est):
+                t_est = block.tick1 / self.clock.rate
+            block = LineBlock(block.tick0, block.image, t_est, block.index)
+            self.stats["timestamps_extrapolated"] = self.stats.get("timestamps_extrapolated", 0) + 1
+        rate = self.clock.update(block.tick1, float(block.t_end_s)) if t_ok else self.clock.rate
+        try:
+            segments, bad = self.segmenter.push(block)
+        except Exception as exc:  # noqa: BLE001 - a block that breaks segmentation is a bad block
+            n = max(int(np.shape(block.image)[0]) if np.ndim(block.image) else 1, 1)
+            segments = self.segmenter.flush()
+            self.segmenter.next_tick = int(block.tick0) + n
+            bad = [BadRegion(int(block.tick0), int(block.tick0) + n - 1, f"bad_block: {type(exc).__name__}: {exc}")]
         w_seg = time.perf_counter()
         decisions, commands = self._decide(segments, bad, block, w0, w_seg, rate)
         w1 = time.perf_counter()
@@ -465,21 +533,32 @@ class WalnutSorter:
             pre.append(reason)
             if reason:
                 continue
-            parts = self._parts(seg)
+            parts, unsplit = self._parts(seg)
             if len(parts) > 1:
                 self.stats["split_objects"] += 1
+            if unsplit:
+                pre[i] = "cluster"         # touching fragments that could not be separated
+                continue
             for pm in parts:
-                if pm.sum() < self.min_area_px:
+                a = int(pm.sum())
+                if a < self.min_area_px:
                     pre[i] = "too_small"   # a piece of a cluster too small to classify: reject the cluster
+                    break
+                if a > self.max_single_area_px:
+                    pre[i] = "cluster"     # touching fragments that could not be separated
                     break
             if pre[i]:
                 continue
             for pm in parts:
                 crops.append((seg.image, pm))
                 owners.append(i)
+        w_parts = time.perf_counter()
         scores, reasons = self._classify(crops)
         self.stats["parts"] += len(crops)
         w_done = time.perf_counter()
+        self.stage_seconds["segment"] += w_seg - w0
+        self.stage_seconds["parts"] += w_parts - w_seg
+        self.stage_seconds["classify"] += w_done - w_parts
         # -- virtual times (camera clock) of detection and decision
         start = max(block.t_end_s if np.isfinite(block.t_end_s) else self._busy_until, self._busy_until)
         t_detect = start + (w_seg - w0)
@@ -585,7 +664,9 @@ class WalnutSorter:
                     "late": d.late, "latency_ms": round(d.latency_ms, 3), "flags": d.flags or [],
                 })
         if recs:
+            wa = time.perf_counter()
             self.audit.extend(recs)
+            self.stage_seconds["audit"] += time.perf_counter() - wa
             self.decisions_logged += len(recs)
         if self.audit is not None and self.blocks % self.config.audit_sync_blocks == 0:
             self.audit.flush()
@@ -595,5 +676,6 @@ class WalnutSorter:
         return {"objects": self.stats["objects"], "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
                 "threshold": self.threshold_, "model_sha256": self.model_sha256,
                 "processing_seconds": self.processing_seconds, "blocks": self.blocks,
+                "stage_seconds": dict(self.stage_seconds),
                 "latency_ms_p50": self.latency.quantile(0.5), "latency_ms_p99": self.latency.quantile(0.99),
                 "latency_ms_max": self.latency.max_seen, "decisions_logged": self.decisions_logged}

@@ -204,6 +204,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     bank = cfg.nozzle_bank(**(bank_overrides or {}))
     sorter = WalnutSorter(model, bank, nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
                           config=sorter_config, audit=audit)
+    warmup_s = sorter.warmup()      # before the belt starts: not part of the line's processing time
     acc = Accountant(cfg.nozzle_distance_ticks)
     n_blocks = int(np.ceil(float(seconds) * cfg.line_rate_hz / cfg.block_lines))
     carry = sorter.segmenter.max_object_lines + 2 * cfg.block_lines + 200
@@ -254,6 +255,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "belt_seconds": belt_s,
         "processing_seconds": sorter.processing_seconds,
         "render_seconds": line.render_seconds,
+        "warmup_seconds": warmup_s,
+        "stage_seconds": dict(sorter.stage_seconds),
         "wall_seconds": wall,
         "latency_ms_p50": sorter.latency.quantile(0.5),
         "latency_ms_max": sorter.latency.max_seen,

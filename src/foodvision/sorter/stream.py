@@ -7,11 +7,13 @@ stream into complete objects (fragments, or touching fragments as one object):
 1. **Flat field.**  A per-column estimate of the bright backlight is kept from
    the background pixels of every block (exponential average), so that slow
    illumination drift and the across-width non-uniformity of the light are
-   divided out; lines are rescaled to ``reference_level`` (the background grey of
-   the images the model was trained on).
-2. **Foreground.**  A pixel is foreground when its flat-fielded value is below
-   ``threshold`` times the reference (walnut fragments absorb: even translucent
-   light meat is darker than the bare diffusing belt).
+   divided out; object crops are rescaled to ``reference_level`` (the
+   background grey of the images the model was trained on).
+2. **Foreground.**  A pixel is foreground when its raw value is below
+   ``threshold`` times the backlight of its column, i.e. its flat-fielded value
+   below ``threshold * reference_level`` (walnut fragments absorb: even
+   translucent light meat is darker than the bare diffusing belt).  One
+   compiled pass gives the foreground and the background statistics.
 3. **Stitching.**  Connected components (8-connectivity, OpenCV) are labelled
    on the block *plus a carry* of the previous lines: a component that touches
    the last line of the buffer may continue in the next block, so its lines are
@@ -203,7 +205,7 @@ class StreamSegmenter:
         self._carry_img = np.empty((0, self.width), np.uint8)
         self._carry_mask = np.empty((0, self.width), np.uint8)
         self._carry_tick0 = 0
-        self._carry_age: dict[int, int] = {}
+        self._carry_fg = 0
         self.blocks_seen = 0
         self.bad_blocks = 0
 
@@ -267,13 +269,16 @@ class StreamSegmenter:
                        tick0 + ya, xa)
 
     @staticmethod
-    def _label(mask: np.ndarray) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    def _label(mask: np.ndarray, n_fg: int | None = None) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         """8-connected labelling with OpenCV-style stats (x, y, w, h, area) and centroids (x, y).
 
         ``cv2.connectedComponents`` without its stats plus one compiled pass
-        for them is about 3 times faster than ``connectedComponentsWithStats``.
+        for them is about 3 times faster than ``connectedComponentsWithStats``;
+        16-bit labels (when fewer than 65535 foreground pixels guarantee they
+        fit) are faster again.
         """
-        n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+        small = n_fg is not None and n_fg < 65535
+        n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U if small else cv2.CV_32S)
         st = _kernels.component_stats(labels, n)
         stats = np.empty((n, 5), np.int64)
         stats[:, 0] = st[:, 3]
@@ -295,6 +300,7 @@ class StreamSegmenter:
                     out.append(self._emit(labels, self._carry_img, stats, cents, k, self._carry_tick0, [flag]))
         self._carry_img = self._carry_img[:0]
         self._carry_mask = self._carry_mask[:0]
+        self._carry_fg = 0
         return out
 
     # ------------------------------------------------------------------ public
@@ -354,7 +360,7 @@ class StreamSegmenter:
             tick0 = self._carry_tick0
         else:
             buf_img, buf_mask, tick0 = flat, fg, block.tick0
-        n, labels, stats, cents = self._label(buf_mask)
+        n, labels, stats, cents = self._label(buf_mask, n_fg + self._carry_fg)
         rows = buf_mask.shape[0]
         bottom = stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]
         open_ids = []
@@ -375,11 +381,13 @@ class StreamSegmenter:
             carry = np.empty((rows - r0, self.width), np.uint8)
             _kernels.select_labels(labels[r0:], keep, carry)
             self._carry_mask = carry
+            self._carry_fg = int(sum(int(stats[k, cv2.CC_STAT_AREA]) for k in open_ids))
             self._carry_img = np.ascontiguousarray(buf_img[r0:])
             self._carry_tick0 = tick0 + r0
         else:
             self._carry_mask = buf_mask[:0]
             self._carry_img = buf_img[:0]
+            self._carry_fg = 0
         out.sort(key=lambda s: s.tick0)
         return out, bad
 

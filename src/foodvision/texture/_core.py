@@ -16,17 +16,40 @@ from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES
 __all__ = ["extract", "extract_batch", "resolve_features"]
 
 _INDEX = {n: i for i, n in enumerate(FEATURE_NAMES)}
-_FAMILY_OF = {n: fam for fam, names in FEATURE_FAMILIES.items() for n in names}
-_COMPUTE = {"lbp_var": lbp._compute, "gabor": gabor._compute, "wavelet": wavelet._compute,
-            "cs_glcm": glcm._compute, "histogram": histogram._compute}
-_ALL = (FEATURE_NAMES, frozenset(FEATURE_NAMES), tuple(FEATURE_FAMILIES))
+_FAMILY_MODULES = {"lbp_var": lbp, "gabor": gabor, "wavelet": wavelet, "cs_glcm": glcm, "histogram": histogram}
+_FAMILY_START = {fam: _INDEX[names[0]] for fam, names in FEATURE_FAMILIES.items()}
 
 
-def resolve_features(features: Any) -> tuple[tuple[str, ...], frozenset[str], tuple[str, ...]]:
-    """Check a feature subset; return (names in the caller's order, their set, families needed).
+class _Request:
+    """A checked feature request: names in the caller's order and, per family needed,
+    (values function, plan, indices into the family's values, indices into the output)."""
+
+    __slots__ = ("names", "steps")
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = names
+        want = frozenset(names)
+        pos = {n: i for i, n in enumerate(names)}
+        self.steps = []
+        for fam, members in FEATURE_FAMILIES.items():
+            mod = _FAMILY_MODULES[fam]
+            plan = mod._plan(want)
+            if plan is None:
+                continue
+            src = np.array([k for k, n in enumerate(members) if n in want], dtype=np.intp)
+            dst = np.array([pos[members[k]] for k in src], dtype=np.intp)
+            self.steps.append((mod._values, plan, src, dst))
+
+
+_ALL = _Request(FEATURE_NAMES)
+
+
+def resolve_features(features: Any) -> _Request:
+    """Check a feature subset and plan its work.
 
     ``features`` is None (all 56), or an iterable of names from FEATURE_NAMES
     and/or family names from FEATURE_FAMILIES (expanded to their members).
+    The result's ``names`` attribute lists the output columns.
     """
     if features is None:
         return _ALL
@@ -52,17 +75,17 @@ def resolve_features(features: Any) -> tuple[tuple[str, ...], frozenset[str], tu
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ValueError(f"features lists {dup} more than once; give each feature once")
-    fams = tuple(f for f in FEATURE_FAMILIES if any(_FAMILY_OF[n] == f for n in names))
-    return tuple(names), frozenset(names), fams
+    if tuple(names) == FEATURE_NAMES:
+        return _ALL
+    return _Request(tuple(names))
 
 
-def _extract_resolved(image: Any, mask: Any, resolved: tuple) -> np.ndarray:
-    names, want, fams = resolved
+def _extract_resolved(image: Any, mask: Any, request: _Request) -> np.ndarray:
     frag = prepare(image, mask)
-    values: dict[str, float] = {}
-    for fam in fams:
-        values.update(_COMPUTE[fam](frag, want))
-    return np.array([values[n] for n in names], dtype=np.float64)
+    out = np.empty(len(request.names), dtype=np.float64)
+    for values, plan, src, dst in request.steps:
+        out[dst] = values(frag, plan)[src]
+    return out
 
 
 def extract(image: Any, mask: Any = None, features: Sequence[str] | None = None) -> np.ndarray:
@@ -103,10 +126,9 @@ def extract(image: Any, mask: Any = None, features: Sequence[str] | None = None)
 
     References
     ----------
-    Jin F., Qin L., Jiang L., Zhu B., Tao Y. (2008), "Novel separation method of
-    black walnut meat from shell using invariant features and a supervised
-    self-organizing map", J. Food Eng. 88(1), 75-85,
-    doi:10.1016/j.jfoodeng.2008.01.013 (the feature set of section 5.3).
+    The feature set of section 5.3 of the dissertation (docs/texture.md);
+    Ojala et al. 2002, doi:10.1109/TPAMI.2002.1017623 (LBP, VAR); Haralick et
+    al. 1973, doi:10.1109/TSMC.1973.4309314 (co-occurrence statistics).
 
     Examples
     --------
@@ -173,7 +195,7 @@ def extract_batch(images: Sequence[Any], masks: Sequence[Any] | None = None,
             raise ValueError(f"masks must have one entry per image: got {len(masks)} masks for "
                              f"{len(images)} images")
     resolved = resolve_features(features)
-    out = np.empty((len(images), len(resolved[0])), dtype=np.float64)
+    out = np.empty((len(images), len(resolved.names)), dtype=np.float64)
 
     def work(i: int) -> None:
         try:

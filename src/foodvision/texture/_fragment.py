@@ -11,6 +11,8 @@ from foodvision.texture import _kernels
 
 __all__ = ["Fragment", "prepare"]
 
+_GREY = np.arange(256, dtype=np.float64)
+
 
 class Fragment:
     """A validated fragment: the image cropped to the bounding box of its foreground.
@@ -21,13 +23,14 @@ class Fragment:
     the image) as a uniform background at the foreground mean.
     """
 
-    __slots__ = ("image", "mask", "use_mask", "_hist")
+    __slots__ = ("image", "mask", "use_mask", "_hist", "_mean")
 
     def __init__(self, image: np.ndarray, mask: np.ndarray, use_mask: bool) -> None:
         self.image = image
         self.mask = mask
         self.use_mask = use_mask
         self._hist: np.ndarray | None = None
+        self._mean: float | None = None
 
     @property
     def hist256(self) -> np.ndarray:
@@ -43,8 +46,10 @@ class Fragment:
     @property
     def grey_mean(self) -> float:
         """Mean grey value (0..255) of the foreground."""
-        h = self.hist256
-        return float(np.dot(h, np.arange(256))) / float(h.sum())
+        if self._mean is None:
+            h = self.hist256
+            self._mean = float(np.dot(h, _GREY)) / float(h.sum())
+        return self._mean
 
 
 def check_mask(mask: Any, shape: tuple[int, ...], name: str = "mask") -> np.ndarray:

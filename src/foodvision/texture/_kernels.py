@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["RIU2_TABLE", "has_interior", "fg_histogram", "lbp_var_pass", "select_ranks", "glcm_counts", "haar_band_energies",
-           "gabor_moments", "fill_centered"]
+__all__ = ["RIU2_TABLE", "has_interior", "fg_histogram", "lbp_var_pass", "select_ranks", "glcm_counts",
+           "glcm_props", "level16_moments", "hist_stats", "fill_centered", "haar_band_energies", "gabor_moments"]
 
 
 def _riu2_table() -> np.ndarray:
@@ -57,58 +57,66 @@ def fg_histogram(img, mask, use_mask):
 
 
 @njit(cache=True, nogil=True)
-def _row_and3(mask, r, out):
-    """out[c] = mask[r, c-1] & mask[r, c] & mask[r, c+1] for 1 <= c < w-1."""
-    w = mask.shape[1]
-    for c in range(1, w - 1):
-        out[c] = mask[r, c - 1] and mask[r, c] and mask[r, c + 1]
-
-
-@njit(cache=True, nogil=True)
 def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
     """One pass over the interior pixels: riu2 LBP histogram and VAR numerators.
 
     A pixel is interior when it is not on the image border and (with a mask) its
     whole 3 x 3 neighbourhood is foreground.  Returns ``(lbp_counts[10], var_num[n],
     n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (an exact integer; VAR =
-    var_num / 64) for the ``n`` interior pixels in raster order.
+    var_num / 64) for the ``n`` interior pixels in raster order.  Each row is
+    done in two loops: a branch-free one (codes, numerators, interior flags;
+    vectorised) and a short one that histograms the interior pixels.
     """
     h, w = img.shape
     counts = np.zeros(10, dtype=np.int64)
     cap = (h - 2) * (w - 2) if (do_var and h > 2 and w > 2) else 0
     var_num = np.empty(cap, dtype=np.int64)
-    a0 = np.zeros(w, dtype=np.bool_)
-    a1 = np.zeros(w, dtype=np.bool_)
-    a2 = np.zeros(w, dtype=np.bool_)
-    if use_mask and h > 2:
-        _row_and3(mask, 0, a1)
-        _row_and3(mask, 1, a2)
+    code = np.empty(w, dtype=np.uint8)
+    vn = np.empty(w, dtype=np.int32)
+    inter = np.ones(w, dtype=np.uint8)
+    m8 = mask.view(np.uint8)
     n = 0
     for r in range(1, h - 1):
-        if use_mask:
-            a0, a1, a2 = a1, a2, a0
-            _row_and3(mask, r + 1, a2)
+        p = img[r - 1]
+        q = img[r]
+        s = img[r + 1]
         for c in range(1, w - 1):
-            if use_mask and not (a0[c] and a1[c] and a2[c]):
-                continue
-            g0 = np.int64(img[r - 1, c - 1])
-            g1 = np.int64(img[r - 1, c])
-            g2 = np.int64(img[r - 1, c + 1])
-            g3 = np.int64(img[r, c + 1])
-            g4 = np.int64(img[r + 1, c + 1])
-            g5 = np.int64(img[r + 1, c])
-            g6 = np.int64(img[r + 1, c - 1])
-            g7 = np.int64(img[r, c - 1])
-            if do_lbp:
-                gc = np.int64(img[r, c])
-                code = ((g0 >= gc) * 1 + (g1 >= gc) * 2 + (g2 >= gc) * 4 + (g3 >= gc) * 8
-                        + (g4 >= gc) * 16 + (g5 >= gc) * 32 + (g6 >= gc) * 64 + (g7 >= gc) * 128)
-                counts[table[code]] += 1
-            if do_var:
-                s1 = g0 + g1 + g2 + g3 + g4 + g5 + g6 + g7
-                s2 = g0 * g0 + g1 * g1 + g2 * g2 + g3 * g3 + g4 * g4 + g5 * g5 + g6 * g6 + g7 * g7
-                var_num[n] = 8 * s2 - s1 * s1
-            n += 1
+            gc = q[c]
+            g0 = p[c - 1]
+            g1 = p[c]
+            g2 = p[c + 1]
+            g3 = q[c + 1]
+            g4 = s[c + 1]
+            g5 = s[c]
+            g6 = s[c - 1]
+            g7 = q[c - 1]
+            code[c] = ((g0 >= gc) | ((g1 >= gc) << 1) | ((g2 >= gc) << 2) | ((g3 >= gc) << 3)
+                       | ((g4 >= gc) << 4) | ((g5 >= gc) << 5) | ((g6 >= gc) << 6) | ((g7 >= gc) << 7))
+            a0 = np.int32(g0)
+            a1 = np.int32(g1)
+            a2 = np.int32(g2)
+            a3 = np.int32(g3)
+            a4 = np.int32(g4)
+            a5 = np.int32(g5)
+            a6 = np.int32(g6)
+            a7 = np.int32(g7)
+            s1 = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
+            s2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6 + a7 * a7
+            vn[c] = 8 * s2 - s1 * s1            # <= 1 040 400: fits int32
+        if use_mask:
+            mp = m8[r - 1]
+            mq = m8[r]
+            ms = m8[r + 1]
+            for c in range(1, w - 1):
+                inter[c] = (mp[c - 1] & mp[c] & mp[c + 1] & mq[c - 1] & mq[c] & mq[c + 1]
+                            & ms[c - 1] & ms[c] & ms[c + 1])
+        for c in range(1, w - 1):
+            if inter[c]:
+                if do_lbp:
+                    counts[table[code[c]]] += 1
+                if do_var:
+                    var_num[n] = vn[c]
+                n += 1
     return counts, var_num[:n] if do_var else var_num[:0], n
 
 
@@ -407,3 +415,19 @@ def hist_stats(hist256, bin_of_grey, values):
         out[nb + 4] = m3 / m2 ** 1.5
         out[nb + 5] = m4 / (m2 * m2) - 3.0
     return out
+
+
+@njit(cache=True, nogil=True)
+def level16_moments(hist256):
+    """Mean and population standard deviation of grey // 16 from the 256-bin foreground histogram."""
+    n = 0.0
+    s1 = 0.0
+    for g in range(256):
+        n += hist256[g]
+        s1 += hist256[g] * (g >> 4)
+    mu = s1 / n
+    s2 = 0.0
+    for g in range(256):
+        d = (g >> 4) - mu
+        s2 += hist256[g] * d * d
+    return mu, np.sqrt(s2 / n)

@@ -27,8 +27,7 @@ Definitions (SPEC-NOTES "Texture features"):
 
 Reference: R. Porter, N. Canagarajah, "Robust rotation-invariant texture
 classification: wavelet, Gabor filter and GMRF based schemes", IEE Proc.
-Vision, Image and Signal Processing 144(3), 180-188, 1997,
-doi:10.1049/ip-vis:19971182; A. K. Jain, F. Farrokhnia, "Unsupervised texture
+Vision, Image and Signal Processing 144(3), 180-188, 1997; A. K. Jain, F. Farrokhnia, "Unsupervised texture
 segmentation using Gabor filters", Pattern Recognition 24(12), 1167-1186, 1991,
 doi:10.1016/0031-3203(91)90143-S.
 """
@@ -75,7 +74,7 @@ def gabor_kernel(frequency: float) -> np.ndarray:
 
     References
     ----------
-    Porter and Canagarajah 1997, doi:10.1049/ip-vis:19971182.
+    Porter and Canagarajah 1997 (IEE Proc. Vision, Image and Signal Processing 144(3)).
     """
     f = check_positive(frequency, "frequency")
     sigma = F_SIGMA / f
@@ -86,7 +85,7 @@ def gabor_kernel(frequency: float) -> np.ndarray:
     return g * np.exp(2j * math.pi * f * rho)
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=512)
 def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     """FFT of the kernel centred at (0, 0) (wrapped) on an FFT grid of ``shape``, divided by its size.
 
@@ -102,43 +101,51 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     return spec
 
 
-#: DFT sizes used for the square FFT grid (fast in OpenCV: 2^a 3^b 5^c with few odd factors); a
-#: fragment uses the smallest >= its size + the kernel radius, so only a few filter spectra are cached.
+#: DFT sizes of the FFT grid (fast in OpenCV: 2^a 3^b 5^c with few odd factors); a fragment uses
+#: the smallest >= its size + the kernel radius along each axis, so only a few filter spectra
+#: (complex64, at most 512 cached: ~80 MB for the largest sizes) are ever computed.
 _LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 120, 128, 144, 160, 192, 240, 256, 288, 320,
                             384, 480, 512)
 
 
-def _fft_shape(h: int, w: int, radius: int) -> tuple[int, int]:
-    """Square DFT grid with no wrap-around into the h x w block (side >= max(h, w) + R)."""
-    need = max(h, w) + radius
+def _fast_len(n: int) -> int:
     for p in _LADDER:
-        if p >= need:
-            return p, p
-    p = cv2.getOptimalDFTSize(need)
-    return p, p
+        if p >= n:
+            return p
+    return cv2.getOptimalDFTSize(n)
 
 
-def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
-    which = [i for i, k in enumerate(GABOR_LABELS)
-             if f"gabor_mean_f{k}" in want or f"gabor_std_f{k}" in want]
-    out: dict[str, float] = {}
-    if not which:
-        return out
+def _fft_shape(h: int, w: int, radius: int) -> tuple[int, int]:
+    """DFT grid with no wrap-around into the h x w block (>= h + R by >= w + R), sizes from _LADDER."""
+    return _fast_len(h + radius), _fast_len(w + radius)
+
+
+_RADII = tuple(_radius(f) for f in GABOR_FREQUENCIES)
+
+
+def _plan(want: frozenset[str]) -> tuple[tuple[int, ...], int] | None:
+    """(indices of the frequencies asked for, the largest kernel radius among them), or None."""
+    which = tuple(i for i, k in enumerate(GABOR_LABELS)
+                  if f"gabor_mean_f{k}" in want or f"gabor_std_f{k}" in want)
+    return (which, max(_RADII[i] for i in which)) if which else None
+
+
+def _values(frag: Fragment, plan: tuple[tuple[int, ...], int]) -> np.ndarray:
+    """The 8 values (mean, std per frequency; frequencies not in ``plan`` give 0s)."""
+    which, radius = plan
     h, w = frag.image.shape
-    radius = max(_radius(GABOR_FREQUENCIES[i]) for i in which)
     shape = _fft_shape(h, w, radius)
     x = np.empty(shape, dtype=np.float32)
     _kernels.fill_centered(frag.image, frag.mask, frag.use_mask, frag.grey_mean, x)
-    # (P, P, 2) float32 <-> (P, P) complex64 views: no copies between OpenCV and numpy
+    # (P, Q, 2) float32 <-> (P, Q) complex64 views: no copies between OpenCV and numpy
     spec_img = cv2.dft(x, flags=cv2.DFT_COMPLEX_OUTPUT, nonzeroRows=h).view(np.complex64)[..., 0]
     mask8 = frag.mask.view(np.uint8) if frag.use_mask else np.ones((h, w), dtype=np.uint8)
+    row_len = 2 * shape[1]
+    out = np.zeros(8)
     for i in which:
         prod = spec_img * _spectrum(shape, i)
         z = cv2.idft(prod.view(np.float32).reshape(shape[0], shape[1], 2), flags=cv2.DFT_COMPLEX_OUTPUT)
-        mean, std = _kernels.gabor_moments(z.reshape(-1), 2 * shape[1], mask8)
-        k = GABOR_LABELS[i]
-        out[f"gabor_mean_f{k}"] = mean
-        out[f"gabor_std_f{k}"] = std
+        out[2 * i], out[2 * i + 1] = _kernels.gabor_moments(z.reshape(-1), row_len, mask8)
     return out
 
 
@@ -192,7 +199,4 @@ def gabor_features(image, mask=None) -> np.ndarray:
     -----
     Definitions, background treatment and references in the module docstring.
     """
-    frag = prepare(image, mask)
-    names = FEATURE_FAMILIES["gabor"]
-    d = _compute(frag, set(names))
-    return np.array([d[n] for n in names])
+    return _values(prepare(image, mask), _plan(frozenset(FEATURE_FAMILIES["gabor"])))

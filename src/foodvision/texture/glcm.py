@@ -16,18 +16,15 @@ Definitions (SPEC-NOTES "Texture features"):
 Reference: R. M. Haralick, K. Shanmugam, I. Dinstein, "Textural features for
 image classification", IEEE Trans. SMC 3(6), 610-621, 1973,
 doi:10.1109/TSMC.1973.4309314; M. Petrou, P. G. Sevilla, "Image Processing:
-Dealing with Texture", Wiley 2006, doi:10.1002/047003534X.
+Dealing with Texture", Wiley 2006.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
 from foodvision.texture import _kernels
 from foodvision.texture._fragment import Fragment, prepare
-from foodvision.texture._names import FEATURE_FAMILIES
 
 __all__ = ["cs_glcm", "cs_glcm_features", "HALF_RINGS"]
 
@@ -56,25 +53,23 @@ def _matrices(frag: Fragment, radii: list[int]) -> dict[int, np.ndarray]:
     return out
 
 
-_H16 = np.repeat(np.arange(16), 16)          # grey -> level, as a 256-vector
-_LEV = np.arange(16.0)
+def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
+    """(do_r1, do_r2), or None when the family is not needed."""
+    do1 = any(n in want for n in _NAMES1)
+    do2 = any(n in want for n in _NAMES2)
+    return (do1, do2) if (do1 or do2) else None
 
 
-def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
-    do1 = any(f"glcm_{p}_r1" in want for p in _PROPS)
-    do2 = any(f"glcm_{p}_r2" in want for p in _PROPS)
-    if not (do1 or do2):
-        return out
-    h16 = np.bincount(_H16, weights=frag.hist256, minlength=16)
-    n = h16.sum()
-    mu = float(h16 @ _LEV) / n
-    sigma = math.sqrt(max(float(h16 @ (_LEV - mu) ** 2) / n, 0.0))
+def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
+    """The 10 values (a radius not asked for by ``plan`` gives 0s)."""
+    do1, do2 = plan
+    mu, sigma = _kernels.level16_moments(frag.hist256)
     c1, c2 = _kernels.glcm_counts(frag.image, frag.mask, frag.use_mask, do1, do2)
+    out = np.zeros(10)
     if do1:
-        out.update(zip(_NAMES1, _kernels.glcm_props(c1, mu, sigma)))
+        out[:5] = _kernels.glcm_props(c1, mu, sigma)
     if do2:
-        out.update(zip(_NAMES2, _kernels.glcm_props(c2, mu, sigma)))
+        out[5:] = _kernels.glcm_props(c2, mu, sigma)
     return out
 
 
@@ -120,7 +115,4 @@ def cs_glcm_features(image, mask=None) -> np.ndarray:
     Definitions in the module docstring; Haralick et al. 1973,
     doi:10.1109/TSMC.1973.4309314.
     """
-    frag = prepare(image, mask)
-    names = FEATURE_FAMILIES["cs_glcm"]
-    d = _compute(frag, set(names))
-    return np.array([d[n] for n in names])
+    return _values(prepare(image, mask), (True, True))

@@ -3,8 +3,8 @@
 Definitions (SPEC-NOTES "Texture features"):
 
 * 7 equal-width bins over the 8-bit range [0, 256): grey g falls in bin
-  ``k = floor(7 g / 256)`` (0-based; the edges are 256 k / 7, so bins hold 36 or
-  37 grey values).  ``hist_bin_1 .. hist_bin_7`` are the fractions of the
+  ``k = floor(7 g / 256)`` (0-based; the edges are 256 k / 7, so bins hold 37, 37,
+  36, 37, 36, 37, 36 grey values).  ``hist_bin_1 .. hist_bin_7`` are the fractions of the
   foreground pixels in each bin.
 * The bin value ``Val_k`` is the bin's centre in grey levels,
   ``(k + 1/2) 256 / 7 - 1/2`` (k 0-based; grey g stands for [g - 1/2, g + 1/2)).
@@ -35,11 +35,12 @@ BIN_VALUES: np.ndarray = (np.arange(7) + 0.5) * 256.0 / 7.0 - 0.5
 _BIN_OF_GREY = ((7 * np.arange(256)) >> 8).astype(np.int64)
 
 
-def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
-    names = FEATURE_FAMILIES["histogram"]
-    if not any(n in want for n in names):
-        return {}
-    return dict(zip(names, _kernels.hist_stats(frag.hist256, _BIN_OF_GREY, BIN_VALUES).tolist()))
+def _plan(want: frozenset[str]) -> bool | None:
+    return True if any(n in want for n in FEATURE_FAMILIES["histogram"]) else None
+
+
+def _values(frag: Fragment, plan: bool = True) -> np.ndarray:
+    return _kernels.hist_stats(frag.hist256, _BIN_OF_GREY, BIN_VALUES)
 
 
 def histogram_features(image, mask=None) -> np.ndarray:
@@ -56,7 +57,4 @@ def histogram_features(image, mask=None) -> np.ndarray:
         In the order of ``FEATURE_FAMILIES["histogram"]``; mean in grey levels,
         variance in grey levels squared, entropy in bits.
     """
-    frag = prepare(image, mask)
-    names = FEATURE_FAMILIES["histogram"]
-    d = _compute(frag, set(names))
-    return np.array([d[n] for n in names])
+    return _values(prepare(image, mask))

@@ -38,18 +38,24 @@ _VAR_NAMES = FEATURE_FAMILIES["lbp_var"][10:]
 _K = np.arange(1, 12, dtype=np.int64)
 
 
-def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
+def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
+    """(do_lbp, do_var) for the requested names, or None when the family is not needed."""
     do_lbp = any(n in want for n in _LBP_NAMES)
     do_var = any(n in want for n in _VAR_NAMES)
+    return (do_lbp, do_var) if (do_lbp or do_var) else None
+
+
+def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
+    """The 21 values (entries not asked for by ``plan`` are 0)."""
+    do_lbp, do_var = plan
     counts, var_num, n = _kernels.lbp_var_pass(frag.image, frag.mask, frag.use_mask, _kernels.RIU2_TABLE,
                                                do_lbp, do_var)
-    out: dict[str, float] = {}
+    out = np.zeros(21)
     if do_lbp:
-        hist = counts / float(n)
-        out.update(zip(_LBP_NAMES, hist.tolist()))
+        out[:10] = counts / float(n)
     if do_var:
         idx = (_K * n + 11) // 12 - 1           # ceil(k n / 12) - 1 (exact integer arithmetic)
-        out.update(zip(_VAR_NAMES, (_kernels.select_ranks(var_num, idx) / 64.0).tolist()))
+        out[10:] = _kernels.select_ranks(var_num, idx) / 64.0
     return out
 
 
@@ -75,10 +81,7 @@ def lbp_var_features(image, mask=None) -> np.ndarray:
     See the module docstring for every definition choice.  Reference: Ojala et
     al. 2002, doi:10.1109/TPAMI.2002.1017623.
     """
-    frag = prepare(image, mask)
-    names = FEATURE_FAMILIES["lbp_var"]
-    d = _compute(frag, set(names))
-    return np.array([d[n] for n in names])
+    return _values(prepare(image, mask), (True, True))
 
 
 def riu2_labels(image, mask=None) -> np.ndarray:

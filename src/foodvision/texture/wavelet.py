@@ -33,7 +33,7 @@ References: S. G. Mallat, "A theory for multiresolution signal decomposition:
 the wavelet representation", IEEE TPAMI 11(7), 674-693, 1989,
 doi:10.1109/34.192463; G. P. Nason, B. W. Silverman, "The stationary wavelet
 transform and some statistical applications", in Wavelets and Statistics,
-Lecture Notes in Statistics 103, 281-299, 1995, doi:10.1007/978-1-4612-2544-7_17.
+Lecture Notes in Statistics 103, Springer, 1995.
 """
 
 from __future__ import annotations
@@ -62,15 +62,15 @@ def _padded(frag: Fragment) -> np.ndarray:
     return x
 
 
-def _compute(frag: Fragment, want: set[str]) -> dict[str, float]:
-    names = FEATURE_FAMILIES["wavelet"]
-    if not any(n in want for n in names):
-        return {}
+def _plan(want: frozenset[str]) -> bool | None:
+    return True if any(n in want for n in FEATURE_FAMILIES["wavelet"]) else None
+
+
+def _values(frag: Fragment, plan: bool = True) -> np.ndarray:
     h, w = frag.image.shape
     e = _kernels.haar_band_energies(_padded(frag), _PAD, h, w, LEVELS)
     total = float(e.sum())
-    p = e / total if total > 0.0 else np.zeros_like(e)
-    return dict(zip(names, p.tolist()))
+    return e / total if total > 0.0 else np.zeros_like(e)
 
 
 def wavelet_features(image, mask=None) -> np.ndarray:
@@ -91,10 +91,7 @@ def wavelet_features(image, mask=None) -> np.ndarray:
     -----
     Haar wavelet, 3 levels, energies averaged over the 64 placements of the
     dyadic grid, background at the foreground mean (see the module
-    docstring).  Mallat 1989, doi:10.1109/34.192463; Nason and Silverman 1995,
-    doi:10.1007/978-1-4612-2544-7_17.
+    docstring).  Mallat 1989, doi:10.1109/34.192463; Nason and Silverman 1995
+    (the stationary wavelet transform).
     """
-    frag = prepare(image, mask)
-    names = FEATURE_FAMILIES["wavelet"]
-    d = _compute(frag, set(names))
-    return np.array([d[n] for n in names])
+    return _values(prepare(image, mask))

@@ -101,9 +101,7 @@ def _features(ds: Any, n_jobs: int, quiet: bool):
     from foodvision.walnut.dataset import DatasetError
 
     try:
-        with _progress("segmenting", len(ds), quiet) as adv:
-            ds.masks(ds.images(), progress=adv)
-        with _progress("texture features", len(ds), quiet) as adv:
+        with _progress("segmentation + texture features", 2 * len(ds), quiet) as adv:
             return ds.features(n_jobs=n_jobs, progress=adv)
     except DatasetError as exc:
         _fail(str(exc))
@@ -135,7 +133,7 @@ def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_fami
         _fail(f"'{Path(out) / 'index.html'}' exists: choose another --out or pass --force")
     t0 = time.perf_counter()
     ds = _load(data)
-    F = _features(ds, n_jobs if n_jobs > 0 else 2, as_json)
+    F = _features(ds, n_jobs, as_json)
     t_feat = time.perf_counter() - t0
     cfg = ProtocolConfig(n_trials=trials, n_top=n_top, families=not no_families)
     try:

@@ -166,12 +166,16 @@ class WalnutDataset:
         return self._masks
 
     def features(self, n_jobs: int = 1, *, progress: Callable[[int], None] | None = None) -> np.ndarray:
-        """All 56 texture features of every fragment (segmented), shape (n, 56); cached."""
+        """All 56 texture features of every fragment (segmented), shape (n, 56); cached.
+
+        ``progress`` is called with the number of images done, once for the
+        segmentation and once for the features of each image (2 n in all).
+        """
         from foodvision.texture import extract_batch
 
         if self._features is None:
             imgs = self.images()
-            masks = self.masks(imgs)
+            masks = self.masks(imgs, progress=progress)
             rows = []
             chunk = 64
             for s in range(0, len(imgs), chunk):

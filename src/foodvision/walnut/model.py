@@ -130,7 +130,9 @@ class WalnutModel:
     ----------
     feature_names : sequence of str
         The features the SVM uses, in column order; a subset of
-        :data:`foodvision.texture.FEATURE_NAMES`.
+        :data:`foodvision.texture.FEATURE_NAMES` (:func:`train_model` keeps
+        them in that order; their SVM-RFE order is in
+        ``metadata["rfe_order_best_first"]``).
     scaler : sklearn.preprocessing.StandardScaler
         Fitted on the training set's values of exactly these features.
     svc : sklearn.svm.SVC
@@ -189,24 +191,36 @@ class WalnutModel:
         F : array-like, shape (n, n_features)
             Values of :attr:`feature_names`, in that order, unscaled; or shape
             (n, 56) with all features in :data:`foodvision.texture.FEATURE_NAMES`
-            order (the selected columns are taken).
+            order (the selected columns are taken; for a model of all 56
+            features in that order the two readings coincide).
 
         Returns
         -------
         ndarray of float64, shape (n,)
         """
         F = as_float_array(F, "F", ndim=2)
-        if F.shape[1] != self.n_features:
-            from foodvision.texture import FEATURE_NAMES
+        from foodvision.texture import FEATURE_NAMES
 
-            if F.shape[1] == len(FEATURE_NAMES):
-                F = F[:, [FEATURE_NAMES.index(n) for n in self.feature_names]]
-            else:
-                raise ValueError(f"F must have {self.n_features} columns ({', '.join(self.feature_names)}) or "
-                                 f"{len(FEATURE_NAMES)} (all features); got {F.shape[1]}")
+        if F.shape[1] == len(FEATURE_NAMES) and self.feature_names != tuple(FEATURE_NAMES) \
+                and set(self.feature_names) <= set(FEATURE_NAMES):
+            F = F[:, [FEATURE_NAMES.index(n) for n in self.feature_names]]
+        elif F.shape[1] != self.n_features:
+            raise ValueError(f"F must have {self.n_features} columns ({', '.join(self.feature_names)}) or "
+                             f"{len(FEATURE_NAMES)} (all features); got {F.shape[1]}")
         if F.shape[0] == 0:
             return np.zeros(0)
-        return np.asarray(self.svc.decision_function(self.scaler.transform(F)), dtype=np.float64)
+        if self.svc.kernel != "rbf":
+            return np.asarray(self.svc.decision_function(self.scaler.transform(F)), dtype=np.float64)
+        # the RBF decision from the support vectors in numpy: equal to
+        # svc.decision_function (tested) without scikit-learn's per-call overhead,
+        # which dominates for the small batches of a sorter
+        from foodvision.walnut._kernels import svc_decision
+
+        sc = self.scaler
+        Z = F - sc.mean_ if sc.mean_ is not None else F
+        if sc.scale_ is not None:
+            Z = Z / sc.scale_
+        return svc_decision(self.svc, Z)
 
     def features(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
                  n_jobs: int = 1) -> np.ndarray:
@@ -450,10 +464,10 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
     Z = StandardScaler().fit_transform(F)
     C_all, _g_all, _ = P.cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
     rfe = SVMRFE(C=C_all, gamma="scale", n_features_to_select=int(n_features)).fit(Z, y)
+    # the kept features in column order (so that a model of all features takes them in
+    # FEATURE_NAMES order); their RFE order, best first, goes into the metadata
+    best_first = [int(i) for i in rfe.elimination_order_[::-1] if rfe.support_[i]]
     sel = np.flatnonzero(rfe.support_)
-    # keep RFE's order: best (last eliminated) first
-    order = [int(i) for i in rfe.elimination_order_[::-1] if rfe.support_[i]]
-    sel = np.asarray(order)
     C_k, g_k, cv_acc = P.cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
     gamma = g_k / sel.size
     Fs = F[:, sel]
@@ -467,6 +481,7 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
         oof[te] = m.decision_function(sc.transform(Fs[te]))
     meta.update({"n_samples": int(y.size), "n_shell": int(counts[1]), "n_meat": int(counts[0]),
                  "C": float(C_k), "gamma": float(gamma), "C_rfe": float(C_all), "cv_accuracy": float(cv_acc),
-                 "oof_accuracy": float(np.mean((oof > 0) == (y == 1))), "seed": int(seed)})
+                 "oof_accuracy": float(np.mean((oof > 0) == (y == 1))), "seed": int(seed),
+                 "rfe_order_best_first": [names[i] for i in best_first]})
     return WalnutModel([names[i] for i in sel], scaler, svc, oof_scores=oof, oof_labels=y,
                        mm_per_px=mm_per_px, metadata=meta)

@@ -37,12 +37,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from foodvision._validation import as_float_array
+from foodvision.walnut._kernels import PrecomputedSVC as _PrecomputedSVC
+from foodvision.walnut._kernels import path_accuracy as _path_accuracy
+from foodvision.walnut._kernels import sqdist as _sqdist
+from foodvision.walnut._kernels import svc_decision as _svc_decision  # noqa: F401 (tests)
 
 __all__ = ["DEFAULT_C_GRID", "DEFAULT_G_GRID", "ProtocolConfig", "cv_select", "stratified_split", "run_trial",
            "evaluate", "summarise", "REFERENCE"]
@@ -124,14 +128,6 @@ class ProtocolConfig:
 
 
 # ----------------------------------------------------------------------------- kernels and CV
-def _sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    aa = np.einsum("ij,ij->i", A, A)
-    bb = np.einsum("ij,ij->i", B, B)
-    D = aa[:, None] + bb[None, :] - 2.0 * (A @ B.T)
-    np.maximum(D, 0.0, out=D)
-    return D
-
-
 def stratified_split(y: np.ndarray, test_size: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Stratified random split: per class, ``round(n_c * test_size)`` test samples.
 
@@ -178,8 +174,6 @@ def cv_select(Z: np.ndarray, y: np.ndarray, C_grid: Sequence[float], g_grid: Seq
         Best pair (ties: the earlier in the grids, listed from the simplest
         model) and its mean CV accuracy.
     """
-    from sklearn.svm import SVC
-
     Z = np.asarray(Z, dtype=np.float64)
     k = Z.shape[1]
     D = _sqdist(Z, Z) if D is None else D
@@ -193,7 +187,7 @@ def cv_select(Z: np.ndarray, y: np.ndarray, C_grid: Sequence[float], g_grid: Seq
             Kvt = np.exp(-(g / k) * D[np.ix_(te, tr)])
             Ktt = np.exp(-(g / k) * Dtt)
             for ci, C in enumerate(C_grid):
-                m = SVC(kernel="precomputed", C=C).fit(Ktt, y[tr])
+                m = _PrecomputedSVC(C).fit(Ktt, y[tr])
                 correct[gi, ci] += int((m.predict(Kvt) == y[te]).sum())
     acc = correct / y.size
     best = (-1.0, float(C_grid[0]), float(g_grid[0]))
@@ -217,58 +211,16 @@ def _metrics(y_true: np.ndarray, y_pred: np.ndarray) -> dict[str, Any]:
 def _fit_eval(Ztr: np.ndarray, ytr: np.ndarray, Zte: np.ndarray, yte: np.ndarray, cfg: ProtocolConfig,
               rng: np.random.Generator) -> tuple[dict[str, Any], np.ndarray]:
     """CV of C, g on the training split, final SVM, test metrics and decision values."""
-    from sklearn.svm import SVC
-
     k = Ztr.shape[1]
     D = _sqdist(Ztr, Ztr)
     C, g, cv_acc = cv_select(Ztr, ytr, cfg.C_grid, cfg.g_grid, cfg.cv_folds, rng, D)
     gamma = g / k
-    m = SVC(kernel="precomputed", C=C).fit(np.exp(-gamma * D), ytr)
+    Ktr = np.exp(-gamma * D)
+    m = _PrecomputedSVC(C).fit(Ktr, ytr)
     s = m.decision_function(np.exp(-gamma * _sqdist(Zte, Ztr)))
     out = _metrics(yte, (s > 0).astype(np.int64))
-    out.update(C=C, g=g, cv_accuracy=cv_acc, train_accuracy=float(m.score(np.exp(-gamma * D), ytr)))
+    out.update(C=C, g=g, cv_accuracy=cv_acc, train_accuracy=float(np.mean(m.predict(Ktr) == ytr)))
     return out, s
-
-
-def _svc_decision(svc: Any, X: np.ndarray) -> np.ndarray:
-    """Decision values of a fitted binary RBF SVC from its support vectors (numpy).
-
-    Equal to ``svc.decision_function(X)`` (checked in the tests) without
-    scikit-learn's per-call input validation, which dominates for the 2 x 56
-    stage SVMs scored per trial.
-    """
-    K = np.exp(-svc._gamma * _sqdist(X, svc.support_vectors_))
-    return K @ svc.dual_coef_[0] + svc.intercept_[0]
-
-
-def _path_accuracy(rfe: Any, Ztr: np.ndarray, ytr: np.ndarray, Zte: np.ndarray, yte: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Training and test accuracy of every stage SVM of one elimination (fig. 5.8).
-
-    The stage SVMs' support vectors are training samples (``svc.support_``), so
-    the squared distances on a stage's features are those on all features minus
-    the contributions of the features eliminated so far: one distance matrix,
-    then one rank-one-per-feature update per stage.
-    """
-    m = Ztr.shape[1]
-    Dtr, Dte = _sqdist(Ztr, Ztr), _sqdist(Zte, Ztr)
-    order = list(rfe.elimination_order_)
-    n_removed = 0
-    res: dict[int, tuple[float, float]] = {}
-    for k, svc in sorted(zip(rfe.path_n_features_, rfe.path_estimators_), key=lambda kv: -kv[0]):
-        while n_removed < m - int(k):
-            v = order[n_removed]
-            Dtr -= (Ztr[:, v, None] - Ztr[None, :, v]) ** 2
-            Dte -= (Zte[:, v, None] - Ztr[None, :, v]) ** 2
-            n_removed += 1
-        sv = svc.support_
-        coef, b, g, cls = svc.dual_coef_[0], svc.intercept_[0], svc._gamma, svc.classes_
-        dtr = np.exp(-g * np.maximum(Dtr[:, sv], 0.0)) @ coef + b
-        dte = np.exp(-g * np.maximum(Dte[:, sv], 0.0)) @ coef + b
-        res[int(k)] = (float(np.mean(cls[(dtr > 0).astype(int)] == ytr)),
-                       float(np.mean(cls[(dte > 0).astype(int)] == yte)))
-    ks = list(rfe.path_n_features_)
-    return np.array([res[int(k)][0] for k in ks]), np.array([res[int(k)][1] for k in ks])
 
 
 def run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, config: ProtocolConfig,
@@ -276,8 +228,10 @@ def run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, 
     """One split of the protocol (see :func:`_run_trial`); scikit-learn's per-call
     validation is switched off inside (inputs are validated once by :func:`evaluate`)."""
     import sklearn
+    from threadpoolctl import threadpool_limits
 
-    with sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+    # one BLAS thread: the matrices are small and trials run in parallel processes
+    with threadpool_limits(1), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
         return _run_trial(F, y, seed, config, feature_names, families)
 
 

@@ -37,8 +37,12 @@ from foodvision.xray import _kernels as K
 __all__ = ["XLMapping", "XLAccumulator", "pseudo_xray", "compensate", "attenuation"]
 
 
-def _design(D: np.ndarray, degree: int, intercept: bool) -> np.ndarray:
-    cols = [D ** k for k in range(0 if intercept else 1, degree + 1)]
+def _design(X: np.ndarray, degree: int, intercept: bool) -> np.ndarray:
+    """[1, x_j, x_j^2, ..., x_j^degree for every column j] (additive polynomial; one column = f_XL)."""
+    X = X.reshape(len(X), -1)
+    cols = [np.ones(len(X))] if intercept else []
+    for k in range(1, degree + 1):
+        cols += [X[:, j] ** k for j in range(X.shape[1])]
     return np.stack(cols, axis=1)
 
 
@@ -63,7 +67,8 @@ class XLMapping(RegressorMixin, BaseEstimator):
     Attributes
     ----------
     coef_ : ndarray, shape (degree + 1,)
-        ``[a0, a1, ..., a_degree]`` (``a0 = 0`` without intercept).
+        ``[a0, a1, ..., a_degree]`` (``a0 = 0`` without intercept); with p
+        input columns ``[a0, a1_1..a1_p, a2_1..a2_p, ...]``.
     scale_ : float
         Robust residual scale (1.4826 MAD), units of A.
     n_iter_ : int
@@ -110,7 +115,8 @@ class XLMapping(RegressorMixin, BaseEstimator):
         Parameters
         ----------
         X : array_like, shape (n_samples, 1)
-            Path lengths D (mm).
+            Path lengths D (mm).  (Several columns give an additive polynomial
+            in each; f_XL uses one.)
         y : array_like, shape (n_samples,)
             Attenuation ``-ln(I/I0)``.
         sample_weight : array_like, shape (n_samples,), optional
@@ -122,19 +128,15 @@ class XLMapping(RegressorMixin, BaseEstimator):
         """
         self._validate_params()
         X, y = validate_data(self, X, y, y_numeric=True)
-        if X.shape[1] != 1:
-            raise ValueError(f"X must have exactly one feature (the path length D in mm), got {X.shape[1]}")
-        D = X[:, 0]
         w0 = np.ones_like(y) if sample_weight is None else as_float_array(sample_weight, "sample_weight",
                                                                           shape=(len(y),))
         if np.any(w0 < 0):
             raise ValueError("sample_weight must be >= 0")
-        P = _design(D, self.degree, self.fit_intercept)
-        if np.count_nonzero(w0) < P.shape[1]:
-            raise ValueError(f"need at least {P.shape[1]} samples with positive weight to fit a degree-"
-                             f"{self.degree} f_XL, got {np.count_nonzero(w0)}")
+        P = _design(X, self.degree, self.fit_intercept)
+        if np.count_nonzero(w0) == 0:
+            raise ValueError("sample_weight is zero for every sample: give at least one sample positive weight")
         # column scaling for conditioning
-        sc = np.maximum(np.abs(P).max(axis=0), 1e-12)
+        sc = np.maximum(np.abs(P[w0 > 0]).max(axis=0), 1e-12)  # zero-weight rows must not matter
         Ps = P / sc
         w = w0.copy()
         beta = np.zeros(P.shape[1])
@@ -190,11 +192,15 @@ class XLMapping(RegressorMixin, BaseEstimator):
         """f_XL(D): predicted attenuation of contaminant-free meat, shape (n_samples,)."""
         check_is_fitted(self)
         X = validate_data(self, X, reset=False)
-        return self.attenuation(X[:, 0])
+        c = self.coef_
+        return c[0] + _design(X, self.degree, False) @ c[1:]
 
     def attenuation(self, D) -> np.ndarray:
-        """f_XL at path lengths of any shape (no sklearn input checks; NaN passes through)."""
+        """f_XL at path lengths of any shape (one-feature fits; no sklearn input checks; NaN passes through)."""
         check_is_fitted(self)
+        if self.n_features_in_ != 1:
+            raise ValueError(f"attenuation() needs a one-feature f_XL (path length), this one has "
+                             f"{self.n_features_in_} features: use predict()")
         D = np.asarray(D, dtype=np.float64)
         out = np.full(D.shape, self.coef_[-1])
         for a in self.coef_[-2::-1]:

@@ -14,11 +14,11 @@ Method
    changes the prediction).  ``sigma_q`` and the smoothing gain are then fixed
    from the data: ``z = r_s / (c sigma)`` with ``c`` the robust (MAD) scale
    of ``r_s / sigma`` over the product, so ``z`` is N(0, 1) on clean meat.
-3. Threshold for a chosen false-alarm rate: with ``n`` pixels searched and
-   resolution cells of ``4 pi s^2`` pixels (s the total smoothing: matched
-   filter and detector blur), the per-cell tail probability is
-   ``alpha / n_cells`` (Bonferroni), ``t = Phi^-1(1 - alpha / n_cells)``;
-   ``alpha`` is the expected rate of noise-only detections per product.
+3. Threshold for a chosen false-alarm rate: the expected Euler characteristic
+   of the excursion set of a smooth Gaussian field (random-field theory,
+   :func:`detection_threshold`) over the searched pixels, with the resel size
+   of the total smoothing (matched filter and detector blur); ``alpha`` is
+   the expected number of noise-only detections per product.
 4. Seeds ``z > t`` grown into the connected region ``z > hysteresis * t``
    (8-connectivity); regions smaller than ``min_size_px`` are dropped.
 5. Every detection has its position (tick, detector pixel, and mm), size
@@ -27,7 +27,7 @@ Method
 
 References: Worsley et al. (1996), "A unified statistical approach for
 determining significant signals in images of cerebral activation"
-(resolution cells and Bonferroni thresholds), doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
+(Euler-characteristic thresholds), doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
 """
 
 from __future__ import annotations
@@ -41,7 +41,8 @@ from scipy.special import ndtri
 
 from foodvision._validation import check_positive
 
-__all__ = ["Detection", "detection_threshold", "noise_sigma", "detect_contaminants", "xray_background"]
+__all__ = ["Detection", "detection_threshold", "noise_sigma", "fit_noise_model", "detect_contaminants",
+           "xray_background"]
 
 
 @dataclass
@@ -86,7 +87,16 @@ class Detection:
 
 
 def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px: float) -> float:
-    """z threshold giving ``false_alarm_rate`` noise detections per image of ``n_pixels`` (Bonferroni over cells).
+    """z threshold giving ``false_alarm_rate`` noise-only detections per image (random-field theory).
+
+    For a smooth Gaussian random field of ``R`` resolution elements (resels,
+    ``R = n_pixels / FWHM^2`` with ``FWHM = sqrt(8 ln 2) s`` of the total
+    smoothing kernel), the probability that its maximum exceeds ``t`` is
+    approximately the expected Euler characteristic of the excursion set,
+    ``R (4 ln 2) (2 pi)^(-3/2) t exp(-t^2 / 2)`` (Worsley et al. 1996; the
+    boundary terms are negligible at high ``t``).  Solved for ``t`` by
+    bisection.  (Bonferroni over resels would underestimate the rate several
+    times at these thresholds.)
 
     Parameters
     ----------
@@ -95,17 +105,36 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     n_pixels : int
         Pixels searched.
     smooth_sigma_px : float
-        Total Gaussian smoothing (pixels); a resolution cell covers ``4 pi s^2`` pixels.
+        Total Gaussian smoothing (pixels): matched filter and detector blur combined.
 
     Returns
     -------
     float
+
+    References
+    ----------
+    Worsley, K. J. et al. (1996), Human Brain Mapping 4, 58-73,
+    doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
     """
     if not 0.0 < false_alarm_rate < 1.0:
         raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
     s = max(float(smooth_sigma_px), 0.5)
-    cells = max(1.0, n_pixels / (4.0 * math.pi * s * s))
-    return float(ndtri(1.0 - false_alarm_rate / cells))
+    resels = max(1.0, n_pixels / (8.0 * math.log(2.0) * s * s))
+    c = resels * 4.0 * math.log(2.0) * (2.0 * math.pi) ** -1.5
+
+    def ec(t):
+        return c * t * math.exp(-0.5 * t * t)
+
+    lo, hi = 1.0, 40.0  # ec is decreasing for t > 1
+    if ec(lo) <= false_alarm_rate:
+        return float(ndtri(1.0 - false_alarm_rate))
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if ec(mid) > false_alarm_rate:
+            lo = mid
+        else:
+            hi = mid
+    return float(hi)
 
 
 def noise_sigma(transmission, pseudo=None, registration_px: float = 0.5) -> np.ndarray:
@@ -122,6 +151,73 @@ def noise_sigma(transmission, pseudo=None, registration_px: float = 0.5) -> np.n
         gt = np.gradient(pseudo, axis=0) if pseudo.shape[0] > 1 else 0.0
         var = var + (registration_px * np.hypot(gu, gt) / 0.02) ** 2
     return np.sqrt(var)
+
+
+def fit_noise_model(residual, transmission, valid, pseudo=None, registration_px: float = 0.5,
+                    n_bins: int = 10) -> tuple[np.ndarray, dict]:
+    """Local noise of a residual image from the data: ``var = a / T + b (+ registration term)``.
+
+    Photon noise of ``-ln I`` has variance proportional to ``1 / T``; errors
+    of the range (the stripe estimator's noise through f_XL) add a variance
+    ``b`` that does not depend on T.  The residual is high-passed (minus its
+    Gaussian local mean, sigma 2 px) so that contaminants and slow model
+    errors do not inflate the estimate; in ``n_bins`` quantile bins of 1/T
+    the robust variance (1.4826 MAD)^2 is taken and ``a, b >= 0`` fitted by
+    weighted least squares.  With ``pseudo``, a term
+    ``(registration_px |grad pseudo|)^2`` is added for the steep flanks.
+
+    Parameters
+    ----------
+    residual, transmission : ndarray, shape (T, U)
+    valid : ndarray of bool, shape (T, U)
+    pseudo : ndarray, optional
+    registration_px : float
+    n_bins : int
+
+    Returns
+    -------
+    sigma : ndarray, shape (T, U)
+        Standard deviation (units of the residual; the detector still
+        normalises by the data's robust scale).
+    info : dict
+        ``a``, ``b``.
+    """
+    r = np.asarray(residual, np.float64)
+    T = np.clip(np.asarray(transmission, np.float64), 1e-4, None)
+    v = np.asarray(valid, bool)
+    if v.sum() < 10 * n_bins:
+        return noise_sigma(T, pseudo, registration_px) * 0.02, {"a": float("nan"), "b": float("nan")}
+    rv = np.where(v, r, 0.0)
+    num = ndi.gaussian_filter(rv, 2.0, mode="constant")
+    den = ndi.gaussian_filter(v.astype(float), 2.0, mode="constant")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        hp = rv - np.where(den > 0.2, num / den, 0.0)
+    x = 1.0 / T[v]
+    h = hp[v]
+    edges = np.quantile(x, np.linspace(0, 1, n_bins + 1))
+    xs, vs, ws = [], [], []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        m = (x >= lo) & (x <= hi)
+        if m.sum() < 20:
+            continue
+        hm = h[m]
+        mad = 1.4826 * np.median(np.abs(hm - np.median(hm)))
+        xs.append(np.median(x[m]))
+        vs.append(mad ** 2)
+        ws.append(m.sum())
+    xs, vs, ws = np.array(xs), np.array(vs), np.sqrt(np.array(ws, float))
+    from scipy.optimize import nnls
+
+    M = np.stack([xs, np.ones_like(xs)], axis=1)
+    (a, b), _ = nnls(M * ws[:, None], vs * ws)
+    if a <= 0 and b <= 0:
+        a = float(np.median(vs / xs))
+    var = a / T + b
+    if pseudo is not None and registration_px > 0:
+        gu = np.gradient(pseudo, axis=1)
+        gt = np.gradient(pseudo, axis=0) if pseudo.shape[0] > 1 else 0.0
+        var = var + (registration_px * np.hypot(gu, gt)) ** 2
+    return np.sqrt(var), {"a": float(a), "b": float(b)}
 
 
 def xray_background(A, mask, size: int = 15) -> np.ndarray:

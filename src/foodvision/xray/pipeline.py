@@ -39,7 +39,7 @@ import numpy as np
 from foodvision.io.atomic import atomic_write_bytes
 from foodvision.xray import _kernels as K
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate
-from foodvision.xray.detection import detect_contaminants, noise_sigma, xray_background
+from foodvision.xray.detection import detect_contaminants, fit_noise_model, xray_background
 from foodvision.xray.range import UNKNOWN, RangeMapper
 from foodvision.xray.stripe import METHODS
 
@@ -53,7 +53,11 @@ class InspectorConfig:
     Attributes
     ----------
     false_alarm_rate : float
-        Expected noise-only detections per product (threshold, see detection).
+        Nominal rate of noise-only detections per product (random-field
+        threshold, see :func:`~foodvision.xray.detection.detection_threshold`).
+        The observed rate of clean products rejected also counts range errors
+        at rims and occlusion edges, which are not Gaussian noise
+        (``docs/inspection.md``).
     min_size_px : int
         Smallest detection (pixels).
     smooth_sigma_px : float
@@ -78,6 +82,9 @@ class InspectorConfig:
         Longest product buffered (then inspected in pieces).
     d_min_mm : float
         Rim exclusion: pixels with less meat than this are not searched.
+    rim_px : int
+        Rim exclusion: the product mask is eroded by this many pixels before searching
+        (the range cannot follow the rim's steep flank, seen by no camera).
     baseline_median_px : int
         Window of the X-ray-only background (baseline).
     stripe_method : str
@@ -88,7 +95,7 @@ class InspectorConfig:
         Which product crops are written.
     """
 
-    false_alarm_rate: float = 0.01
+    false_alarm_rate: float = 1e-3
     min_size_px: int = 3
     smooth_sigma_px: float = 1.0
     hysteresis: float = 0.6
@@ -100,9 +107,10 @@ class InspectorConfig:
     end_gap_ticks: int = 5
     margin_ticks: int = 4
     max_object_ticks: int = 1500
-    d_min_mm: float = 1.0
+    d_min_mm: float = 1.5
+    rim_px: int = 2
     baseline_median_px: int = 15
-    stripe_method: str = "gaussian"
+    stripe_method: str = "cog"
     stripe_min_peak: float = 20.0
     stripe_background: float = 6.0
     save_crops: str = "rejects"
@@ -200,9 +208,23 @@ class Inspector:
         self.bad_ticks: list[int] = []
         self.seconds = 0.0
         self.mapping_history: list[list[float]] = []
+        self._bands: dict = {}
 
     # ------------------------------------------------------------------ per block
+    def _band(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Rows of each column of camera ``name`` that the LUTs map into the belt region."""
+        if name not in self._bands:
+            pos = self.mapper.luts[name][0]
+            ok = np.isfinite(pos)
+            H = pos.shape[0]
+            idx = np.arange(H)[:, None]
+            lo = np.where(ok.any(axis=0), np.where(ok, idx, H).min(axis=0), 0)
+            hi = np.where(ok.any(axis=0), np.where(ok, idx, -1).max(axis=0), -1)
+            self._bands[name] = (lo.astype(np.int64), hi.astype(np.int64))
+        return self._bands[name]
+
     def _rows(self, block: dict) -> dict:
+        cfg = self.config
         if block.get("profiles"):
             return {n: np.asarray(p[0], np.float64) for n, p in block["profiles"].items() if p is not None}
         if block.get("windows"):
@@ -212,9 +234,29 @@ class Inspector:
             for n, w in block["windows"].items():
                 if w is None:
                     continue
-                rows, _ = detect_stripe_windows(w[0], w[1], method=self.config.stripe_method,
-                                                min_peak=self.config.stripe_min_peak,
-                                                background=self.config.stripe_background)
+                rows, _ = detect_stripe_windows(w[0], w[1], method=cfg.stripe_method, min_peak=cfg.stripe_min_peak,
+                                                background=cfg.stripe_background)
+                out[n] = rows
+            return out
+        if block.get("frames"):
+            from foodvision.xray.stripe import detect_stripe
+
+            out = {}
+            nt = int(block["k1"]) - int(block["k0"])
+            for n, frames in block["frames"].items():
+                if n not in self.mapper.luts:
+                    continue
+                W = self.mapper.luts[n][0].shape[1]
+                rows = np.full((nt, W), np.nan)
+                band = self._band(n)
+                for i, fr in enumerate(frames):
+                    if fr is None:
+                        continue  # dropped frame: this camera gives no samples at this tick
+                    try:
+                        rows[i], _ = detect_stripe(fr, method=cfg.stripe_method, row_range=band,
+                                                   min_peak=cfg.stripe_min_peak, background=cfg.stripe_background)
+                    except (ValueError, TypeError):
+                        continue  # corrupt frame: flagged through the missing samples
                 out[n] = rows
             return out
         return {}
@@ -284,10 +326,18 @@ class Inspector:
             return [self._finish_product()]
         return []
 
-    def run(self, source, progress=None):
-        """Iterate a source (blocks, see :mod:`foodvision.xray.source`); yield each product's result."""
-        for block in source:
-            yield from self.feed(block)
+    def run(self, source, progress=None, block: int = 256):
+        """Inspect a whole source; yield each product's result as it leaves the beam.
+
+        ``source`` has ``blocks(block)`` (:class:`~foodvision.xray.source.ProfileSegment`,
+        :class:`~foodvision.xray.source.IterSource`) or is an iterable of
+        ``TickData`` (the live twin, a frames recording).
+        """
+        from foodvision.xray.source import blocks_from_ticks
+
+        it = source.blocks(block) if hasattr(source, "blocks") else blocks_from_ticks(source, self.n_pixels)
+        for b in it:
+            yield from self.feed(b)
             if progress is not None:
                 progress(self.ticks_seen)
         yield from self.finish()
@@ -302,6 +352,14 @@ class Inspector:
             if sc < best_s:
                 best, best_s = s, sc
         return best
+
+    def _eroded(self, mask: np.ndarray) -> np.ndarray:
+        from scipy.ndimage import binary_erosion
+
+        r = int(self.config.rim_px)
+        if r <= 0:
+            return mask
+        return binary_erosion(mask, structure=np.ones((2 * r + 1, 2 * r + 1), bool), border_value=0)
 
     def _finish_product(self) -> ProductResult:
         cfg = self.config
@@ -349,8 +407,9 @@ class Inspector:
                 self.psf_sigma_px = self._estimate_psf(A, D, good & (D > cfg.d_min_mm))
             comp = compensate(Az, self.mapping, Dz, self.psf_sigma_px)
             resid = np.where(good, comp["log"], 0.0)
-            sig = noise_sigma(np.exp(-comp["pseudo"]), comp["pseudo"], cfg.registration_px)
-            valid = good & (D > cfg.d_min_mm)
+            inside = (D > cfg.object_mm) & (np.nan_to_num(A) > cfg.object_attenuation)  # range and X-ray agree
+            valid = good & (D > cfg.d_min_mm) & self._eroded(inside)
+            sig, nm = fit_noise_model(resid, np.exp(-comp["pseudo"]), valid, comp["pseudo"], cfg.registration_px)
             dets, info = detect_contaminants(resid, sig, valid, false_alarm_rate=cfg.false_alarm_rate,
                                              smooth_sigma_px=cfg.smooth_sigma_px,
                                              blur_sigma_px=self.psf_sigma_px or 0.0, min_size_px=cfg.min_size_px,
@@ -366,8 +425,9 @@ class Inspector:
         Ab = np.where(mask_b, A, 0.0)
         bg = xray_background(Ab, mask_b, cfg.baseline_median_px)
         rb = np.where(mask_b, Ab - bg, 0.0)
-        sig_b = noise_sigma(np.exp(-bg))
-        dets_b, _ = detect_contaminants(rb, sig_b, mask_b, false_alarm_rate=cfg.false_alarm_rate,
+        vb = mask_b & self._eroded(mask_b)
+        sig_b, _ = fit_noise_model(rb, np.exp(-bg), vb)
+        dets_b, _ = detect_contaminants(rb, sig_b, vb, false_alarm_rate=cfg.false_alarm_rate,
                                         smooth_sigma_px=cfg.smooth_sigma_px, blur_sigma_px=self.psf_sigma_px or 0.0,
                                         min_size_px=cfg.min_size_px, hysteresis=cfg.hysteresis,
                                         tick0=int(ticks[0]), u0=u0, pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm)

@@ -1,33 +1,43 @@
-"""Sources of product passes for the inspector: a recorded fillet pass on disk, or any live iterator.
+"""Product-pass sources for the inspector: a recorded ``"profiles"`` segment, or any live stream.
 
-A *block* is a dict with
+What the inspector consumes is a stream of *blocks* of consecutive ticks:
 
 ``k0``, ``k1``
-    tick range [k0, k1),
+    tick range [k0, k1) (segment-relative),
 ``xray``
-    uint16 (k1 - k0, n_pixels) raw detector lines (a row of zeros, or None
-    for the whole block, marks a dropped line),
+    uint16 (k1 - k0, n_pixels) raw detector lines (a row of zeros marks a
+    dropped line; None: the whole block's lines are missing),
 ``profiles``
-    {camera: (row, amp)}: the smart camera's stripe profile per column, row
-    float (k1 - k0, cols) in CCD pixels (NaN: no stripe), amp its peak grey
-    level; or
+    {camera: (row, amp)}: the smart camera's stripe profile, row float
+    (k1 - k0, cols) in CCD pixels (NaN: no stripe), amp the peak grey level; or
 ``windows``
-    {camera: (window uint8 (k1 - k0, cols, W), row0 int (k1 - k0, cols))}:
-    raw column windows, for the pipeline's own sub-pixel estimator.
+    {camera: (window uint8 (k1 - k0, cols, W), row0 int (k1 - k0, cols))}
+    raw column windows for the pipeline's own sub-pixel estimator; or
+``frames``
+    {camera: uint8 (k1 - k0, H, W) or a list with None for dropped frames}.
 
-The source also has ``references()`` -> (dark, bright) uint16 (n_pixels,).
-Recording layout: ``docs/recording.md``, section "Fillet pass".
+:class:`ProfileSegment` reads the production storage (``docs/recording.md``,
+"Fillet pass") and also implements the project's
+:class:`foodvision.io.sources.Source` protocol (``ticks``, ``cameras``,
+``xray_lines()``, ``xray_references()``, ``ccd_frame()`` -- which raises
+:class:`~foodvision.io.recording.MissingFrameError`, since a production line
+keeps profiles, not frames -- and ``__iter__`` of ``TickData``), so generic
+tools can read it; :func:`blocks_from_ticks` turns any ``TickData`` source
+(e.g. the live twin with full frames) into blocks.
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-__all__ = ["FilletPassRecording", "IterSource", "decode_rows", "ROW_SCALE", "ROW_MISSING"]
+from foodvision.io.recording import MissingFrameError, Recording, RecordingFormatError, TickData, register_segment_kind
+
+__all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
+           "ROW_MISSING"]
 
 ROW_SCALE = 64
 ROW_MISSING = 65535
@@ -41,87 +51,143 @@ def decode_rows(code: np.ndarray, scale: int = ROW_SCALE, missing: int = ROW_MIS
     return out
 
 
-class FilletPassRecording:
-    """A fillet pass recorded by ``rig simulate --fillets K`` (or a real line writing the same files).
+class ProfileSegment:
+    """Reader of a ``"profiles"`` segment: X-ray lines plus per-camera stripe profiles, memory-mapped.
 
     Parameters
     ----------
-    path : path-like
-        The recording folder (holding ``fillets/``) or the ``fillets`` folder itself.
-    block : int
-        Ticks per block yielded.
-
-    Reading is memory-mapped: memory stays constant whatever the pass length.
+    root : Path
+        Recording folder.
+    entry : dict
+        The segment's manifest entry.
     """
 
-    def __init__(self, path, block: int = 256) -> None:
-        p = Path(path)
-        if (p / "fillets" / "manifest.json").exists():
-            p = p / "fillets"
-        man = p / "manifest.json"
-        if not man.exists():
-            raise FileNotFoundError(f"no fillet pass in '{path}': expected '{p}/manifest.json' "
-                                    "(record one with 'foodvision rig simulate --fillets K')")
-        try:
-            self.manifest = json.loads(man.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"fillet-pass manifest '{man}' is not valid JSON: {exc}") from None
-        if self.manifest.get("format") != "foodvision-fillet-pass":
-            raise ValueError(f"'{man}' is not a fillet-pass manifest (format {self.manifest.get('format')!r})")
-        if int(block) < 1:
-            raise ValueError(f"block must be >= 1, got {block}")
-        self.folder = p
-        self.block = int(block)
-        self.n_ticks = int(self.manifest["n_ticks"])
-        self.n_pixels = int(self.manifest["n_pixels"])
-        self.pitch_mm = float(self.manifest["pitch_mm"])
-        self.cameras = list(self.manifest["cameras"])
+    kind = "profiles"
 
-    def references(self) -> tuple[np.ndarray, np.ndarray]:
-        f = self.manifest["files"]
-        return np.load(self.folder / f["dark"]), np.load(self.folder / f["bright"])
+    def __init__(self, root: Path, entry: dict[str, Any]) -> None:
+        self.root = Path(root)
+        self.entry = entry
+        for k in ("xray", "xray_dark", "xray_bright", "profiles", "n_pixels"):
+            if k not in entry:
+                raise RecordingFormatError(f"{self.root / 'manifest.json'}: profiles segment "
+                                           f"'{entry.get('name')}' lacks '{k}'")
+        self.name = entry["name"]
+        self.first_tick = int(entry["first_tick"])
+        self.n_ticks = int(entry["n_ticks"])
+        self.n_pixels = int(entry["n_pixels"])
+        self.scale = int(entry.get("row_scale", ROW_SCALE))
+        self.missing = int(entry.get("row_missing", ROW_MISSING))
+        self.rig: dict = {}
+        self.calibration_model = None
+        self._xray = None
+        self._prof = None
 
-    def _open(self):
+    def _path(self, rel: str) -> Path:
+        p = self.root / rel
+        if not p.exists():
+            raise RecordingFormatError(f"recording '{self.root}': file '{rel}' named in the manifest is missing")
+        return p
+
+    # --- Source protocol -------------------------------------------------------------------
+    @property
+    def ticks(self) -> range:
+        return range(self.first_tick, self.first_tick + self.n_ticks)
+
+    @property
+    def cameras(self) -> list[str]:
+        return sorted(self.entry["profiles"])
+
+    def xray_lines(self) -> np.ndarray:
+        """uint16 (n_ticks, n_pixels), memory-mapped."""
+        if self._xray is None:
+            import tifffile
+
+            p = self._path(self.entry["xray"])
+            try:
+                arr = tifffile.memmap(p, mode="r")
+            except (ValueError, OSError):
+                arr = tifffile.imread(p)
+            if arr.shape != (self.n_ticks, self.n_pixels):
+                raise RecordingFormatError(f"'{self.entry['xray']}' has shape {arr.shape}, the manifest says "
+                                           f"({self.n_ticks}, {self.n_pixels})")
+            self._xray = arr
+        return self._xray
+
+    def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
         import tifffile
 
-        f = self.manifest["files"]
-        try:
-            xr = tifffile.memmap(self.folder / f["xray"], mode="r")
-        except (ValueError, OSError):
-            xr = tifffile.imread(self.folder / f["xray"])
-        prof = {n: (np.load(self.folder / d["row"], mmap_mode="r"), np.load(self.folder / d["amp"], mmap_mode="r"))
-                for n, d in f["profiles"].items()}
-        return xr, prof
+        return (tifffile.imread(self._path(self.entry["xray_dark"])).reshape(-1),
+                tifffile.imread(self._path(self.entry["xray_bright"])).reshape(-1))
 
-    def __iter__(self) -> Iterator[dict]:
-        xr, prof = self._open()
-        if xr.shape != (self.n_ticks, self.n_pixels):
-            raise ValueError(f"X-ray lines have shape {xr.shape}, the manifest says ({self.n_ticks}, {self.n_pixels})")
-        scale = int(self.manifest.get("row_scale", ROW_SCALE))
-        missing = int(self.manifest.get("row_missing", ROW_MISSING))
-        for k0 in range(0, self.n_ticks, self.block):
-            k1 = min(self.n_ticks, k0 + self.block)
+    def ccd_frame(self, camera: str, tick: int) -> np.ndarray:
+        raise MissingFrameError(camera, tick, f"segment '{self.name}' stores stripe profiles, not frames")
+
+    def profiles(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """{camera: (row code uint16 (n_ticks, cols), amp uint8 (n_ticks, cols))}, memory-mapped."""
+        if self._prof is None:
+            out = {}
+            for c, d in self.entry["profiles"].items():
+                r = np.load(self._path(d["row"]), mmap_mode="r")
+                a = np.load(self._path(d["amp"]), mmap_mode="r")
+                if r.shape[0] != self.n_ticks or r.shape != a.shape:
+                    raise RecordingFormatError(f"profiles of camera {c} in '{self.name}' have shapes {r.shape}, "
+                                               f"{a.shape}; expected ({self.n_ticks}, cols) each")
+                out[c] = (r, a)
+            self._prof = out
+        return self._prof
+
+    def blocks(self, block: int = 256) -> Iterator[dict]:
+        """Blocks of ``block`` ticks (constant memory)."""
+        if int(block) < 1:
+            raise ValueError(f"block must be >= 1, got {block}")
+        xr = self.xray_lines()
+        prof = self.profiles()
+        for k0 in range(0, self.n_ticks, int(block)):
+            k1 = min(self.n_ticks, k0 + int(block))
             yield {"k0": k0, "k1": k1, "xray": np.array(xr[k0:k1]),
-                   "profiles": {n: (decode_rows(r[k0:k1], scale, missing), np.array(a[k0:k1]))
-                                for n, (r, a) in prof.items()}}
+                   "profiles": {c: (decode_rows(r[k0:k1], self.scale, self.missing), np.array(a[k0:k1]))
+                                for c, (r, a) in prof.items()}}
+
+    def __iter__(self) -> Iterator[TickData]:
+        xr = self.xray_lines()
+        dropped = set(self.entry.get("dropped_lines", []))
+        for i, t in enumerate(self.ticks):
+            yield TickData(t, None if t in dropped else np.asarray(xr[i]), {c: None for c in self.cameras},
+                           ["profiles_only"])
 
     def __len__(self) -> int:
         return self.n_ticks
 
 
+register_segment_kind("profiles", ProfileSegment)
+
+
+def open_fillet_pass(recording, segment: str | None = None) -> ProfileSegment:
+    """The fillet pass of a recording folder (the first ``"profiles"`` segment unless named)."""
+    rec = recording if isinstance(recording, Recording) else Recording(recording)
+    names = [s["name"] for s in rec.manifest["segments"] if s.get("kind") == "profiles"]
+    if segment is None:
+        if not names:
+            raise RecordingFormatError(f"recording '{rec.path}' has no fillet pass (no 'profiles' segment; has "
+                                       f"{rec.segment_names}): record one with 'foodvision rig simulate --fillets K'")
+        segment = names[0]
+    seg = rec.segment(segment)
+    if not isinstance(seg, ProfileSegment):
+        raise RecordingFormatError(f"segment '{segment}' of '{rec.path}' is not a profiles segment")
+    seg.rig = rec.rig
+    return seg
+
+
 class IterSource:
-    """Wrap an iterator of blocks (e.g. the live simulator) with its references.
+    """Wrap an iterator of blocks (e.g. :func:`foodvision.sim.poultry.iter_fillet_pass`) as a block source.
 
     ``blocks`` may start with a references item ``{"k0": 0, "k1": 0, "dark":
-    ..., "bright": ...}`` (as :func:`foodvision.sim.poultry.iter_fillet_pass`
-    yields), or pass ``dark`` and ``bright`` explicitly.
+    ..., "bright": ...}``, or pass ``dark`` and ``bright``.
     """
 
-    def __init__(self, blocks, n_ticks: int, dark=None, bright=None, pitch_mm: float = 0.4) -> None:
+    def __init__(self, blocks, n_ticks: int, dark=None, bright=None) -> None:
         self._it = iter(blocks)
         self.n_ticks = int(n_ticks)
-        self.pitch_mm = float(pitch_mm)
-        self._first = None
         if dark is None or bright is None:
             first = next(self._it)
             if first.get("k1") != 0 or "dark" not in first:
@@ -130,11 +196,42 @@ class IterSource:
             dark, bright = first["dark"], first["bright"]
         self._refs = (np.asarray(dark), np.asarray(bright))
 
-    def references(self) -> tuple[np.ndarray, np.ndarray]:
+    def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
         return self._refs
 
-    def __iter__(self) -> Iterator[dict]:
+    def blocks(self, block: int = 256) -> Iterator[dict]:
         yield from self._it
 
     def __len__(self) -> int:
         return self.n_ticks
+
+
+def blocks_from_ticks(source, n_pixels: int, block: int = 64) -> Iterator[dict]:
+    """Group a ``TickData`` stream (e.g. the live twin, full CCD frames) into blocks of ``frames``."""
+    buf: list[TickData] = []
+    first = None
+    ticks = getattr(source, "ticks", None)
+    t_start = ticks.start if isinstance(ticks, range) else 0
+
+    def emit(items):
+        k0 = items[0].tick - t_start
+        lines = np.zeros((len(items), n_pixels), np.uint16)
+        for i, td in enumerate(items):
+            if td.xray_line is not None and np.shape(td.xray_line) == (n_pixels,):
+                lines[i] = td.xray_line
+        cams = sorted({c for td in items for c in td.frames})
+        return {"k0": k0, "k1": k0 + len(items), "xray": lines,
+                "frames": {c: [td.frames.get(c) for td in items] for c in cams}}
+
+    for td in source:
+        if first is None:
+            first = td.tick
+        if buf and td.tick != buf[-1].tick + 1:
+            yield emit(buf)
+            buf = []
+        buf.append(td)
+        if len(buf) >= block:
+            yield emit(buf)
+            buf = []
+    if buf:
+        yield emit(buf)

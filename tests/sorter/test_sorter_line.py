@@ -30,7 +30,8 @@ def test_same_seed_same_belt():
 @settings(max_examples=100, deadline=None)
 @given(t=st.floats(0, 3600), var=st.floats(0, 0.2), period=st.floats(0.5, 20))
 def test_time_tick_round_trip(t, var, period):
-    line = SimulatedLine(LineConfig(speed_variation=var, speed_period_s=period, sprite_bank=1), seed=0)
+    line = SimulatedLine(LineConfig(speed_variation=var, speed_period_s=period, sprite_bank=1, belt_width_mm=60,
+                                    belt_tile_lines=4), seed=0)
     assert abs(line.time_of_tick(line.tick_at_time(t)) - t) < TOL["sorter.time_roundtrip_s"] * max(1, t)
 
 

@@ -204,15 +204,26 @@ def test_every_decision_is_logged_and_tampering_is_detected(model, tmp_path):
 
 
 @settings(max_examples=30, deadline=None)
-@given(bad=st.sampled_from(["nan_time", "shape", "dtype", "empty"]))
+@given(bad=st.sampled_from(["nan_time", "none_time", "shape", "dtype", "empty", "3d", "list", "no_tick"]))
 def test_malformed_blocks_never_raise(model, bad):
     s = _sorter(model)
-    img = _empty(256)
+    img = _empty(384)
+    cv2.ellipse(img, (800, 120), (40, 25), 30, 0, 360, 90, -1)    # an object carried into the bad block
     s.process(LineBlock(0, img[:128], 127 / RATE))
-    blk = {"nan_time": LineBlock(128, img[128:], float("nan")),
-           "shape": LineBlock(128, img[128:, :100], 255 / RATE),
-           "dtype": LineBlock(128, img[128:].astype(np.int16), 255 / RATE),
-           "empty": LineBlock(128, img[128:128], 255 / RATE)}[bad]
+    blk = {"nan_time": LineBlock(128, img[128:256], float("nan")),
+           "none_time": LineBlock(128, img[128:256], None),
+           "shape": LineBlock(128, img[128:256, :100], 255 / RATE),
+           "dtype": LineBlock(128, img[128:256].astype(np.int16), 255 / RATE),
+           "empty": LineBlock(128, img[128:128], 255 / RATE),
+           "3d": LineBlock(128, np.stack([img[128:256]] * 3, -1), 255 / RATE),
+           "list": LineBlock(128, img[128:256].tolist(), 255 / RATE),
+           "no_tick": LineBlock(None, img[128:256], 255 / RATE)}[bad]
     cmds = s.process(blk)
-    if bad != "nan_time":
+    if bad in ("nan_time", "none_time"):
+        assert s.stats["timestamps_extrapolated"] == 1 and s.stats["bad_regions"] == 0
+    elif bad != "no_tick":
         assert any(c.fragment_id == -1 for c in cmds) or s.stats["unejectable"] == 1
+    # the stream goes on, and the lines of a block that could not be placed are covered by the gap
+    cmds = s.process(LineBlock(256, img[256:], 383 / RATE))
+    if bad == "no_tick":
+        assert any(c.fragment_id == -1 for c in cmds)

@@ -1,6 +1,5 @@
 """Nozzle bank geometry, encoder-timed scheduling, and timing against the simulated belt."""
 
-import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st

@@ -1,0 +1,131 @@
+"""``foodvision rig simulate`` and ``foodvision rig calibrate`` (issue 3).
+
+``simulate --out REC --seed N --fillets K [--json]`` runs the twin's
+calibration pass (and K fillets, issue 4) into a recording folder and writes
+``truth.json`` beside it.  ``calibrate REC --out RIG.json [--json]`` finds the
+frames, extracts every feature from the images, calibrates the four CCDs and
+the X-ray camera, writes ``RIG.json`` (+ ``RIG.luts.npz``) and the HTML report
+(next to RIG.json in ``<stem>_report/`` or in ``--report DIR``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+
+def _emit(d: dict) -> None:
+    from foodvision.io.atomic import json_default
+    click.echo(json.dumps(d, indent=2, default=json_default))
+
+
+def _progress(enabled: bool, description: str):
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn(description), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
+
+
+@click.command("simulate")
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Recording folder to create.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of every random draw of the twin.")
+@click.option("--fillets", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Fillets to simulate after the calibration pass (0: the calibration pass alone).")
+@click.option("--rig-description", "rig_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Rig description JSON (default: the built-in rig; see docs/rig.md).")
+@click.option("--write-rig-description", "write_rig", type=click.Path(dir_okay=False), default=None,
+              help="Write the rig description used to this file (a template to edit).")
+@click.option("--force", is_flag=True, help="Replace an existing recording.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON summary; no progress bar.")
+def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig: str | None, force: bool,
+             as_json: bool) -> None:
+    """Simulate the calibration pass (and K fillets) of the X-ray + laser rig into a recording."""
+    import time
+
+    from foodvision.sim.rig import default_rig, load_rig_description
+    from foodvision.sim.twin import simulate_recording
+
+    try:
+        rig = load_rig_description(rig_path) if rig_path else default_rig()
+        if write_rig:
+            rig.save(write_rig, overwrite=force)
+    except (ValueError, KeyError, TypeError, FileExistsError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from None
+    t0 = time.perf_counter()
+    with _progress(not as_json, "simulating") as prog:
+        task = prog.add_task("sim", total=None)
+
+        def cb(done: int, total: int) -> None:
+            prog.update(task, completed=done, total=total)
+
+        try:
+            summary = simulate_recording(out, seed=seed, rig=rig, fillets=fillets, overwrite=force, progress=cb)
+        except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as exc:
+            raise click.ClickException(str(exc)) from None
+    summary["seconds"] = round(time.perf_counter() - t0, 3)
+    summary["truth"] = str(Path(out) / "truth.json")
+    if as_json:
+        _emit(summary)
+    else:
+        click.echo(f"recording {summary['recording']}: {summary['n_ticks']} ticks, faces at ticks "
+                   f"{summary['face_ticks']['back']:.2f} / {summary['face_ticks']['front']:.2f}, "
+                   f"{summary['seconds']:.1f} s; truth in {summary['truth']}")
+
+
+@click.command("calibrate")
+@click.argument("rec", type=click.Path(exists=True, file_okay=False))
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="RIG.json to write.")
+@click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
+              help="Folder of the HTML report (default: <RIG stem>_report next to RIG.json).")
+@click.option("--force", is_flag=True, help="Replace an existing RIG.json / report.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object (with 'errors').")
+def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: bool) -> None:
+    """Calibrate the four CCDs and the X-ray camera from a recorded calibration pass."""
+    from foodvision.io.recording import MissingFrameError, RecordingFormatError
+    from foodvision.io.sources import open_source
+    from foodvision.rig.calibrate import RigCalibrationError, calibrate_rig
+    from foodvision.rig.dots import DotMatchError
+    from foodvision.rig.report import write_report
+    from foodvision.rig.xray_features import FaceDetectionError, PinShadowError
+
+    outp = Path(out)
+    if outp.exists() and not force:
+        raise click.ClickException(f"'{outp}' exists: pass --force to replace it, or choose another --out")
+    rep_dir = Path(report_dir) if report_dir else outp.with_name(outp.stem + "_report")
+    if (rep_dir / "index.html").exists() and not force:
+        raise click.ClickException(f"report '{rep_dir}' exists: pass --force to replace it, or use --report DIR")
+    msgs: list[str] = []
+
+    def say(m: str) -> None:
+        msgs.append(m)
+        if not as_json:
+            click.echo(m, err=True)
+
+    try:
+        src = open_source(rec)
+        cal = calibrate_rig(src, progress=say)
+        path = cal.save(outp, overwrite=force)
+        page = write_report(cal, src, rep_dir, overwrite=True)
+    except (MissingFrameError, RecordingFormatError, RigCalibrationError, DotMatchError, FaceDetectionError,
+            PinShadowError, FileExistsError, FileNotFoundError, KeyError) as exc:
+        raise click.ClickException(str(exc)) from None
+    d = {"rig": str(path), "report": str(page), "errors": cal.errors, "frames": cal.frames,
+         "faces": {"back_tick": cal.faces.back, "front_tick": cal.faces.front},
+         "outliers": [x for r in cal.ccd.values() for x in r.dropped] + cal.xray_dropped,
+         "coplanarity": cal.coplanarity, "seconds": round(cal.seconds, 3)}
+    if as_json:
+        _emit(d)
+        return
+    from rich.console import Console
+
+    from foodvision.rig._demo import print_tables
+    print_tables(Console(), cal.errors)
+    click.echo(f"rig: {path}\nreport: {page}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(simulate())

@@ -1,0 +1,104 @@
+"""Computational kernels of the walnut protocol (vectorised numpy on scikit-learn's libsvm).
+
+Private: :mod:`foodvision.walnut.protocol` is the public interface.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+__all__ = ["sqdist", "PrecomputedSVC", "svc_decision", "path_accuracy"]
+
+
+def sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Squared Euclidean distances between the rows of A (n, k) and B (m, k): (n, m), >= 0."""
+    aa = np.einsum("ij,ij->i", A, A)
+    bb = np.einsum("ij,ij->i", B, B)
+    D = aa[:, None] + bb[None, :] - 2.0 * (A @ B.T)
+    np.maximum(D, 0.0, out=D)
+    return D
+
+
+class PrecomputedSVC:
+    """Binary C-SVC on a precomputed kernel, straight on scikit-learn's libsvm binding.
+
+    The protocol fits ~250 small SVMs per trial, for which scikit-learn's
+    per-call input validation costs about as much as libsvm itself.  This calls
+    the same ``sklearn.svm._libsvm.fit`` that :class:`sklearn.svm.SVC` calls
+    (same solver, tolerance 1e-3, shrinking) and applies SVC's sign convention
+    for two classes; the tests check it against ``SVC(kernel="precomputed")``.
+    If that private binding is unavailable, it falls back to ``SVC``.
+    Labels must be 0/1.
+    """
+
+    def __init__(self, C: float) -> None:
+        self.C = float(C)
+
+    def fit(self, K: np.ndarray, y: np.ndarray) -> "PrecomputedSVC":
+        try:
+            from sklearn.svm import _libsvm
+        except ImportError:  # pragma: no cover - depends on the scikit-learn build
+            _libsvm = None
+        if _libsvm is None:  # pragma: no cover
+            from sklearn.svm import SVC
+
+            m = SVC(kernel="precomputed", C=self.C).fit(K, y)
+            self.support_, self.coef_, self.b_ = m.support_, m.dual_coef_[0], float(m.intercept_[0])
+            return self
+        _libsvm.set_verbosity_wrap(0)
+        out = _libsvm.fit(np.ascontiguousarray(K, dtype=np.float64), np.asarray(y, dtype=np.float64),
+                          svm_type=0, kernel="precomputed", C=self.C, tol=1e-3, cache_size=200.0)
+        support, _sv, _nsv, coef, intercept = out[:5]
+        # scikit-learn negates libsvm's binary coefficients so that > 0 means classes_[1]
+        self.support_, self.coef_, self.b_ = support, -coef[0], -float(intercept[0])
+        return self
+
+    def decision_function(self, K: np.ndarray) -> np.ndarray:
+        return K[:, self.support_] @ self.coef_ + self.b_
+
+    def predict(self, K: np.ndarray) -> np.ndarray:
+        return (self.decision_function(K) > 0).astype(np.int64)
+
+
+def svc_decision(svc: Any, X: np.ndarray) -> np.ndarray:
+    """Decision values of a fitted binary RBF SVC from its support vectors (numpy).
+
+    Equal to ``svc.decision_function(X)`` (checked in the tests) without
+    scikit-learn's per-call input validation, which dominates for the 2 x 56
+    stage SVMs scored per trial.
+    """
+    K = np.exp(-svc._gamma * sqdist(X, svc.support_vectors_))
+    return K @ svc.dual_coef_[0] + svc.intercept_[0]
+
+
+def path_accuracy(rfe: Any, Ztr: np.ndarray, ytr: np.ndarray, Zte: np.ndarray, yte: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Training and test accuracy of every stage SVM of one elimination (fig. 5.8).
+
+    The stage SVMs' support vectors are training samples (``svc.support_``), so
+    the squared distances on a stage's features are those on all features minus
+    the contributions of the features eliminated so far: one distance matrix,
+    then one rank-one-per-feature update per stage.
+    """
+    m = Ztr.shape[1]
+    Dtr, Dte = sqdist(Ztr, Ztr), sqdist(Zte, Ztr)
+    order = list(rfe.elimination_order_)
+    n_removed = 0
+    res: dict[int, tuple[float, float]] = {}
+    for k, svc in sorted(zip(rfe.path_n_features_, rfe.path_estimators_), key=lambda kv: -kv[0]):
+        while n_removed < m - int(k):
+            v = order[n_removed]
+            Dtr -= (Ztr[:, v, None] - Ztr[None, :, v]) ** 2
+            Dte -= (Zte[:, v, None] - Ztr[None, :, v]) ** 2
+            n_removed += 1
+        sv = svc.support_
+        coef, b, g, cls = svc.dual_coef_[0], svc.intercept_[0], svc._gamma, svc.classes_
+        dtr = np.exp(-g * np.maximum(Dtr[:, sv], 0.0)) @ coef + b
+        dte = np.exp(-g * np.maximum(Dte[:, sv], 0.0)) @ coef + b
+        res[int(k)] = (float(np.mean(cls[(dtr > 0).astype(int)] == ytr)),
+                       float(np.mean(cls[(dte > 0).astype(int)] == yte)))
+    ks = list(rfe.path_n_features_)
+    return np.array([res[int(k)][0] for k in ks]), np.array([res[int(k)][1] for k in ks])

@@ -1,0 +1,85 @@
+"""``foodvision rig inspect``: thickness-compensated contaminant detection on a recorded fillet pass."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import click
+
+__all__ = ["inspect"]
+
+
+def _table(console, s: dict) -> None:
+    from rich.table import Table
+
+    from foodvision.xray.report import detection_rows
+
+    if s.get("detection"):
+        for title, det, fp in (("compensated", s["detection"], s["false_positive_fillets"]),
+                               ("baseline (uncompensated)", s["baseline_uncompensated"]["detection"],
+                                s["baseline_uncompensated"]["false_positive_fillets"])):
+            t = Table(title=f"{title}: false-positive fillets {fp:.3f}")
+            for h in ("category", "size mm", "n", "detected", "recall"):
+                t.add_column(h, justify="right")
+            for r in detection_rows(det):
+                t.add_row(r[0], r[1], str(r[2]), str(r[3]), "-" if r[4] != r[4] else f"{r[4]:.3f}")
+            console.print(t)
+        for cat, d in s["detection"].items():
+            if d["recall_ge_2mm"] is not None:
+                console.print(f"{cat}: recall >= 2 mm {d['recall_ge_2mm']:.3f}")
+    console.print(f"fillets {s['fillets']}, products {s['products']}, rejected {s['rejected']}, bad ticks "
+                  f"{s['bad_ticks']}")
+    console.print(f"realtime factor {s['realtime_factor']} at {s['belt_speed_m_s']} m/s "
+                  f"(max belt speed {s['max_belt_speed_m_s']} m/s); audit log ok: {s['audit']['ok']}")
+    if s.get("report"):
+        console.print(f"report: {s['report']}")
+
+
+@click.command("inspect")
+@click.argument("recording", type=click.Path(exists=True, file_okay=False))
+@click.option("--rig", "rig_json", required=True, type=click.Path(exists=True, dir_okay=False),
+              help="Calibrated rig (RIG.json of 'rig calibrate'; truth.json has the same schema).")
+@click.option("--out", type=click.Path(file_okay=False), default=None,
+              help="Output folder (audit log, crops, report); default RECORDING-inspection.")
+@click.option("--segment", default=None, help="Profiles segment to inspect (default: the first).")
+@click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
+              help="Line speed (m/s) for the real-time factor.")
+@click.option("--false-alarm-rate", type=float, default=1e-3, show_default=True,
+              help="Nominal rate of noise-only detections per product (sets the threshold).")
+@click.option("--min-size", "min_size", type=int, default=3, show_default=True, help="Smallest detection (pixels).")
+@click.option("--no-report", is_flag=True, help="Skip the HTML report.")
+@click.option("--force", is_flag=True, help="Replace existing results in --out.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
+def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json):
+    """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from threadpoolctl import threadpool_limits
+
+    from foodvision.xray.pipeline import InspectorConfig
+    from foodvision.xray.run import inspect_recording
+
+    err = Console(stderr=True)
+    cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    try:
+        with threadpool_limits(1):
+            if as_json:
+                s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
+                                      segment=segment, force=force, report=not no_report)
+            else:
+                with Progress(console=err, transient=True) as prog:
+                    task = prog.add_task("inspecting", total=None)
+
+                    def cb(done, total):
+                        prog.update(task, completed=done, total=total)
+
+                    s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
+                                          segment=segment, force=force, progress=cb, report=not no_report)
+    except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
+        err.print(f"[red]error:[/red] {exc}")
+        sys.exit(2)
+    if as_json:
+        click.echo(json.dumps(s, default=float))
+    else:
+        _table(Console(), s)

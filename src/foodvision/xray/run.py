@@ -1,0 +1,151 @@
+"""One call that inspects a recorded fillet pass end to end (used by ``rig inspect``, the demo, the benchmark)."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from foodvision.io.atomic import atomic_write_json
+from foodvision.io.audit import AuditLog, verify_audit_log
+from foodvision.xray.pipeline import Inspector, InspectorConfig
+from foodvision.xray.range import RangeMapper, load_rig_luts
+from foodvision.xray.source import open_fillet_pass
+
+__all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
+
+TICK_RATE_NOTE = "realtime_factor = (n_ticks * pitch / belt_speed) / wall seconds of the inspection loop"
+
+
+def belt_pixel_mm(xray: dict) -> float:
+    """Detector pixel projected to the belt (mm): source height over |f'| (source-detector distance in pixels)."""
+    from foodvision.camera import LineScanCamera
+
+    cam = LineScanCamera.from_dict(xray)
+    return float(abs(cam.source_xy[1]) / abs(cam.f))
+
+
+def worst_cases(products: list[dict], ev: dict | None, n: int = 4) -> list[tuple[int, str]]:
+    """Products to draw: missed contaminants, false-positive fillets, then the strongest rejects."""
+    out: list[tuple[int, str]] = []
+    if ev:
+        for m in ev.get("missed", []):
+            for p in products:
+                if p["ticks"][0] <= m["tick"] <= p["ticks"][1]:
+                    out.append((p["index"], f"missed {m['category']} {m['size_mm']} mm"))
+                    break
+        fp_ticks = set()
+        for p in products:
+            if p["decision"] == "reject" and not any(p["ticks"][0] <= c_t <= p["ticks"][1]
+                                                     for c_t in ev.get("_contaminant_ticks", [])):
+                fp_ticks.add(p["index"])
+        out += [(i, "false positive") for i in sorted(fp_ticks)]
+    rej = sorted((p for p in products if p["detections"]), key=lambda p: -max(d["score"] for d in p["detections"]))
+    out += [(p["index"], "reject") for p in rej]
+    seen, uniq = set(), []
+    for i, why in out:
+        if i not in seen:
+            seen.add(i)
+            uniq.append((i, why))
+    return uniq[:n]
+
+
+def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
+                      belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
+                      progress=None, report: bool = True, block: int = 256) -> dict[str, Any]:
+    """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
+
+    Parameters
+    ----------
+    recording : path-like
+        Recording folder with a ``"profiles"`` segment.
+    rig_json : path-like or dict
+        ``RIG.json`` from ``rig calibrate`` (or ``truth.json``, same schema).
+    out : path-like, optional
+        Output folder (audit log, crops, ``inspection.json``, report); default
+        ``<recording>-inspection``.  An existing folder holding results is an
+        error unless ``force``.
+    config : InspectorConfig, optional
+    belt_speed_m_s : float
+        Line speed for the real-time factor (0.42 m/s = 25 m/min).
+    progress : callable(ticks_done, n_ticks), optional
+
+    Returns
+    -------
+    dict
+        The ``rig inspect --json`` document (see ``docs/inspection.md``).
+    """
+    from foodvision.xray.evaluate import evaluate, load_truth
+
+    rec = Path(recording)
+    seg = open_fillet_pass(rec, segment)
+    out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
+    result_file = out / "inspection.json"
+    if result_file.exists() and not force:
+        raise FileExistsError(f"'{result_file}' exists: pass --force to replace the results, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    audit_path = out / "audit.jsonl"
+    if audit_path.exists():
+        if not force:
+            raise FileExistsError(f"audit log '{audit_path}' exists: pass --force to start a new one")
+        audit_path.unlink()
+    luts, info = load_rig_luts(rig_json)
+    rig = json.loads(Path(rig_json).read_text()) if not isinstance(rig_json, dict) else rig_json
+    mapper = RangeMapper(luts, info["n_pixels"])
+    pitch = float(seg.rig.get("pitch_mm", rig.get("pitch_mm", 0.4)))
+    pix = belt_pixel_mm(rig["xray"])
+    dark, bright = seg.xray_references()
+    cfg = config or InspectorConfig(save_crops="all")
+    products = []
+    with AuditLog(audit_path, fsync=False) as audit:
+        insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
+                         crops_dir=out / "crops")
+        t0 = time.perf_counter()
+        for r in insp.run(seg, progress=(lambda k: progress(k, seg.n_ticks)) if progress else None, block=block):
+            products.append(r.to_dict())
+        wall = time.perf_counter() - t0
+    check = verify_audit_log(audit_path)
+    line_seconds = seg.n_ticks * pitch / 1000.0 / belt_speed_m_s
+    rt = line_seconds / wall if wall > 0 else float("inf")
+    summary: dict[str, Any] = {"fillets": None, "products": len(products), "false_positive_fillets": None,
+                               "realtime_factor": round(rt, 3), "belt_speed_m_s": belt_speed_m_s,
+                               "max_belt_speed_m_s": round(rt * belt_speed_m_s, 3), "n_ticks": seg.n_ticks,
+                               "pitch_mm": pitch, "wall_seconds": round(wall, 3),
+                               "rejected": sum(p["decision"] == "reject" for p in products),
+                               "bad_ticks": len(insp.bad_ticks),
+                               "f_xl": {"coef": [float(c) for c in insp.mapping.coef_],
+                                        "coef_std": [float(c) for c in insp.mapping.coef_std_],
+                                        "scale": insp.mapping.scale_} if insp.mapping is not None else None,
+                               "psf_sigma_px": insp.psf_sigma_px,
+                               "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out)}
+    truth = None
+    try:
+        truth = load_truth(rec)
+    except FileNotFoundError:
+        pass
+    ev = evb = None
+    if truth is not None:
+        ev = evaluate(truth, products)
+        evb = evaluate(truth, products, key="baseline_detections", decision_key="baseline_decision")
+        summary.update(detection=ev["detection"], fillets=ev["fillets"], clean_fillets=ev["clean_fillets"],
+                       false_positive_fillets=ev["false_positive_fillets"],
+                       contaminated_fillets_rejected=ev["contaminated_fillets_rejected"], missed=ev["missed"],
+                       baseline_uncompensated={"detection": evb["detection"],
+                                               "false_positive_fillets": evb["false_positive_fillets"],
+                                               "contaminated_fillets_rejected": evb["contaminated_fillets_rejected"]})
+    else:
+        summary.update(detection=None, baseline_uncompensated={"detection": None, "false_positive_fillets": None},
+                       note="no fillets_truth.json beside the recording: decisions only, no recall")
+    atomic_write_json(out / "products.json", products, overwrite=True)
+    if report and truth is not None:
+        from foodvision.xray.report import write_report
+
+        if ev is not None:
+            ev["_contaminant_ticks"] = [c["tick"] for f in truth["fillets"] for c in f["contaminants"]]
+        cases = worst_cases(products, ev)
+        summary["report"] = str(write_report(out / "report", summary, products, out / "crops", truth, cases))
+    atomic_write_json(result_file, summary, overwrite=True)
+    return summary
