@@ -29,7 +29,6 @@ def numpy_render(block, ccd, tick, pitch, laser, ss=3, chunk=40):
     H, W = ccd.height, ccd.width
     out = np.zeros((H, W))
     off = (np.arange(ss) + 0.5) / ss - 0.5
-    grid = s.dot_grid()
     for r0 in range(0, H, chunk):
         rows = np.arange(r0, min(H, r0 + chunk))
         v, u, sv, su = np.meshgrid(rows, np.arange(W), off, off, indexing="ij")

@@ -134,7 +134,6 @@ def test_laser_misalignment_estimated_and_corrected():
 
 
 def test_calibrate_reports_and_saves(default_calibration, live_pass, tmp_path):
-    from foodvision.camera import build_ccd_xray_luts  # noqa: F401
     from foodvision.rig.calibrate import load_rig_calibration
     from foodvision.rig.report import write_report
 

@@ -91,3 +91,32 @@ def test_wrong_shapes_rejected(tmp_path):
         seg.set_references(np.zeros(8, np.uint16), np.ones(8, np.uint16))
         seg.add_tick(np.zeros(8, np.uint16), {"A1": None})
     assert RecordingSource(tmp_path / "rec").ticks == range(0, 1)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=15, deadline=None)
+@given(n=st.integers(1, 4), h=st.integers(2, 7), w=st.integers(2, 9), first=st.integers(0, 1000),
+       drops=st.lists(st.integers(0, 3), max_size=3), seed=st.integers(0, 2 ** 16))
+def test_round_trip_property(tmp_path_factory, n, h, w, first, drops, seed):
+    """Whatever is written is read back bit for bit; dropped frames raise, others do not."""
+    rng = np.random.default_rng(seed)
+    path = tmp_path_factory.mktemp("rec") / "R"
+    frames = [rng.integers(0, 256, (h, w), dtype=np.uint8) for _ in range(n)]
+    lines = [rng.integers(0, 65536, 5, dtype=np.uint16) for _ in range(n)]
+    dropped = {first + d for d in drops if d < n}
+    with RecordingWriter(path, {}, None) as wr:
+        seg = wr.segment("calibration", cameras={"A1": (h, w)}, n_pixels=5, first_tick=first)
+        seg.set_references(np.zeros(5, np.uint16), np.ones(5, np.uint16))
+        for k in range(n):
+            seg.add_tick(lines[k], {"A1": None if first + k in dropped else frames[k]})
+    src = RecordingSource(path)
+    assert np.array_equal(src.xray_lines(), np.stack(lines))
+    for k in range(n):
+        if first + k in dropped:
+            with pytest.raises(MissingFrameError):
+                src.ccd_frame("A1", first + k)
+        else:
+            assert np.array_equal(src.ccd_frame("A1", first + k), frames[k])

@@ -797,21 +797,21 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
         out = _tsai_residuals(p, P, px, sensor, jac=jac)
         return (out[0], out[1][:, sub]) if jac else out
 
-    r6_ = _lsq(fun6, np.array([f, Tz, 0.0]), max_nfev)
+    lm6 = _lsq(fun6, np.array([f, Tz, 0.0]), max_nfev)
     p6 = base.copy()
-    p6[sub] = r6_.x
+    p6[sub] = lm6.x
     steps["step6"] = {"f": float(p6[0]), "Tz": float(p6[7]), "kappa1": float(p6[1])}
 
     # (7) full LM on f, R, T, kappa1, Cx, Cy (eq. 4.20)
-    r7_ = _lsq(lambda x, jac=False: _tsai_residuals(x, P, px, sensor, jac=jac), p6, max_nfev)
-    p7 = r7_.x
+    lm7 = _lsq(lambda x, jac=False: _tsai_residuals(x, P, px, sensor, jac=jac), p6, max_nfev)
+    p7 = lm7.x
     if p7[0] <= 0:
         raise CalibrationError("the eq. 4.20 refinement ended at f <= 0; the data do not fit the model")
     cam_tsai = TsaiCamera.from_params(sensor, p7)
 
     # (8) LM on the pixel re-projection error
-    r8_ = _lsq(lambda x, jac=False: _pixel_residuals(x, P, px, sensor, jac=jac), p7, max_nfev)
-    cam_pix = TsaiCamera.from_params(sensor, r8_.x)
+    lm8 = _lsq(lambda x, jac=False: _pixel_residuals(x, P, px, sensor, jac=jac), p7, max_nfev)
+    cam_pix = TsaiCamera.from_params(sensor, lm8.x)
 
     stats_t = _pixel_stats(cam_tsai, P, px)[0]
     stats_p = _pixel_stats(cam_pix, P, px)[0]
@@ -855,7 +855,7 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     outliers, _ = find_outliers(dist, 2)
     if outliers:
         warns.append(f"{len(outliers)} point(s) beyond 3 robust sigmas: {outliers[:10]}")
-    for name, rr in (("step6", r6_), ("step7", r7_), ("pixel", r8_)):
+    for name, rr in (("step6", lm6), ("step7", lm7), ("pixel", lm8)):
         if _status_failed(rr):
             warns.append(f"LM stage {name} stopped without converging: {rr.message}")
     alternatives = {"tsai": {"camera": cam_tsai.to_dict(), "errors": stats_t},

@@ -66,6 +66,21 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
                       f"(truth: {truth['laser']['offset_mm']:+.3f} mm, {1e3 * truth['laser']['tilt_x']:+.2f}, "
                       f"{1e3 * truth['laser']['tilt_y']:+.2f} mrad)")
     console.print(f"report: {page}")
-    return {"errors": cal.errors, "mapping_vs_truth_mm": cmp["mapping_mm"], "frames": cal.frames,
+    misaligned = None
+    if not quick:  # chapter 7: a laser sheet 0.6 mm off and tilted, estimated from the same kind of pass
+        from foodvision.sim.rig import default_rig
+        from foodvision.sim.twin import LiveSource
+
+        r = default_rig()
+        r.laser.offset_mm, r.laser.tilt_x, r.laser.tilt_y = 0.6, 0.003, -0.001
+        live = LiveSource.calibration_pass(r, seed=seed + 1)
+        mc = calibrate_rig(live).coplanarity or {}
+        if "offset_mm" in mc:
+            console.print(f"misaligned sheet (truth +0.600 mm, +3.00 mrad, -1.00 mrad): estimated "
+                          f"{mc['offset_mm']:+.3f} +- {mc['offset_mm_std']:.3f} mm, tilt_x {1e3 * mc['tilt_x']:+.2f} "
+                          f"+- {1e3 * mc['tilt_x_std']:.2f} mrad, tilt_y {1e3 * mc['tilt_y']:+.2f} +- "
+                          f"{1e3 * mc['tilt_y_std']:.2f} mrad")
+        misaligned = mc
+    return {"misaligned_laser_estimate": misaligned, "errors": cal.errors, "mapping_vs_truth_mm": cmp["mapping_mm"], "frames": cal.frames,
             "coplanarity": cal.coplanarity, "rig": str(rig_path), "report": str(page),
             "outliers": [x for r in cal.ccd.values() for x in r.dropped] + cal.xray_dropped}

@@ -39,7 +39,7 @@ from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCa
                                error_statistics)
 from foodvision.camera.stats import find_outliers
 from foodvision.io.atomic import atomic_write_bytes, atomic_write_json
-from foodvision.rig.dots import DotMatchError, GridMatch, detect_dots, match_grid
+from foodvision.rig.dots import GridMatch, detect_dots, match_grid
 from foodvision.rig.xray_features import FaceTicks, PinShadows, find_faces, find_pin_shadows, select_frames
 
 __all__ = ["RigCalibration", "RigCalibrationError", "calibrate_rig", "load_rig_calibration", "RIG_CAL_FORMAT",

@@ -105,7 +105,7 @@ def detect_dots(image, *, min_area: int = 6, closing_px: int = 41, min_contrast:
     mask = (contrast > np.maximum(min_contrast, 0.4 * bg)).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     H, W = img.shape
-    xy, area, elong, kinds = [], [], [], []
+    xy, area, elong = [], [], []
     for i in range(1, n):
         x0, y0, w, h, a = stats[i]
         if a < min_area:

@@ -113,8 +113,10 @@ class SorterConfig:
     ood_z : float
         Doubt: reject when any standardised feature exceeds this in magnitude.
     audit_sync_blocks : int
-        fsync the audit log every this many blocks (records are written at
-        every block; a crash loses at most the unsynced blocks' records).
+        fsync the audit log every this many blocks (records are written to
+        the operating system at every block, so a crash of the process loses
+        nothing; the fsync, in a background thread off the critical path,
+        bounds what a power failure can lose to these blocks).
     n_jobs : int
         Threads for feature extraction.
     """
@@ -181,6 +183,8 @@ class LatencyHistogram:
         self.max_seen = 0.0
 
     def add(self, ms: float) -> None:
+        if not math.isfinite(ms):
+            return
         self.counts[min(int(max(ms, 0.0) / self.bin_ms), self.counts.size - 1)] += 1
         self.max_seen = max(self.max_seen, ms)
 
@@ -258,6 +262,49 @@ def split_touching(mask: np.ndarray, min_distance_px: float) -> np.ndarray:
     return watershed(-dist, markers, mask=mask).astype(np.int32)
 
 
+class _AuditSyncer:
+    """fsync an audit log from a background thread, off the sorter's critical path.
+
+    The log's records are written (to the operating system) at every block by
+    :meth:`AuditLog.extend`; this thread makes them durable with ``fsync`` on
+    its own descriptor of the same file (``fsync`` applies to the file, not
+    to the descriptor), when asked, so the sorter never waits for the disk.
+    Requests coalesce; :meth:`close` waits for the thread and syncs once more.
+    """
+
+    def __init__(self, path: Any) -> None:
+        import os
+        import threading
+
+        self._os = os
+        self._fd = os.open(str(path), os.O_WRONLY | os.O_APPEND)
+        self._event = threading.Event()
+        self._stop = False
+        self.syncs = 0
+        self._thread = threading.Thread(target=self._run, name="audit-fsync", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self._event.wait()
+            self._event.clear()
+            if self._fd >= 0:
+                self._os.fsync(self._fd)
+                self.syncs += 1
+            if self._stop:
+                return
+
+    def request(self) -> None:
+        self._event.set()
+
+    def close(self) -> None:
+        self._stop = True
+        self._event.set()
+        self._thread.join()
+        self._os.close(self._fd)
+        self._fd = -1
+
+
 class WalnutSorter:
     """Streaming shell/meat sorter with fail-safe, encoder-timed ejection and audit.
 
@@ -311,6 +358,7 @@ class WalnutSorter:
         self.scheduler = EjectorScheduler(bank)
         self.clock = TickClock(nominal_ticks_per_s)
         self.audit = audit
+        self._syncer = _AuditSyncer(audit.path) if audit is not None and hasattr(audit, "path") else None
         self.model_sha256 = model.sha256
         self.feature_names = list(model.feature_names)
         if c.threshold is not None:
@@ -512,6 +560,9 @@ class WalnutSorter:
         if self.audit is not None:
             self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
                                "decisions_logged": self.decisions_logged})
+            if self._syncer is not None:
+                self._syncer.close()
+                self._syncer = None
             self.audit.flush()
         return commands
 
@@ -668,8 +719,8 @@ class WalnutSorter:
             self.audit.extend(recs)
             self.stage_seconds["audit"] += time.perf_counter() - wa
             self.decisions_logged += len(recs)
-        if self.audit is not None and self.blocks % self.config.audit_sync_blocks == 0:
-            self.audit.flush()
+        if self._syncer is not None and self.blocks % self.config.audit_sync_blocks == 0:
+            self._syncer.request()
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:

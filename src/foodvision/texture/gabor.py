@@ -104,7 +104,7 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
 #: DFT sizes of the FFT grid (fast in OpenCV: 2^a 3^b 5^c with few odd factors); a fragment uses
 #: the smallest >= its size + the kernel radius along each axis, so only a few filter spectra
 #: (complex64, at most 512 cached: ~80 MB for the largest sizes) are ever computed.
-_LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 120, 128, 144, 160, 192, 240, 256, 288, 320,
+_LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 112, 128, 144, 160, 192, 240, 256, 288, 320,
                             384, 480, 512)
 
 

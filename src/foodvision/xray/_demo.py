@@ -19,7 +19,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     from foodvision.xray.report import detection_rows
     from foodvision.xray.run import inspect_recording
 
-    n = 6 if quick else 40
+    n = 4 if quick else 40
     rig = default_rig()
     twin = RigTwin(rig, seed=seed)
     rec = Path(out) / "fillets-rec"
@@ -35,7 +35,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
         console.print(f"simulated {n} fillets ({sim['n_ticks']} ticks) in {sim['seconds']} s; "
                       f"contaminants {sim['n_contaminants']}")
         # the rig's true calibration stands in for RIG.json here (same schema); the rig section calibrates
-        s = inspect_recording(rec, rec / "truth.json", Path(out) / "inspection")
+        s = inspect_recording(rec, rec / "truth.json", Path(out) / "result")
     t = Table(title="contaminant detection (compensated | baseline)")
     for h in ("category", "size mm", "n", "detected", "baseline detected"):
         t.add_column(h, justify="right")

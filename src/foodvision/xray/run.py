@@ -28,25 +28,31 @@ def belt_pixel_mm(xray: dict) -> float:
     return float(abs(cam.source_xy[1]) / abs(cam.f))
 
 
-def worst_cases(products: list[dict], ev: dict | None, n: int = 4) -> list[tuple[int, str]]:
-    """Products to draw: missed contaminants, false-positive fillets, then the strongest rejects."""
-    out: list[tuple[int, str]] = []
+def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple[int, str]]:
+    """Products to draw, worst first: missed bone >= 2 mm, false-positive fillets, other misses, strongest rejects."""
+    ranked: list[tuple[int, int, str]] = []
+    order = {"bone": 0, "metal": 1, "glass": 2, "stone": 3, "plastic": 4}
+
+    def product_at(tick):
+        return next((p for p in products if p["ticks"][0] <= tick <= p["ticks"][1]), None)
+
     if ev:
         for m in ev.get("missed", []):
-            for p in products:
-                if p["ticks"][0] <= m["tick"] <= p["ticks"][1]:
-                    out.append((p["index"], f"missed {m['category']} {m['size_mm']} mm"))
-                    break
-        fp_ticks = set()
+            p = product_at(m["tick"])
+            if p is None:
+                continue
+            big_bone = m["category"] == "bone" and m["size_mm"] >= 2.0
+            ranked.append((0 if big_bone else 2 + order.get(m["category"], 5), p["index"],
+                           f"missed {m['category']} {m['size_mm']} mm"))
+        cticks = [t for t in ev.get("_contaminant_ticks", [])]
         for p in products:
-            if p["decision"] == "reject" and not any(p["ticks"][0] <= c_t <= p["ticks"][1]
-                                                     for c_t in ev.get("_contaminant_ticks", [])):
-                fp_ticks.add(p["index"])
-        out += [(i, "false positive") for i in sorted(fp_ticks)]
-    rej = sorted((p for p in products if p["detections"]), key=lambda p: -max(d["score"] for d in p["detections"]))
-    out += [(p["index"], "reject") for p in rej]
+            if p["decision"] == "reject" and not any(p["ticks"][0] <= t <= p["ticks"][1] for t in cticks):
+                ranked.append((1, p["index"], "false positive"))
+    for p in sorted((p for p in products if p["detections"]), key=lambda p: -max(d["score"] for d in p["detections"])):
+        ranked.append((9, p["index"], "reject"))
+    ranked.sort(key=lambda x: x[0])
     seen, uniq = set(), []
-    for i, why in out:
+    for _, i, why in ranked:
         if i not in seen:
             seen.add(i)
             uniq.append((i, why))
