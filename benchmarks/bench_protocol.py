@@ -122,22 +122,30 @@ def main() -> None:
     cfg = ProtocolConfig()
     run_trial(F, y, seeds[0], cfg, FEATURE_NAMES)  # warm-up (imports)
     t = time.perf_counter()
+    c = time.process_time()
     for s in seeds:
         run_trial(F, y, s, cfg, FEATURE_NAMES)
     ours = (time.perf_counter() - t) / len(seeds)
+    ours_cpu = (time.process_time() - c) / len(seeds)
     t = time.perf_counter()
     for s in seeds:
         plain_trial(F, y, s)
     plain = (time.perf_counter() - t) / len(seeds)
-    print(f"one trial, one process: foodvision {ours:.2f} s, plain scikit-learn composition {plain:.2f} s, "
-          f"ratio {plain / ours:.1f}x")
+    print(f"one trial, one process: foodvision {ours:.2f} s ({ours_cpu:.2f} s CPU), plain scikit-learn "
+          f"composition {plain:.2f} s, ratio {plain / ours:.1f}x")
 
     t = time.perf_counter()
     res = evaluate(F, y, config=ProtocolConfig(n_trials=args.trials), seed=args.seed, n_jobs=args.n_jobs)
     t_prot = time.perf_counter() - t
     total = t_prot + t_feat
+    import os
+
+    load = os.getloadavg()[0]
     print(f"full protocol: {args.trials} trials with {args.n_jobs} workers in {t_prot:.1f} s; with features "
-          f"{total:.1f} s (budget 120 s: {'met' if total <= 120 else 'NOT met'})")
+          f"{total:.1f} s (budget 120 s: {'met' if total <= 120 else 'NOT met'}; load average {load:.1f} on "
+          f"{os.cpu_count()} cores)")
+    print(f"  CPU-bound projection on {args.n_jobs} idle cores: {args.trials * ours_cpu / args.n_jobs + t_feat:.1f} s "
+          f"({ours_cpu:.2f} s CPU per trial)")
     print(f"  SVM-RFE top 6: {100 * res['svm_rfe']['accuracy']['mean']:.2f} +- "
           f"{100 * res['svm_rfe']['accuracy']['std']:.2f} %, all 56: {100 * res['svm_all']['accuracy']['mean']:.2f}"
           f" +- {100 * res['svm_all']['accuracy']['std']:.2f} %")

@@ -8,6 +8,9 @@
    ratio and the largest grey-level difference (a cross-check of the kernel).
 2. The default calibration pass: simulate into a temporary recording (target
    < 20 s) and calibrate from it (target < 20 s); prints both and the errors.
+3. ``--mc N``: N seeds of the live twin; calibrated vs true mapping error
+   against the predicted (first-order) standard deviation, and the spread of
+   the combined RMS (a Monte-Carlo check of the uncertainty report).
 """
 
 from __future__ import annotations
@@ -85,6 +88,7 @@ def numpy_render(block, ccd, tick, pitch, laser, ss=3, chunk=40):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="only the renderer comparison")
+    ap.add_argument("--mc", type=int, default=0, help="Monte-Carlo seeds of the uncertainty check")
     args = ap.parse_args()
     from foodvision.sim.twin import RigTwin
 
@@ -122,6 +126,27 @@ def main() -> None:
         t_cal = time.perf_counter() - t0
     print(f"default calibration pass: simulate {t_sim:.1f} s (target < 20 s), calibrate {t_cal:.1f} s "
           f"(target < 20 s); combined RMS {cal.errors['combined']['mm']['rms']:.3f} mm")
+    if args.mc:
+        import json
+
+        from foodvision.rig.compare import compare_to_truth
+        from foodvision.sim.twin import LiveSource
+
+        act, pred, comb = [], [], []
+        for seed in range(args.mc):
+            src = LiveSource.calibration_pass(None, seed=100 + seed)
+            c = calibrate_rig(src, coplanarity=False)
+            d = json.loads(json.dumps(c.to_dict(), default=lambda o: np.asarray(o).tolist()))
+            cmp = compare_to_truth(d, src.truth())
+            for n in ("A1", "A2", "B1", "B2"):
+                act.append(cmp["mapping_mm"][n])
+                pred.append(c.uncertainty[n]["rms_mm"])
+            comb.append(c.errors["combined"]["mm"]["rms"])
+        act, pred = np.asarray(act), np.asarray(pred)
+        print(f"Monte-Carlo over {args.mc} seeds: mapping vs truth RMS {np.sqrt(np.mean(act ** 2)):.4f} mm, "
+              f"predicted sd RMS {np.sqrt(np.mean(pred ** 2)):.4f} mm, ratio "
+              f"{np.sqrt(np.mean(act ** 2) / np.mean(pred ** 2)):.2f} (1 = uncertainty right); worst camera "
+              f"{act.max():.4f} mm; combined RMS {np.mean(comb):.4f} +- {np.std(comb):.4f} mm")
 
 
 if __name__ == "__main__":

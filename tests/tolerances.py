@@ -73,6 +73,10 @@ TOL: dict[str, float] = {
     # (the sample std of 24 draws scatters by ~15 %; blur correlates neighbouring pixels, so allow 0.6-1.6)
     "rig_mc_ratio_low": 0.6,
     "rig_mc_ratio_high": 1.6,
+    # one calibration's actual mapping error vs its predicted sd (RMS over the 4 CCDs): a single draw of a
+    # ~4-dof quantity, and the 15-pin X-ray sigma is itself uncertain (seen 0.9-1.9 over seeds 0-2)
+    "rig_unc_ratio_low": 0.3,
+    "rig_unc_ratio_high": 3.0,
     # --- X-ray inspection ------------------------------------------------------------
     # noise-free Gaussian stripe profile: the log-parabola estimator is exact up to float rounding
     "xray_stripe_gaussian_exact_px": 1e-9,

@@ -151,3 +151,15 @@ def test_calibrate_reports_and_saves(default_calibration, live_pass, tmp_path):
                    "Outliers dropped"):
         assert needle in html
     assert len(list((tmp_path / "report").glob("*.png"))) >= 6
+
+
+def test_predicted_mapping_uncertainty_is_consistent_with_truth(default_calibration, live_pass):
+    """mrcal-style: the first-order mapping sd predicts the size of the actual error against the truth."""
+    cal, rig = default_calibration
+    cmp = compare_to_truth(rig, live_pass.truth())
+    pred = np.sqrt(np.mean([cal.uncertainty[n]["rms_mm"] ** 2 for n in ("A1", "A2", "B1", "B2")]))
+    actual = np.sqrt(np.mean([cmp["mapping_mm"][n] ** 2 for n in ("A1", "A2", "B1", "B2")]))
+    assert TOL["rig_unc_ratio_low"] < actual / pred < TOL["rig_unc_ratio_high"]
+    for n in ("A1", "A2", "B1", "B2"):
+        u = cal.uncertainty[n]
+        assert u["rms_mm"] ** 2 == pytest.approx(u["ccd_part_mm"] ** 2 + u["xray_part_mm"] ** 2, rel=1e-6)

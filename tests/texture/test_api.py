@@ -115,3 +115,21 @@ def test_bad_batch_arguments():
         extract_batch([img], errors="ignore")
     with pytest.raises(ValueError, match="sequence of 2-D images"):
         extract_batch(img)
+
+
+def test_family_functions_are_the_slices_of_extract():
+    from foodvision.texture.gabor import GABOR_FREQUENCIES, gabor_features, gabor_magnitude
+    from foodvision.texture.glcm import cs_glcm_features
+    from foodvision.texture.histogram import histogram_features
+    from foodvision.texture.lbp import lbp_var_features
+    from foodvision.texture.wavelet import wavelet_features
+
+    img, mask = make_case(45, 38, 8, "blob", 1.5)
+    full = extract(img, mask)
+    for fn, fam in [(lbp_var_features, "lbp_var"), (gabor_features, "gabor"), (wavelet_features, "wavelet"),
+                    (cs_glcm_features, "cs_glcm"), (histogram_features, "histogram")]:
+        idx = [FEATURE_NAMES.index(n) for n in FEATURE_FAMILIES[fam]]
+        np.testing.assert_array_equal(fn(img, mask), full[idx])
+    # the display helper gives the same |G| statistics (float64 vs float32 DFT)
+    mag = gabor_magnitude(img, mask, GABOR_FREQUENCIES[1])[mask]
+    np.testing.assert_allclose([mag.mean(), mag.std()], full[[23, 24]], rtol=TOL["texture_gabor_reference_rtol"])

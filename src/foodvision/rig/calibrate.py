@@ -88,6 +88,11 @@ class RigCalibration:
         Tables 4.1-4.3: ``{A1, A2, B1, B2, xray, combined: {"px": {...}, "mm": {...}}}``.
     coplanarity : dict or None
         Laser sheet vs fan beam (chapter 7), see :mod:`foodvision.rig.coplanarity`.
+    frame_offset_mm : dict
+        Per CCD, how far its face was from the beam plane in its calibration frame (0 when on a tick).
+    uncertainty : dict
+        Per CCD, the first-order standard deviation of the CCD-to-X-ray mapping over the belt region
+        (:func:`foodvision.rig.uncertainty.mapping_uncertainty`).
     seconds : float
     """
 
@@ -103,6 +108,7 @@ class RigCalibration:
     rig_public: dict[str, Any]
     coplanarity: dict | None = None
     frame_offset_mm: dict = field(default_factory=dict)
+    uncertainty: dict = field(default_factory=dict)
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
 
@@ -126,6 +132,7 @@ class RigCalibration:
                 "angle": "rad", "ccd_pixel": "px", "detector": "px"}, "frames": dict(self.frames),
                 "faces": {"back_tick": self.faces.back, "front_tick": self.faces.front},
                 "frame_offset_mm": dict(self.frame_offset_mm),
+                "mapping_uncertainty": dict(self.uncertainty),
                 "ccd": ccd, "xray": xr, "errors": self.errors, "coplanarity": self.coplanarity,
                 "pitch_mm": float(self.rig_public["pitch_mm"]),
                 "belt_x_range": list(self.rig_public.get("belt_x_range", [-150.0, 150.0])),
@@ -359,6 +366,12 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     result = RigCalibration(ccd=ccd, xray=xcal, faces=faces, frames=sel, shadows=shadows, shadow_pin=shadow_pin,
                             xray_dropped=xdropped, combined=combined, errors=errors, rig_public=pub)
     result.frame_offset_mm = frame_offset
+    from foodvision.rig.uncertainty import mapping_uncertainty
+    for name, r in ccd.items():
+        c = pub["ccds"][name]
+        result.uncertainty[name] = mapping_uncertainty(
+            r.calibration, xcal, x_range=tuple(pub.get("belt_x_range", (-145.0, 145.0))),
+            height_range=float(pub.get("belt_height_range", 55.0)), image_shape=(c["height"], c["width"]))
     for name, off in frame_offset.items():
         if abs(off) > 0.05:
             result.notes.append(f"camera {name}: its face was {off:+.3f} mm from the beam plane in the calibration "

@@ -116,7 +116,8 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     d = {"rig": str(path), "report": str(page), "errors": cal.errors, "frames": cal.frames,
          "faces": {"back_tick": cal.faces.back, "front_tick": cal.faces.front},
          "outliers": [x for r in cal.ccd.values() for x in r.dropped] + cal.xray_dropped,
-         "coplanarity": cal.coplanarity, "seconds": round(cal.seconds, 3)}
+         "coplanarity": cal.coplanarity, "mapping_uncertainty": cal.uncertainty,
+         "seconds": round(cal.seconds, 3)}
     if as_json:
         _emit(d)
         return

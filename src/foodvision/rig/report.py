@@ -106,6 +106,12 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
                [x.std.get("f", np.nan), x.std.get("u0", np.nan), x.std.get("theta", np.nan), x.std.get("tx", np.nan),
                 x.std.get("ty", np.nan), "sd"]], "X-ray camera")
 
+    if cal.uncertainty:
+        rep.table(["camera", "predicted sd RMS mm", "MAX mm", "CCD part mm", "X-ray part mm", "pixels"],
+                  [[n, u["rms_mm"], u["max_mm"], u["ccd_part_mm"], u["xray_part_mm"], u["n_pixels"]]
+                   for n, u in sorted(cal.uncertainty.items())],
+                  "Predicted (first-order) standard deviation of the CCD -> X-ray mapping over the belt region")
+
     rep.heading("Outliers dropped")
     drops = [d for r in cal.ccd.values() for d in r.dropped] + list(cal.xray_dropped)
     if drops:

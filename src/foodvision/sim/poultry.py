@@ -60,13 +60,10 @@ the pipeline in :mod:`foodvision.xray` never reads the truth.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numba
@@ -74,7 +71,6 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
 from scipy.spatial.transform import Rotation
 
-from foodvision.io.atomic import atomic_write_json
 from foodvision.sim.materials import Spectrum, mu_linear
 
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "Contaminant", "Fillet", "FilletLayout", "make_fillet",
@@ -471,7 +467,7 @@ class FilletLayout:
 
 
 # ============================================================================ kernels
-@numba.njit(cache=True, fastmath=False)
+@numba.njit(cache=True, nogil=True)
 def _h1(grid, p, x, z):
     du = x - p[0]
     dz = z - p[1]
@@ -494,7 +490,7 @@ def _h1(grid, p, x, z):
             + a * ((1 - b) * grid[i + 1, j] + b * grid[i + 1, j + 1]))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heights(grid, p, xs, zs):
     out = np.empty(xs.shape[0])
     for n in range(xs.shape[0]):
@@ -502,7 +498,7 @@ def _heights(grid, p, xs, zs):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _meat_paths(grid, p, zs, hmax_t, xlo_t, xhi_t, sx, sy, dirs):
     """Meat path length (mm) along each ray (source + lam dir) in each slice z.
 
@@ -563,7 +559,7 @@ def _slice_extents(f: "Fillet", zs: np.ndarray, margin: float = 1.0) -> tuple[np
     return np.where(any_, hmax + 0.5, 0.0), xlo, xhi
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _chords(M, c, zs, sx, sy, dirs):
     """Chord length (mm) of each ray (in slice z) through the ellipsoid (M, c)."""
     nt = zs.shape[0]
@@ -586,7 +582,7 @@ def _chords(M, c, zs, sx, sy, dirs):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _rows_at_columns(cols, rows, vis, ncol, out):
     """Per tick, stripe row at each integer column by linear interpolation along visible samples.
 
@@ -647,7 +643,7 @@ def _xorshift(state):
     return x
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _render_columns(rows_true, amp, sigma, looks, noise, bg, half, nrow, want_windows, thresh_frac, seed, table,
                     table2, prof_row, prof_amp, win, win_row0):
     """Render each column's stripe window and (smart camera) its centre-of-gravity row.
@@ -984,7 +980,7 @@ def _visible_world(f: Fillet, cw: np.ndarray, X: np.ndarray, h: np.ndarray, Z: n
     return vis.reshape(X.shape)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _visible_rel(grid, p, hmax, px, py, pz, cx, cy, cz, step, out):
     n = px.shape[0]
     for i in range(n):
@@ -1186,16 +1182,23 @@ def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | No
     cams = {c: _CameraStripe(sp, rig.belt_x_range, optics.sample_mm) for c, sp in rig.ccds.items()}
     ends = sorted(layout.tick_range(f, margin=0)[1] for f in layout.fillets)
     block = 512
+    # the X-ray line and the four cameras of a block are rendered concurrently (numba kernels
+    # release the GIL), each with its own generator, so the result does not depend on scheduling
+    from concurrent.futures import ThreadPoolExecutor
+
+    xr_rng = np.random.default_rng(rng.integers(2 ** 63))
+    pool = ThreadPoolExecutor(max_workers=2)
     for k0 in range(0, nt, block):
         k1 = min(nt, k0 + block)
-        xr = render_xray_lines(layout, rig.xray, k0, k1, rng, spectrum, gain_adu_px=det.gain, dark_px=det.dark)
+        st_seed = int(rng.integers(2 ** 31))
+        fut = pool.submit(render_stripe_windows, layout, rig, k0, k1, st_seed, optics, cams, False)
+        xr = render_xray_lines(layout, rig.xray, k0, k1, xr_rng, spectrum, gain_adu_px=det.gain, dark_px=det.dark)
         adu = xr["adu"]
         for t in drop_l:
             if k0 <= t < k1:
                 adu[t - k0] = 0
         xr_mm[k0:k1] = adu
-        st = render_stripe_windows(layout, rig, k0, k1, seed=int(rng.integers(2 ** 31)), optics=optics, cams=cams,
-                                   want_windows=False)
+        st = fut.result()
         for c, d in st.items():
             code = encode_rows(d["profile_row"])
             amp = d["profile_amp"]
@@ -1207,6 +1210,7 @@ def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | No
             prof[c][1][k0:k1] = amp
         if progress is not None:
             progress(done_units + sum(1 for e in ends if e <= k1), total_units)
+    pool.shutdown()
     xr_mm.flush()
     del xr_mm
     for a_, b_ in prof.values():

@@ -13,8 +13,9 @@ features are the 56 of section 5.3 and the model is
 by cross-validation, out-of-fold scores for the operating point).
 
 The model is cached in ``$FOODVISION_CACHE`` (default ``~/.cache/foodvision``)
-under a key made of the generator and line versions, the training parameters
-and the seed, written atomically; a cached file that fails to load is
+under a key made of the generator and line versions, the training parameters,
+the seed and a fingerprint of the source code that shapes the training set and
+the features, written atomically; a cached file that fails to load is
 retrained, never trusted.
 """
 
@@ -104,13 +105,34 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     return images[:n_fragments], masks[:n_fragments], labels[:n_fragments]
 
 
+def _code_fingerprint() -> str:
+    """SHA-256 of the source of everything that shapes the training set and its features: the
+    walnut generator, the line, the stream segmenter, the texture features and the trainer.
+    A cached model trained by other code is never reused (versions alone can lag behind edits)."""
+    import foodvision.selection
+    import foodvision.texture
+    import foodvision.walnut.model
+    from foodvision.sim import walnut, walnut_line
+    from foodvision.sorter import stream
+
+    h = hashlib.sha256()
+    files = [Path(walnut.__file__), Path(walnut_line.__file__), Path(stream.__file__), Path(__file__),
+             Path(foodvision.walnut.model.__file__)]
+    for pkg in (foodvision.texture, foodvision.selection):
+        files += sorted(Path(pkg.__file__).parent.glob("*.py"))
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
 def _key(n_fragments: int, seed: int, n_features: int) -> str:
     from foodvision.sim.walnut import GENERATOR_VERSION
     from foodvision.sim.walnut_line import LINE_VERSION, LineConfig
 
     desc = {"generator": GENERATOR_VERSION, "line": LINE_VERSION, "n_fragments": int(n_fragments),
             "seed": int(seed), "n_features": int(n_features), "optics": LineConfig().to_dict(), "recipe": 1,
-            "families": list(DEFAULT_CANDIDATE_FAMILIES)}
+            "families": list(DEFAULT_CANDIDATE_FAMILIES), "code": _code_fingerprint()}
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -17,7 +17,6 @@ __all__ = ["extract", "extract_batch", "resolve_features"]
 
 _INDEX = {n: i for i, n in enumerate(FEATURE_NAMES)}
 _FAMILY_MODULES = {"lbp_var": lbp, "gabor": gabor, "wavelet": wavelet, "cs_glcm": glcm, "histogram": histogram}
-_FAMILY_START = {fam: _INDEX[names[0]] for fam, names in FEATURE_FAMILIES.items()}
 
 
 class _Request:

@@ -83,6 +83,9 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
     from foodvision.texture._core import resolve_features
     from foodvision.texture.background import otsu_foreground
 
+    if n_jobs == 0 or n_jobs < -1:
+        raise click.BadParameter(f"must be a positive number of threads or -1 (all cores), got {n_jobs}",
+                                 param_hint="--n-jobs")
     out_path = Path(out)
     if out_path.exists() and not force:
         raise click.UsageError(f"--out {out_path} exists: pass --force to replace it or choose another file")

@@ -85,7 +85,7 @@ def gabor_kernel(frequency: float) -> np.ndarray:
     return g * np.exp(2j * math.pi * f * rho)
 
 
-@lru_cache(maxsize=512)
+@lru_cache(maxsize=128)
 def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     """FFT of the kernel centred at (0, 0) (wrapped) on an FFT grid of ``shape``, divided by its size.
 
@@ -101,9 +101,9 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     return spec
 
 
-#: DFT sizes of the FFT grid (fast in OpenCV: 2^a 3^b 5^c with few odd factors); a fragment uses
-#: the smallest >= its size + the kernel radius along each axis, so only a few filter spectra
-#: (complex64, at most 512 cached: ~80 MB for the largest sizes) are ever computed.
+#: DFT sizes of the FFT grid (measured fast in OpenCV); a fragment uses the smallest >= its size +
+#: the kernel radius along each axis, so only a few filter spectra are ever computed.  At most 128
+#: are cached (complex64: 0.3 MB each at 192 x 192, i.e. < 40 MB for fragments up to ~150 px).
 _LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 112, 128, 144, 160, 192, 240, 256, 288, 320,
                             384, 480, 512)
 

@@ -137,6 +137,34 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     return float(hi)
 
 
+def _ec_threshold(false_alarm_rate: float, resels: list[float]) -> float:
+    c = sum(resels) * 4.0 * math.log(2.0) * (2.0 * math.pi) ** -1.5
+    lo, hi = 1.0, 40.0
+    if c * lo * math.exp(-0.5) <= false_alarm_rate:
+        return float(ndtri(1.0 - false_alarm_rate))
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if c * mid * math.exp(-0.5 * mid * mid) > false_alarm_rate:
+            lo = mid
+        else:
+            hi = mid
+    return float(hi)
+
+
+def _kernels(smooth_sigma_px: float, n_orientations: int, along_px: float, across_px: float):
+    """The isotropic matched filter and ``n_orientations`` elongated ones (for slivers), float32, sum 1."""
+    out = []
+    for sa, sb, th in [(smooth_sigma_px, smooth_sigma_px, 0.0)] + [
+            (along_px, across_px, math.pi * i / n_orientations) for i in range(n_orientations)]:
+        half = int(math.ceil(3.0 * max(sa, sb)))
+        y, x = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+        a = x * math.cos(th) + y * math.sin(th)
+        b = -x * math.sin(th) + y * math.cos(th)
+        k = np.exp(-0.5 * (a / sa) ** 2 - 0.5 * (b / sb) ** 2)
+        out.append(((k / k.sum()).astype(np.float32), (sa, sb)))
+    return out
+
+
 def noise_sigma(transmission, pseudo=None, registration_px: float = 0.5) -> np.ndarray:
     """Relative local noise of an attenuation image (arbitrary scale; see module notes).
 
@@ -234,7 +262,8 @@ def xray_background(A, mask, size: int = 15) -> np.ndarray:
 def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.01, smooth_sigma_px: float = 1.0,
                         blur_sigma_px: float = 0.6, min_size_px: int = 3, hysteresis: float = 0.6,
                         tick0: int = 0, u0: int = 0, pitch_mm: float = 0.4, pixel_mm: float = 0.368,
-                        max_detections: int = 50) -> tuple[list[Detection], dict]:
+                        max_detections: int = 50, n_orientations: int = 0, along_px: float = 2.5,
+                        across_px: float = 0.7) -> tuple[list[Detection], dict]:
     """Detect blobs of extra attenuation.
 
     Parameters
@@ -259,6 +288,12 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
         Absolute tick and detector pixel of ``residual[0, 0]``.
     pitch_mm, pixel_mm : float
         mm per tick along the belt and per detector pixel across (at the belt).
+    n_orientations : int
+        Besides the isotropic filter, this many elongated Gaussian matched
+        filters (sigma ``along_px`` x ``across_px``, orientations pi k / n)
+        for thin slivers (bone splinters); z is the maximum over the filters,
+        each normalised by its own robust scale, and the threshold accounts
+        for all of them (sum of their Euler characteristics).
 
     Returns
     -------
@@ -279,21 +314,35 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
     info = {"threshold": float("nan"), "scale": float("nan"), "n_pixels": n, "z_max": float("nan")}
     if n < 16:
         return [], info
-    rv = np.where(v, np.nan_to_num(r), 0.0)
-    wv = v.astype(np.float64)
-    num = ndi.gaussian_filter(rv, smooth_sigma_px, mode="constant")
-    den = ndi.gaussian_filter(wv, smooth_sigma_px, mode="constant")
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rs = np.where(den > 0.3, num / den, 0.0)
-    zr = np.where(v, rs / np.where(s > 0, s, np.inf), 0.0)
-    vals = zr[v]
-    med = float(np.median(vals))
-    scale = 1.4826 * float(np.median(np.abs(vals - med)))
-    if not scale > 0:
+    import cv2
+
+    rv = np.where(v, np.nan_to_num(r), 0.0).astype(np.float32)
+    wv = v.astype(np.float32)
+    sinv = np.where(v & (s > 0), 1.0 / np.where(s > 0, s, 1.0), 0.0)
+    z = np.full(r.shape, -np.inf)
+    resels = []
+    scale = float("nan")
+    for k, (sa, sb) in _kernels(smooth_sigma_px, int(n_orientations), along_px, across_px):
+        num = cv2.filter2D(rv, -1, k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
+        den = cv2.filter2D(wv, -1, k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rs = np.where(den > 0.3, num / np.maximum(den, 1e-6), 0.0)
+        zr = rs * sinv
+        vals = zr[v]
+        med = float(np.median(vals))
+        sc = 1.4826 * float(np.median(np.abs(vals - med)))
+        if not sc > 0:
+            continue
+        if not scale == scale:
+            scale = sc
+        z = np.maximum(z, np.where(v, (zr - med) / sc, 0.0))
+        fx = math.hypot(sa, blur_sigma_px)
+        fy = math.hypot(sb, blur_sigma_px)
+        resels.append(max(1.0, n / (8.0 * math.log(2.0) * fx * fy)))
+    if not resels:
         return [], info
-    z = np.where(v, (zr - med) / scale, 0.0)
-    total = math.hypot(smooth_sigma_px, blur_sigma_px)
-    t = detection_threshold(false_alarm_rate, n, total)
+    z = np.where(v, z, 0.0)
+    t = _ec_threshold(false_alarm_rate, resels)
     info.update(threshold=t, scale=scale, z_max=float(z.max()))
     seeds = z > t
     if not seeds.any():

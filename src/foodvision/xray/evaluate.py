@@ -13,7 +13,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 __all__ = ["SIZE_BINS_MM", "evaluate", "load_truth"]
 

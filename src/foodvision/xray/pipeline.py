@@ -37,7 +37,6 @@ from typing import Any
 import numpy as np
 
 from foodvision.io.atomic import atomic_write_bytes
-from foodvision.xray import _kernels as K
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate
 from foodvision.xray.detection import detect_contaminants, fit_noise_model, xray_background
 from foodvision.xray.range import UNKNOWN, RangeMapper
@@ -62,6 +61,8 @@ class InspectorConfig:
         Smallest detection (pixels).
     smooth_sigma_px : float
         Matched-filter sigma (pixels).
+    n_orientations : int
+        Elongated matched filters for slivers (0: isotropic only).
     hysteresis : float
         Region-growing fraction of the seed threshold.
     registration_px : float
@@ -98,6 +99,7 @@ class InspectorConfig:
     false_alarm_rate: float = 1e-3
     min_size_px: int = 3
     smooth_sigma_px: float = 1.0
+    n_orientations: int = 0
     hysteresis: float = 0.6
     registration_px: float = 0.5
     psf_sigma_px: float | None = None
@@ -414,7 +416,8 @@ class Inspector:
                                              smooth_sigma_px=cfg.smooth_sigma_px,
                                              blur_sigma_px=self.psf_sigma_px or 0.0, min_size_px=cfg.min_size_px,
                                              hysteresis=cfg.hysteresis, tick0=int(ticks[0]), u0=u0,
-                                             pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm)
+                                             pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
+                                             n_orientations=cfg.n_orientations)
             thr = info.get("threshold", float("nan"))
         else:
             reasons.append("no f_XL yet")
@@ -430,7 +433,8 @@ class Inspector:
         dets_b, _ = detect_contaminants(rb, sig_b, vb, false_alarm_rate=cfg.false_alarm_rate,
                                         smooth_sigma_px=cfg.smooth_sigma_px, blur_sigma_px=self.psf_sigma_px or 0.0,
                                         min_size_px=cfg.min_size_px, hysteresis=cfg.hysteresis,
-                                        tick0=int(ticks[0]), u0=u0, pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm)
+                                        tick0=int(ticks[0]), u0=u0, pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
+                                        n_orientations=cfg.n_orientations)
         decision = "reject" if (dets or bad.any() or self.mapping is None) else "accept"
         decision_b = "reject" if (dets_b or bad.any()) else "accept"
         prod = (D > cfg.object_mm) & (F != UNKNOWN)

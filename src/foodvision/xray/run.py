@@ -7,7 +7,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.audit import AuditLog, verify_audit_log
