@@ -115,16 +115,17 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
-def evaluate_many(n_fillets: int, seed: int = 100) -> None:
+def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-4, 1e-3, 1e-2, 5e-2)) -> None:
     """Recall and false-positive rate on a long bone-heavy pass (statistics for the issue's targets).
 
-    Not a timing: the detection performance of the default inspector on ``n_fillets`` fillets
-    (60 % contaminated, bone 70 % of contaminants), true calibration, with 95 % Wilson intervals.
+    Not a timing: the detection performance on ``n_fillets`` fillets (60 % contaminated, bone 70 %
+    of the contaminants), true calibration, 95 % Wilson intervals; one simulated stream feeds one
+    inspector per nominal false-alarm rate (the operating points of the detector).
     """
     from foodvision.sim.poultry import iter_fillet_pass, make_layout
     from foodvision.sim.rig import default_rig
     from foodvision.xray.evaluate import evaluate
-    from foodvision.xray.pipeline import Inspector
+    from foodvision.xray.pipeline import Inspector, InspectorConfig
     from foodvision.xray.range import RangeMapper, load_rig_luts
     from foodvision.xray.source import IterSource
 
@@ -135,22 +136,30 @@ def evaluate_many(n_fillets: int, seed: int = 100) -> None:
     lay = make_layout(np.random.default_rng(seed), n_fillets, belt_x_range=tuple(rig.belt_x_range),
                       contaminated_fraction=0.6, category_weights=w)
     src = IterSource(iter_fillet_pass(lay, rig, seed=seed + 1, block=256), lay.n_ticks)
-    insp = Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900)
-    res = [r.to_dict() for r in insp.run(src)]
+    insps = {a: Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900,
+                          config=InspectorConfig(false_alarm_rate=a)) for a in alphas}
+    res = {a: [] for a in alphas}
+    for block in src.blocks():
+        for a, insp in insps.items():
+            res[a] += [r.to_dict() for r in insp.feed(block)]
+    for a, insp in insps.items():
+        res[a] += [r.to_dict() for r in insp.finish()]
     truth = lay.truth(rig.xray)
-    for name, key, dk in (("compensated", "detections", "decision"),
-                          ("baseline", "baseline_detections", "baseline_decision")):
-        ev = evaluate(truth, res, key=key, decision_key=dk)
-        nfp = len(ev["false_positive_indices"])
-        lo, hi = wilson(nfp, ev["clean_fillets"])
-        print(f"{name}: false-positive fillets {nfp}/{ev['clean_fillets']} = {ev['false_positive_fillets']:.3f} "
-              f"(95 % CI {lo:.3f}-{hi:.3f})")
-        for cat, d in ev["detection"].items():
-            bins = ", ".join(f"{b['min']:g}-{b['max']:g} mm {b['detected']}/{b['n']}" for b in d["by_size_mm"])
-            ge2 = [(b["detected"], b["n"]) for b in d["by_size_mm"] if b["min"] >= 2.0]
-            k2, n2 = sum(a for a, _ in ge2), sum(b for _, b in ge2)
-            lo2, hi2 = wilson(k2, n2)
-            print(f"  {cat:8s} {bins}; >= 2 mm {k2}/{n2} (95 % CI {lo2:.3f}-{hi2:.3f})")
+    print(f"{n_fillets} fillets, {lay.n_ticks} ticks")
+    for a in alphas:
+        for name, key, dk in (("compensated", "detections", "decision"),
+                              ("baseline", "baseline_detections", "baseline_decision")):
+            ev = evaluate(truth, res[a], key=key, decision_key=dk)
+            nfp = len(ev["false_positive_indices"])
+            lo, hi = wilson(nfp, ev["clean_fillets"])
+            print(f"alpha {a:g} {name}: false-positive fillets {nfp}/{ev['clean_fillets']} = "
+                  f"{ev['false_positive_fillets']:.3f} (95 % CI {lo:.3f}-{hi:.3f})")
+            for cat, d in ev["detection"].items():
+                bins = ", ".join(f"{b['min']:g}-{b['max']:g} mm {b['detected']}/{b['n']}" for b in d["by_size_mm"])
+                ge2 = [(b["detected"], b["n"]) for b in d["by_size_mm"] if b["min"] >= 2.0]
+                k2, n2 = sum(x for x, _ in ge2), sum(y for _, y in ge2)
+                lo2, hi2 = wilson(k2, n2)
+                print(f"  {cat:8s} {bins}; >= 2 mm {k2}/{n2} (95 % CI {lo2:.3f}-{hi2:.3f})")
 
 
 if __name__ == "__main__":

@@ -115,6 +115,7 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=4.0, help="belt seconds for the end-to-end measurement")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-plain", type=int, default=150, help="fragments for the plain composition")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved sorter/plain rounds for the ratio")
     args = ap.parse_args()
 
     from foodvision.io.audit import AuditLog
@@ -192,6 +193,22 @@ def main() -> int:
     extract_batch([c[0] for c in sub], [c[1] for c in sub], errors="nan")
     t_all56 = time.perf_counter() - t0
 
+    # interleaved rounds: the machine's load drifts, so compare measurements taken close together
+    ratios = []
+    for _ in range(args.rounds):
+        with tempfile.TemporaryDirectory() as td:
+            with AuditLog(Path(td) / "audit.jsonl", fsync=False) as log:
+                sr = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, audit=log)
+                t0 = time.perf_counter()
+                for b in blocks:
+                    sr.process(b)
+                sr.finish()
+                r_s = sr.stats["objects"] / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for img, m in sub[: max(20, len(sub) // 3)]:
+            _plain_features(img, m)
+        r_p = max(20, len(sub) // 3) / (time.perf_counter() - t0)
+        ratios.append(r_s / r_p)
     ratio = rate_sorter / rate_plain
     print()
     print(f"{'stage':52s} {'time':>9s} {'rate':>14s}")
@@ -210,6 +227,7 @@ def main() -> int:
     print()
     print(f"objects decided: {n_obj} in {belt_s:.2f} s of belt ({n_obj / belt_s:.0f}/s arriving)")
     print(f"throughput ratio sorter / plain composition: {ratio:.1f}x   (goal >= 25)")
+    print(f"  interleaved rounds: {', '.join(f'{r:.1f}x' for r in ratios)}   median {np.median(ratios):.1f}x")
     print(f"realtime factor: {rtf:.2f}   (goal >= 2)")
     print(f"latency p99: {s.latency.quantile(0.99):.1f} ms   late: {s.stats['late']}   "
           f"unejectable: {s.stats['unejectable']}")

@@ -63,6 +63,9 @@ TOL: dict[str, float] = {
     "rig_laser_tilt_rad": 1.0e-3,
     # corrected range points on the estimated sheet vs truth, mm
     "rig_laser_point_mm": 0.08,
+    # sheet-equivalent camera (LUT correction) vs exact ray-sheet intersection: error ~ tan(tilt)^2 * |X| / 2,
+    # amplified ~1.5x by the oblique view: <= 3e-3 mm for tilts up to 5 mrad over +-160 mm (2.5e-3 seen)
+    "rig_sheet_camera_mm": 5.0e-3,
     # stripe on a height-field box, back-projected with the true camera (sub-pixel peak ~0.1 px ~ 0.05 mm)
     "rig_stripe_height_mm": 0.3,
     # exact geometry (round-off only)
@@ -133,6 +136,10 @@ TOL: dict[str, float] = {
     "walnut.noise_var_rel": 0.08,
     # numpy decision values of a fitted SVC vs SVC.decision_function (float64 round-off)
     "walnut.decision_abs": 1e-9,
+    # generator regression (GENERATOR_VERSION contract): stored appearance statistics of
+    # fixed-seed fragments; float32 rendering through OpenCV may differ in the last bits
+    # between builds, far below any change of the model
+    "walnut.regression_abs": 1e-4,
     # --- sorter ------------------------------------------------------------------------
     # compiled RBF decision vs SVC.decision_function (float64 round-off of the kernel sums)
     "sorter.decision_abs": 1e-9,

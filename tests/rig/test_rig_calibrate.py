@@ -46,11 +46,20 @@ def test_wrong_frame_gives_a_measurably_worse_calibration(default_calibration, l
     cal, rig = default_calibration
     good = compare_to_truth(rig, live_pass.truth())
     wrong = {n: t + (2 if n[0] == "A" else -2) for n, t in cal.frames.items()}
-    bad_cal = calibrate_rig(live_pass, frames=wrong, coplanarity=False)
+    # the text's method: the face in the chosen frame is taken as the laser plane
+    bad_cal = calibrate_rig(live_pass, frames=wrong, coplanarity=False, compensate_frame_offset=False)
     bad = compare_to_truth(_as_json(bad_cal), live_pass.truth())
     for n in ("A1", "A2", "B1", "B2"):
         assert bad["world_mm"][n] > TOL["rig_wrong_frame_factor"] * good["world_mm"][n]
     assert bad["mapping_mm"]["all"] > good["mapping_mm"]["all"]
+    # the face's crossing in the X-ray image says how far off the plane that frame was: compensated, the
+    # same wrong frames give a calibration within the acceptance tolerance again
+    fixed_cal = calibrate_rig(live_pass, frames=wrong, coplanarity=False)
+    assert all(abs(abs(v) - 0.8) < 0.05 for v in fixed_cal.frame_offset_mm.values())
+    fixed = compare_to_truth(_as_json(fixed_cal), live_pass.truth())
+    assert fixed["mapping_mm"]["all"] <= TOL["rig_mapping_vs_truth_rms_mm"]
+    for n in ("A1", "A2", "B1", "B2"):
+        assert fixed["world_mm"][n] < bad["world_mm"][n] / TOL["rig_wrong_frame_factor"]
 
 
 def test_misdetected_dot_is_rejected_and_reported(live_pass, default_calibration):
@@ -131,6 +140,13 @@ def test_laser_misalignment_estimated_and_corrected():
     err_0 = np.sqrt(np.mean(np.sum((P0 - P) ** 2, axis=1)))
     assert err_c < TOL["rig_laser_point_mm"] < err_0
     assert np.allclose(dt, -Pc[:, 2] / rig.pitch_mm)
+    # the same correction built into the LUT cameras: pixel -> TRUE sheet point -> u' against the truth
+    d = _as_json(cal)
+    assert d["laser_sheet"]["applied"]
+    cmp = compare_to_truth(d, src.truth())
+    assert cmp["sheet_mapping_mm"]["all"] <= TOL["rig_mapping_vs_truth_rms_mm"]
+    assert cmp["sheet_world_mm"]["all"] < TOL["rig_laser_point_mm"] < cmp["sheet_world_uncorrected_mm"]["all"]
+    assert cmp["sheet_mapping_mm"]["all"] < cmp["sheet_mapping_uncorrected_mm"]["all"]
 
 
 def test_calibrate_reports_and_saves(default_calibration, live_pass, tmp_path):
@@ -145,6 +161,10 @@ def test_calibrate_reports_and_saves(default_calibration, live_pass, tmp_path):
     assert set(ccd) == {"A1", "A2", "B1", "B2"} and d["format"] == "foodvision-rig-calibration"
     luts = np.load(tmp_path / d["luts"])
     assert luts["A1_position"].shape == (480, 640)
+    # an aligned sheet: the tick offset is the estimate's noise, far below one tick
+    tick_offset = luts["A1_tick_offset"]
+    assert tick_offset.shape == (480, 640) and np.nanmax(np.abs(tick_offset)) < 0.5
+    assert set(d["ccd_laser_sheet"]) == set(d["ccd"]) and d["laser_sheet"]["applied"]
     page = write_report(cal, live_pass, tmp_path / "report")
     html = page.read_text()
     for needle in ("Table 4.1", "Table 4.2", "Table 4.3", "Fig. 4.14", "Fig. 4.15", "4.16-4.17", "4.18-4.19",

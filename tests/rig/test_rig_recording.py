@@ -120,3 +120,15 @@ def test_round_trip_property(tmp_path_factory, n, h, w, first, drops, seed):
                 src.ccd_frame("A1", first + k)
         else:
             assert np.array_equal(src.ccd_frame("A1", first + k), frames[k])
+
+
+@pytest.mark.parametrize("name", ["calibration/xray.tif", "calibration/ccd_A1.tif", "calibration/xray_dark.tif"])
+def test_corrupt_or_truncated_file_is_named(tmp_path, name):
+    _write(tmp_path / "rec")
+    f = tmp_path / "rec" / name
+    f.write_bytes(f.read_bytes()[: f.stat().st_size // 2] if "ccd" not in name else b"not a tiff at all")
+    src = RecordingSource(tmp_path / "rec")
+    with pytest.raises(RecordingFormatError, match=rf"file '{name}' is corrupt or truncated"):
+        src.xray_lines()
+        src.xray_references()
+        src.ccd_frame("A1", 10)

@@ -69,7 +69,8 @@ def test_masks_and_crops_are_the_object(seed=3):
         assert s.mask.sum() == s.area
         assert (sub[s.mask] < np.ceil(0.9 * BG)).all()
         # flat-fielded with a uniform backlight at the reference level: the crop is the raw image
-        assert np.abs(s.image.astype(int) - sub.astype(int)).max() <= 1
+        assert np.abs(s.image[s.mask].astype(int) - sub[s.mask].astype(int)).max() <= 1
+        assert s.mask.shape == s.image.shape
         # crop margin of background around the bounding box where the stream has it
         assert s.mask[:, 0].sum() == 0 or s.col0 == 0
 

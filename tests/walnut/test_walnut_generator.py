@@ -165,3 +165,26 @@ def test_small_fragments_on_request():
     img, mask = render_fragment(np.random.default_rng(0), "shell_outer", size_mm=2.0)
     assert 0 < mask.sum() < 200 and img.shape[0] >= 16
     assert DEFAULT_CAMERA.background_dn < 255
+
+
+# Appearance statistics of fixed-seed 12 mm fragments under GENERATOR_VERSION 1.1.
+# Changing the generator's physics must bump GENERATOR_VERSION (datasets and the
+# sorter's model cache record it) and update these numbers.
+_REGRESSION_1_1 = {  # subtype: (pixels, mean, std)
+    "light_meat": (2828, 0.537882, 0.046082),
+    "dark_meat": (2828, 0.124154, 0.038610),
+    "shell_inner": (2826, 0.316389, 0.031976),
+    "shell_outer": (2826, 0.138185, 0.022072),
+}
+
+
+@pytest.mark.parametrize("subtype", SUBTYPES)
+def test_regression_against_version_1_1(subtype):
+    from foodvision.sim.walnut import GENERATOR_VERSION
+
+    assert GENERATOR_VERSION == "1.1"
+    app, mask = fragment_transmittance(np.random.default_rng(2024), subtype, size_mm=12.0)
+    n, mean, std = _REGRESSION_1_1[subtype]
+    assert int(mask.sum()) == n
+    assert abs(app[mask].mean() - mean) < TOL["walnut.regression_abs"]
+    assert abs(app[mask].std() - std) < TOL["walnut.regression_abs"]

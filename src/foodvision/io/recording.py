@@ -309,10 +309,24 @@ class FramesSegment:
             raise RecordingFormatError(f"recording '{self.root}': file '{rel}' named in the manifest is missing")
         return p
 
+    def _read(self, path: Path, *, memmap: bool = False) -> np.ndarray:
+        """Read a TIFF of the segment; a truncated or corrupt file raises :class:`RecordingFormatError` naming it."""
+        if memmap:
+            try:
+                return tifffile.memmap(path, mode="r")
+            except (ValueError, OSError):
+                pass  # compressed or non-contiguous: read it whole
+        try:
+            return tifffile.imread(path)
+        except Exception as exc:  # tifffile raises ValueError, TiffFileError, struct.error, ... on bad files
+            raise RecordingFormatError(f"recording '{self.root}': file '{path.relative_to(self.root)}' is corrupt "
+                                       f"or truncated ({type(exc).__name__}: {exc}); re-record or restore it"
+                                       ) from None
+
     def xray_lines(self) -> np.ndarray:
         """All X-ray lines, uint16 (n_ticks, n_pixels); dropped lines are zero (see :attr:`dropped_lines`)."""
         if self._xray is None:
-            arr = tifffile.imread(self._file("xray"))
+            arr = self._read(self._file("xray"))
             if arr.ndim != 2 or arr.shape[0] != self.n_ticks:
                 raise RecordingFormatError(f"'{self.entry['xray']}' must be (n_ticks={self.n_ticks}, n_pixels), "
                                            f"got {arr.shape}")
@@ -321,19 +335,18 @@ class FramesSegment:
 
     def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
         """Dark and bright reference lines, uint16 (n_pixels,) each."""
-        dark = tifffile.imread(self._file("xray_dark")).reshape(-1)
-        bright = tifffile.imread(self._file("xray_bright")).reshape(-1)
+        dark = self._read(self._file("xray_dark")).reshape(-1)
+        bright = self._read(self._file("xray_bright")).reshape(-1)
+        if dark.shape != bright.shape:
+            raise RecordingFormatError(f"recording '{self.root}': segment '{self.name}' has dark and bright "
+                                       f"reference lines of different lengths {dark.shape} and {bright.shape}")
         return dark, bright
 
     def _stack(self, cam: str) -> np.ndarray:
         if cam not in self.entry["ccd"]:
             raise MissingFrameError(cam, -1, f"no such camera in segment '{self.name}' (has {self.cameras})")
         if cam not in self._stacks:
-            path = self._file("ccd", cam)
-            try:
-                arr = tifffile.memmap(path, mode="r")
-            except (ValueError, OSError):
-                arr = tifffile.imread(path)
+            arr = self._read(self._file("ccd", cam), memmap=True)
             if arr.ndim == 2:
                 arr = arr[None]
             if arr.shape[0] != self.n_ticks:

@@ -13,8 +13,18 @@
    end pixel -> laser plane (CCD) -> detector coordinate (X-ray) versus the
    extracted shadow;
 5. estimates the laser-sheet / fan-beam misalignment (chapter 7) from the
-   laser stripe on the model's faces next to the calibration frames
-   (:mod:`foodvision.rig.coplanarity`).
+   laser stripe on the belt and the model's top next to the calibration
+   frames (:mod:`foodvision.rig.coplanarity`).
+
+Each CCD is solved in the frame of its face (Z_w = 0 on the face).  When the
+face stood between two encoder ticks (its sub-tick crossing in the X-ray
+image differs from the frame's tick) the camera is moved by that distance
+into the beam frame (:func:`~foodvision.rig.coplanarity.shift_camera_z`):
+``RIG.json`` ``ccd`` holds these beam-frame cameras.  ``ccd_laser_sheet``
+holds, per CCD, the equivalent camera whose plane Z_w = 0 is the estimated
+laser sheet (:func:`~foodvision.rig.coplanarity.sheet_camera`); the LUTs in
+``RIG.luts.npz`` are built from those, so they are corrected for the
+misalignment, with a ``tick_offset`` table for the registration delay.
 
 The result saves as one JSON (``RIG.json``) whose ``ccd`` / ``xray`` blocks
 have the schema of ``truth.json`` written by the twin.
@@ -86,10 +96,18 @@ class RigCalibration:
         Per camera: ``pin_ids``, ``u_extracted``, ``u_estimated`` (detector px).
     errors : dict
         Tables 4.1-4.3: ``{A1, A2, B1, B2, xray, combined: {"px": {...}, "mm": {...}}}``.
+    combined_by_camera : dict
+        Table 4.3 per CCD: the combined check on the pins that camera sees, same layout as ``errors``.
     coplanarity : dict or None
         Laser sheet vs fan beam (chapter 7), see :mod:`foodvision.rig.coplanarity`.
     frame_offset_mm : dict
-        Per CCD, how far its face was from the beam plane in its calibration frame (0 when on a tick).
+        Per CCD, how far its face was from the beam plane in its calibration frame (0 when on a tick);
+        compensated in :attr:`beam_cameras`.
+    beam_cameras : dict[str, TsaiCamera]
+        Per CCD, the calibrated camera moved from its face's frame into the beam frame.
+    sheet_cameras : dict[str, TsaiCamera]
+        Per CCD, the beam-frame camera whose plane Z_w = 0 is the estimated laser sheet (equal to the
+        beam-frame camera when the sheet was not estimated); the LUTs are built from these.
     uncertainty : dict
         Per CCD, the first-order standard deviation of the CCD-to-X-ray mapping over the belt region
         (:func:`foodvision.rig.uncertainty.mapping_uncertainty`).
@@ -111,15 +129,35 @@ class RigCalibration:
     uncertainty: dict = field(default_factory=dict)
     seconds: float = 0.0
     notes: list[str] = field(default_factory=list)
+    beam_cameras: dict = field(default_factory=dict)
+    sheet_cameras: dict = field(default_factory=dict)
+    frame_offset_compensated: bool = True
+    combined_by_camera: dict = field(default_factory=dict)
 
     def cameras(self) -> dict[str, TsaiCamera]:
-        return {n: r.calibration.camera for n, r in self.ccd.items()}
+        """The calibrated CCD cameras in the beam frame (laser plane assumed Z_w = 0)."""
+        return {n: self.beam_cameras.get(n, r.calibration.camera) for n, r in self.ccd.items()}
+
+    def laser_sheet(self) -> dict[str, Any]:
+        """The laser-sheet correction applied to ``ccd_laser_sheet`` and the LUTs (``RIG.json`` ``laser_sheet``)."""
+        cp = self.coplanarity
+        applied = bool(cp) and "error" not in cp
+        plane = {k: float(cp[k]) if applied else 0.0 for k in ("offset_mm", "tilt_x", "tilt_y")}
+        plane.update({"applied": applied, "model": "Z_w = offset_mm + tan(tilt_y) X_w + tan(tilt_x) Y_w",
+                      "tick_offset": "-(offset_mm + tan(tilt_y) X_w + tan(tilt_x) Y_w) / pitch_mm: the X-ray "
+                                     "line that sees a stripe point comes this many ticks after its CCD frame"})
+        return plane
 
     def to_dict(self) -> dict[str, Any]:
         """The ``RIG.json`` object (``ccd`` and ``xray`` share the schema of ``truth.json``)."""
-        ccd = {}
+        ccd, sheet = {}, {}
+        beam = self.cameras()
         for n, r in self.ccd.items():
             d = r.calibration.to_dict()
+            d.update(beam[n].to_dict())
+            size = {"width": int(self.rig_public["ccds"][n]["width"]),
+                    "height": int(self.rig_public["ccds"][n]["height"])}
+            sheet[n] = {**self.sheet_cameras.get(n, beam[n]).to_dict(), **size}
             d.update({"width": int(self.rig_public["ccds"][n]["width"]),
                       "height": int(self.rig_public["ccds"][n]["height"]), "frame_tick": r.tick,
                       "face": self.rig_public["ccds"][n]["face"], "n_dots": int(len(r.used)),
@@ -132,8 +170,11 @@ class RigCalibration:
                 "angle": "rad", "ccd_pixel": "px", "detector": "px"}, "frames": dict(self.frames),
                 "faces": {"back_tick": self.faces.back, "front_tick": self.faces.front},
                 "frame_offset_mm": dict(self.frame_offset_mm),
+                "frame_offset_compensated": self.frame_offset_compensated,
                 "mapping_uncertainty": dict(self.uncertainty),
-                "ccd": ccd, "xray": xr, "errors": self.errors, "coplanarity": self.coplanarity,
+                "ccd": ccd, "xray": xr, "errors": self.errors, "combined_by_camera": self.combined_by_camera,
+                "coplanarity": self.coplanarity,
+                "laser_sheet": self.laser_sheet(), "ccd_laser_sheet": sheet,
                 "pitch_mm": float(self.rig_public["pitch_mm"]),
                 "belt_x_range": list(self.rig_public.get("belt_x_range", [-150.0, 150.0])),
                 "belt_height_range": float(self.rig_public.get("belt_height_range", 60.0)),
@@ -141,7 +182,10 @@ class RigCalibration:
                 "seconds": self.seconds, "notes": self.notes}
 
     def save(self, path: str | os.PathLike, *, overwrite: bool = False, luts: bool = True) -> Path:
-        """Write ``RIG.json`` (and ``RIG.luts.npz`` with LUT_POSITION, LUT_PATH, height per camera)."""
+        """Write ``RIG.json`` (and ``RIG.luts.npz``: per camera ``<cam>_position``, ``_path``, ``_height``,
+        ``_x_w`` (:class:`foodvision.camera.CcdXrayLuts`, built from the laser-sheet cameras, so corrected
+        for a misaligned sheet) and ``_tick_offset`` (ticks from a CCD frame to the X-ray line that sees the
+        pixel's point, 0 for a sheet in the beam plane)."""
         path = Path(path)
         d = self.to_dict()
         d["input_hash"] = hashlib.sha256(json.dumps({k: d[k] for k in ("ccd", "xray")}, sort_keys=True,
@@ -152,12 +196,18 @@ class RigCalibration:
             arrays = {}
             hr = (0.0, float(self.rig_public.get("belt_height_range", 60.0)))
             xrng = tuple(self.rig_public.get("belt_x_range", [-150.0, 150.0]))
-            for n, r in self.ccd.items():
+            plane = self.laser_sheet()
+            a, b = np.tan(plane["tilt_y"]), np.tan(plane["tilt_x"])
+            pitch = float(self.rig_public["pitch_mm"])
+            beam = self.cameras()
+            for n in self.ccd:
                 c = self.rig_public["ccds"][n]
-                L = build_ccd_xray_luts(r.calibration.camera, xr, image_shape=(c["height"], c["width"]),
-                                        height_range_mm=hr, x_range_mm=xrng)
+                L = build_ccd_xray_luts(self.sheet_cameras.get(n, beam[n]), xr,
+                                        image_shape=(c["height"], c["width"]), height_range_mm=hr, x_range_mm=xrng)
                 for k, v in L.to_arrays().items():
                     arrays[f"{n}_{k}"] = v
+                z = plane["offset_mm"] + a * L.x_w.astype(np.float64) - b * L.height.astype(np.float64)
+                arrays[f"{n}_tick_offset"] = (-z / pitch).astype(np.float32)
             buf = io.BytesIO()
             np.savez_compressed(buf, **arrays)
             atomic_write_bytes(lut_path, buf.getvalue(), overwrite=overwrite)
@@ -272,7 +322,8 @@ def _calibrate_xray(pins_xy: np.ndarray, shadows: PinShadows, pixel_mm: float, t
 
 
 def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_threshold: float = 3.5,
-                  progress: Callable[[str], None] | None = None, coplanarity: bool = True) -> RigCalibration:
+                  progress: Callable[[str], None] | None = None, coplanarity: bool = True,
+                  compensate_frame_offset: bool = True) -> RigCalibration:
     """Calibrate the four CCDs and the X-ray camera from a calibration pass.
 
     Parameters
@@ -289,6 +340,10 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         Called with a short message after each step.
     coplanarity : bool
         Estimate the laser-sheet misalignment (chapter 7).
+    compensate_frame_offset : bool
+        Move each CCD from its face's frame into the beam frame by the face's distance from the beam plane in
+        the calibration frame (from the X-ray face crossing).  False is the text's method: the face in the
+        selected frame is taken as the laser plane.
 
     Returns
     -------
@@ -366,6 +421,12 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     result = RigCalibration(ccd=ccd, xray=xcal, faces=faces, frames=sel, shadows=shadows, shadow_pin=shadow_pin,
                             xray_dropped=xdropped, combined=combined, errors=errors, rig_public=pub)
     result.frame_offset_mm = frame_offset
+    result.combined_by_camera = {n: _strip_n(error_statistics(np.abs(c["u_estimated"] - c["u_extracted"]), pixel_mm))
+                                 for n, c in combined.items()}
+    from foodvision.rig.coplanarity import sheet_camera, shift_camera_z
+    result.beam_cameras = {n: shift_camera_z(r.calibration.camera, frame_offset[n] if compensate_frame_offset
+                                             else 0.0) for n, r in ccd.items()}
+    result.frame_offset_compensated = bool(compensate_frame_offset)
     from foodvision.rig.uncertainty import mapping_uncertainty
     for name, r in ccd.items():
         c = pub["ccds"][name]
@@ -373,10 +434,10 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
             r.calibration, xcal, x_range=tuple(pub.get("belt_x_range", (-145.0, 145.0))),
             height_range=float(pub.get("belt_height_range", 55.0)), image_shape=(c["height"], c["width"]))
     for name, off in frame_offset.items():
-        if abs(off) > 0.05:
+        if abs(off) > 0.05 and compensate_frame_offset:
             result.notes.append(f"camera {name}: its face was {off:+.3f} mm from the beam plane in the calibration "
-                                f"frame (tick {ccd[name].tick}); "
-                                "its laser-plane mapping is off by about that much: align the model to the encoder")
+                                f"frame (tick {ccd[name].tick}); the camera was moved by that much into the beam "
+                                "frame (the face crossing is sub-tick from the X-ray image)")
     if coplanarity:
         from foodvision.rig.coplanarity import estimate_coplanarity
         try:
@@ -384,6 +445,9 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         except (RuntimeError, ValueError) as exc:  # an estimate we cannot make is reported, not fatal
             result.coplanarity = {"error": str(exc)}
             result.notes.append(f"coplanarity not estimated: {exc}")
+    plane = result.laser_sheet()
+    result.sheet_cameras = {n: sheet_camera(c, plane if plane["applied"] else None)
+                            for n, c in result.beam_cameras.items()}
     result.seconds = time.perf_counter() - t0
     return result
 

@@ -11,7 +11,6 @@ the X-ray camera, writes ``RIG.json`` (+ ``RIG.luts.npz``) and the HTML report
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import click
@@ -116,7 +115,9 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     d = {"rig": str(path), "report": str(page), "errors": cal.errors, "frames": cal.frames,
          "faces": {"back_tick": cal.faces.back, "front_tick": cal.faces.front},
          "outliers": [x for r in cal.ccd.values() for x in r.dropped] + cal.xray_dropped,
-         "coplanarity": cal.coplanarity, "mapping_uncertainty": cal.uncertainty,
+         "combined_by_camera": cal.combined_by_camera, "coplanarity": cal.coplanarity,
+         "laser_sheet": cal.laser_sheet(), "frame_offset_mm": cal.frame_offset_mm,
+         "mapping_uncertainty": cal.uncertainty,
          "seconds": round(cal.seconds, 3)}
     if as_json:
         _emit(d)
@@ -127,6 +128,3 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     print_tables(Console(), cal.errors)
     click.echo(f"rig: {path}\nreport: {page}")
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(simulate())

@@ -19,6 +19,17 @@ pass itself:
 :func:`laser_points` then corrects range measurements: a stripe pixel is
 intersected with the estimated sheet (not Z_w = 0), and its Z_w says how many
 ticks later (``-Z_w / pitch``) the X-ray line sees that point.
+
+:func:`sheet_camera` builds the same correction into the look-up tables: the
+sheet point ``(X, Y, z0 + a X + b Y)`` is ``M (X, Y, 0) + z0 e_z`` with the
+shear ``M = I + e_z (a, b, 0)``, so a camera whose rotation has the columns
+``r1 + a r3``, ``r2 + b r3`` (re-orthonormalised; the error is of order
+``tan(tilt)^2``, micrometres) and whose translation is ``T + z0 r3`` maps each
+pixel, through the ordinary plane back-projection ``Z_w = 0``, to the
+``(X_w, Y_w)`` of the sheet point the pixel sees.  ``(X_w, Y_w)`` is all the
+fan beam needs (the belt moves along Z_w), so LUT_POSITION, LUT_PATH and the
+height LUT of that camera are the corrected tables; the remaining
+registration delay ``-Z_w / pitch`` ticks is affine in ``(X_w, Y_w)``.
 """
 
 from __future__ import annotations
@@ -31,7 +42,7 @@ from scipy.ndimage import uniform_filter1d
 from foodvision._validation import as_float_array, check_image_uint8
 from foodvision.camera import TsaiCamera
 
-__all__ = ["stripe_peaks", "pixel_rays", "estimate_coplanarity", "laser_points"]
+__all__ = ["stripe_peaks", "pixel_rays", "estimate_coplanarity", "laser_points", "sheet_camera", "shift_camera_z"]
 
 
 def stripe_peaks(image, *, expected_rows=None, window: int = 12, min_contrast: float = 10.0,
@@ -254,3 +265,66 @@ def laser_points(cam: TsaiCamera, pixels, plane: dict | None, pitch: float = 0.4
     P = C[None, :] + t[:, None] * d
     P[~(t > 0)] = np.nan
     return P, -P[:, 2] / pitch
+
+
+def shift_camera_z(cam: TsaiCamera, dz_mm: float) -> TsaiCamera:
+    """The same camera in a world frame shifted along Z_w: world ``Z_new = Z_old + dz_mm``.
+
+    A CCD calibrated on a face that stood ``dz_mm`` from the beam plane in its
+    calibration frame (the face's sub-tick crossing from the X-ray image) is
+    moved into the beam frame by ``shift_camera_z(cam, dz_mm)``.
+
+    Parameters
+    ----------
+    cam : TsaiCamera
+    dz_mm : float
+        Shift, mm.
+
+    Returns
+    -------
+    TsaiCamera
+        ``R`` unchanged, ``T - dz_mm * r3`` (``r3`` the third column of ``R``).
+    """
+    dz = float(dz_mm)
+    if not math.isfinite(dz):
+        raise ValueError(f"dz_mm must be finite, got {dz_mm!r}")
+    return TsaiCamera(cam.sensor, cam.f, cam.kappa1, cam.R, cam.T - dz * cam.R[:, 2], cam.cx, cam.cy)
+
+
+def sheet_camera(cam: TsaiCamera, plane: dict | None) -> TsaiCamera:
+    """An equivalent camera whose plane ``Z_w = 0`` is the (misaligned) laser sheet seen along Z_w.
+
+    ``sheet_camera(cam, plane).unproject_to_plane(px)`` equals the ``(X_w,
+    Y_w)`` of ``laser_points(cam, px, plane)`` to order ``tan(tilt)^2``
+    (below 1 um for mrad tilts over the belt), so the LUTs built from it
+    (:func:`foodvision.camera.build_ccd_xray_luts`) are corrected for the
+    misalignment (module docstring).
+
+    Parameters
+    ----------
+    cam : TsaiCamera
+        Calibrated CCD (world = beam frame).
+    plane : dict or None
+        ``offset_mm``, ``tilt_x``, ``tilt_y`` (rad) of :func:`estimate_coplanarity`;
+        None returns ``cam`` (sheet = beam plane).
+
+    Returns
+    -------
+    TsaiCamera
+    """
+    if plane is None:
+        return cam
+    try:
+        z0, a, b = float(plane["offset_mm"]), math.tan(plane["tilt_y"]), math.tan(plane["tilt_x"])
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"plane must have 'offset_mm', 'tilt_x' and 'tilt_y', got {plane!r}") from exc
+    if not all(math.isfinite(v) for v in (z0, a, b)):
+        raise ValueError(f"plane parameters must be finite, got {plane!r}")
+    R = np.asarray(cam.R, dtype=np.float64)
+    c1 = R[:, 0] + a * R[:, 2]
+    c2 = R[:, 1] + b * R[:, 2]
+    c1 = c1 / np.linalg.norm(c1)
+    c2 = c2 - (c2 @ c1) * c1
+    c2 = c2 / np.linalg.norm(c2)
+    R2 = np.column_stack([c1, c2, np.cross(c1, c2)])
+    return TsaiCamera(cam.sensor, cam.f, cam.kappa1, R2, cam.T + z0 * R[:, 2], cam.cx, cam.cy)

@@ -76,8 +76,10 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
     rep.table(h, rows, "Table 4.1: CCD cameras (extracted vs re-projected dots)")
     h, rows = error_stats_table({"xray": cal.errors["xray"]})
     rep.table(h, rows, "Table 4.2: X-ray line-scan camera (pin shadows)")
-    h, rows = error_stats_table({"combined": cal.errors["combined"]})
-    rep.table(h, rows, "Table 4.3: combined CCD -> X-ray mapping on the pins every CCD sees")
+    h, rows = error_stats_table({**{k: v for k, v in sorted(getattr(cal, "combined_by_camera", {}).items())},
+                                 "combined (all)": cal.errors["combined"]})
+    rep.table(h, rows, "Table 4.3: combined CCD -> X-ray mapping on the pins each CCD sees (pin end pixel -> "
+                       "laser plane -> detector u' against the extracted shadow)")
 
     rep.heading("Parameters and standard deviations")
     prow = []
@@ -140,6 +142,8 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
         ax2.set_ylim(480, 0)
         ax2.set_title(f"{n} residuals x50")
     np.atleast_1d(axs)[0].set_ylabel("error (px)")
+    fig.tight_layout()
+    fig2.tight_layout()
     rep.figure(fig, "fig4_14_error_vs_radius", "Fig. 4.14: CCD error against distance to the principal point.")
     rep.figure(fig2, "residual_vectors", "Re-projected minus extracted dots (x50); red crosses: outliers dropped.")
 
@@ -155,21 +159,29 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
         axs[0].set_title(f"{n0} tick {cal.frames[n0]}: dots matched")
         axs[1].imshow(und, cmap="gray", vmin=0, vmax=255)
         axs[1].set_title("undistorted")
+        fig.tight_layout()
         rep.figure(fig, "fig4_15_model_image", "Fig. 4.15: the model image and its undistorted version.")
     except LookupError:
         pass
 
     # figs 4.16-4.19
-    def pair(u_ext, u_est, stem, title, figs):
-        fig, axs = plt.subplots(1, 2, figsize=(9, 3.4))
-        axs[0].plot(u_ext, u_est, "*")
-        lim = [min(u_ext.min(), u_est.min()), max(u_ext.max(), u_est.max())]
-        axs[0].plot(lim, lim, "k-", lw=0.5)
+    def pair(series, stem, title, figs):
+        fig, axs = plt.subplots(1, 2, figsize=(9.5, 3.6))
+        lo, hi = np.inf, -np.inf
+        for lab, u_ext, u_est in series:
+            axs[0].plot(u_ext, u_est, "*", label=lab)
+            axs[1].plot(u_ext, np.abs(u_est - u_ext), "*", label=lab)
+            lo, hi = min(lo, u_ext.min(), u_est.min()), max(hi, u_ext.max(), u_est.max())
+        axs[0].plot([lo, hi], [lo, hi], "k-", lw=0.5)
         axs[0].set_xlabel("extracted u' (px)")
         axs[0].set_ylabel("estimated u' (px)")
-        axs[1].plot(u_ext, np.abs(u_est - u_ext), "*")
+        axs[0].set_title(f"Fig. {figs.split('-')[0]}: extracted vs estimated")
         axs[1].set_xlabel("extracted u' (px)")
-        axs[1].set_ylabel("error (px)")
+        axs[1].set_ylabel("|error| (px)")
+        axs[1].set_title(f"Fig. {figs.split('-')[1]}: error vs detector coordinate")
+        if len(series) > 1:
+            axs[1].legend(fontsize=7, ncol=2)
+        fig.tight_layout()
         rep.figure(fig, stem, f"Figs. {figs}: {title}")
 
     u_sh = cal.shadows.u
@@ -177,11 +189,10 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
     dropped_pins = {d["pin"] for d in cal.xray_dropped}
     keep &= np.array([int(p) not in dropped_pins for p in cal.shadow_pin])
     u_est = cal.xray.camera.project(np.asarray(source.calibration_model["pins"], float)[cal.shadow_pin[keep]])
-    pair(u_sh[keep], u_est, "fig4_16_17_xray", "X-ray camera: extracted vs estimated shadows; error against "
+    pair([("xray", u_sh[keep], u_est)], "fig4_16_17_xray", "X-ray camera: extracted vs estimated shadows; error against "
                                                "detector coordinate.", "4.16-4.17")
-    ue = np.concatenate([c["u_extracted"] for c in cal.combined.values()])
-    us = np.concatenate([c["u_estimated"] for c in cal.combined.values()])
-    pair(ue, us, "fig4_18_19_combined", "combined CCD -> X-ray on the pins; error against detector coordinate.",
+    pair([(n, np.asarray(c["u_extracted"]), np.asarray(c["u_estimated"])) for n, c in sorted(cal.combined.items())],
+         "fig4_18_19_combined", "combined CCD -> X-ray on the pins; error against detector coordinate.",
          "4.18-4.19")
 
     if cal.coplanarity:
@@ -194,6 +205,12 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
                       [[c["offset_mm"], c["offset_mm_std"], 1e3 * c["tilt_x"], 1e3 * c["tilt_x_std"],
                         1e3 * c["tilt_y"], 1e3 * c["tilt_y_std"], c["rms_mm"], c["n_points"]]],
                       c["model"])
+            ls = cal.laser_sheet() if hasattr(cal, "laser_sheet") else None
+            if ls and ls["applied"]:
+                rep.paragraph("The LUTs (RIG.luts.npz) are built from the laser-sheet cameras (RIG.json "
+                              "ccd_laser_sheet): each stripe pixel maps to the (X_w, Y_w) of the estimated sheet "
+                              "point, and the table <cam>_tick_offset gives the X-ray line delay "
+                              + ls["tick_offset"].split(":")[0] + ".")
     if truth_comparison:
         rep.heading("Against the twin's truth")
         tc = truth_comparison

@@ -63,27 +63,24 @@ def mapping_uncertainty(ccd_cal, xray_cal, x_range=(-145.0, 145.0), height_range
     px = px[ok]
     if len(px) == 0:
         raise ValueError("no CCD pixel of the grid sees the belt region; check x_range and height_range")
-    p0 = cam.params
-    Jc = np.empty((len(px), p0.size))
-    for i in range(p0.size):
-        d = 1e-6 * max(1.0, abs(p0[i]))
-        pp, pm = p0.copy(), p0.copy()
-        pp[i] += d
-        pm[i] -= d
-        Jc[:, i] = (_u(TsaiCamera.from_params(cam.sensor, pp), xr, px)
-                    - _u(TsaiCamera.from_params(cam.sensor, pm), xr, px)) / (2 * d)
-    q0 = xr.params
-    Jx = np.empty((len(px), q0.size))
-    for i in range(q0.size):
-        d = 1e-6 * max(1.0, abs(q0[i]))
-        qp, qm = q0.copy(), q0.copy()
-        qp[i] += d
-        qm[i] -= d
-        Jx[:, i] = (_u(cam, LineScanCamera.from_params(qp, xr.pixel_mm), px)
-                    - _u(cam, LineScanCamera.from_params(qm, xr.pixel_mm), px)) / (2 * d)
+    Jc = _central_jacobian(lambda q: _u(TsaiCamera.from_params(cam.sensor, q), xr, px), cam.params)
+    Jx = _central_jacobian(lambda q: _u(cam, LineScanCamera.from_params(q, xr.pixel_mm), px), xr.params)
     vc = np.einsum("ni,ij,nj->n", Jc, ccd_cal.covariance, Jc)
     vx = np.einsum("ni,ij,nj->n", Jx, xray_cal.covariance, Jx)
     s = np.sqrt(np.clip(vc + vx, 0, None)) * xr.pixel_mm
     return {"rms_mm": float(np.sqrt(np.mean(s ** 2))), "max_mm": float(s.max()),
             "ccd_part_mm": float(np.sqrt(np.mean(vc)) * xr.pixel_mm),
             "xray_part_mm": float(np.sqrt(np.mean(vx)) * xr.pixel_mm), "n_pixels": int(len(px))}
+
+
+def _central_jacobian(fun, p0: np.ndarray) -> np.ndarray:
+    """Central-difference Jacobian (N, P) of ``fun`` (P,) -> (N,) at ``p0``, relative steps 1e-6."""
+    p0 = np.asarray(p0, dtype=np.float64)
+    cols = []
+    for i in range(p0.size):
+        d = 1e-6 * max(1.0, abs(p0[i]))
+        pp, pm = p0.copy(), p0.copy()
+        pp[i] += d
+        pm[i] -= d
+        cols.append((fun(pp) - fun(pm)) / (2 * d))
+    return np.column_stack(cols)

@@ -4,8 +4,8 @@ Product model
 -------------
 A fillet is a smooth, chicken-breast-like height field over the belt: a
 tear-drop outline (length L 120-200 mm, width W 60-100 mm), a thickness profile
-peaking at about 40 % of its length (maximum H 20-35 mm), an elliptic-power
-cross-section that falls to zero at the rim, a curved mid-line and a few
+peaking at about 40 % of its length (maximum H 20-35 mm), a ``(1 - r^2)^p``
+cross-section (p 0.75-1: the rim has a finite slope) that falls to zero at the rim, a curved mid-line and a few
 percent of smooth random variation (a sum of random plane waves of 25-80 mm
 wavelength).  Meat is homogeneous (:mod:`foodvision.sim.materials`, ICRU-44
 muscle).  Each fillet lies on the belt in a random pose (yaw in [0, 2 pi),
@@ -46,8 +46,9 @@ the segment to the camera's optical centre stays above the surface (a camera
 does not see the far flank: occlusion).  Visible points are projected with the
 true Tsai camera; per CCD column the stripe row follows by interpolation.  A
 column is imaged as a Gaussian profile (wider on meat, which scatters light
-under its surface) with multiplicative speckle (gamma-distributed intensity of
-``speckle_looks`` looks, Goodman, *Speckle Phenomena in Optics*, 2007) and read
+under its surface) with multiplicative speckle (log-normal with the mean and
+variance of fully developed speckle averaged over ``speckle_looks`` looks, i.e.
+contrast 1/sqrt(looks); Goodman, *Speckle Phenomena in Optics*, 2007) and read
 noise.  What the twin records is what a 3-D smart camera outputs: per column
 the sub-pixel stripe row (centre of gravity of the thresholded window, the
 usual on-sensor estimator) and peak grey level; see ``docs/recording.md``
@@ -866,7 +867,7 @@ class StripeOptics:
     ``albedo_meat`` / ``albedo_belt`` scale the rig's ``laser_peak`` grey level;
     ``sigma_meat_px`` / ``sigma_belt_px`` are the profile widths (meat scatters
     the light below its surface, so its stripe is wider); ``speckle_looks`` is
-    the number of speckle looks per pixel (gamma intensity statistics); ``half``
+    the number of speckle looks per pixel (speckle contrast 1/sqrt(looks)); ``half``
     the half-height of a column window; ``threshold`` the on-sensor
     centre-of-gravity threshold as a fraction of the peak above background;
     ``background`` the dark grey level behind the laser filter.
@@ -1147,25 +1148,25 @@ def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | No
     kw = {"belt_x_range": tuple(rig.belt_x_range), "pitch_mm": rig.pitch_mm}
     kw.update(layout_kwargs or {})
     layout = make_layout(rng, n_fillets, **kw)
-    segs = writer.manifest["segments"]
-    # the open frames segment (if any) is closed by add_segment_entry; ticks continue after it
-    writer._close_segment()
-    first = max([int(sg["first_tick"]) + int(sg["n_ticks"]) for sg in segs], default=0)
-    done_units = first
-    total_units = first + int(n_fillets)
     nt = layout.n_ticks
     n = rig.xray.n_pixels
-    entry = {"name": segment, "kind": "profiles", "first_tick": first, "n_ticks": nt,
+    entry = {"name": segment, "kind": "profiles", "first_tick": 0, "n_ticks": nt,
              "format_version": FILLET_FORMAT_VERSION, "n_pixels": n,
              "xray": f"{segment}/xray.tif", "xray_dark": f"{segment}/xray_dark.tif",
              "xray_bright": f"{segment}/xray_bright.tif",
              "profiles": {c: {"row": f"{segment}/profile_{c}_row.npy", "amp": f"{segment}/profile_{c}_amp.npy",
                               "width": sp.width, "height": sp.height} for c, sp in rig.ccds.items()},
              "row_scale": ROW_SCALE, "row_missing": ROW_MISSING,
-             "dropped_lines": sorted(int(t) + first for t in (drop_lines or [])),
-             "dropped_frames": {c: sorted(int(t) + first for t in v) for c, v in (drop_frames or {}).items()},
              "meta": {"scene": "fillets", "n_fillets": int(n_fillets)}}
+    # add_segment_entry closes an open frames segment first; encoder ticks continue after it
     folder = writer.add_segment_entry(entry)
+    me = writer.manifest["segments"][-1]
+    first = max([int(sg["first_tick"]) + int(sg["n_ticks"]) for sg in writer.manifest["segments"][:-1]], default=0)
+    me["first_tick"] = first
+    me["dropped_lines"] = sorted(int(t) + first for t in (drop_lines or []))
+    me["dropped_frames"] = {c: sorted(int(t) + first for t in v) for c, v in (drop_frames or {}).items()}
+    done_units = first
+    total_units = first + int(n_fillets)
     det = twin.detector
     dark_ref, bright_ref = twin.xray_references()
     tifffile.imwrite(folder / "xray_dark.tif", dark_ref[None], photometric="minisblack")
@@ -1188,29 +1189,32 @@ def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | No
 
     xr_rng = np.random.default_rng(rng.integers(2 ** 63))
     pool = ThreadPoolExecutor(max_workers=2)
-    for k0 in range(0, nt, block):
-        k1 = min(nt, k0 + block)
-        st_seed = int(rng.integers(2 ** 31))
-        fut = pool.submit(render_stripe_windows, layout, rig, k0, k1, st_seed, optics, cams, False)
-        xr = render_xray_lines(layout, rig.xray, k0, k1, xr_rng, spectrum, gain_adu_px=det.gain, dark_px=det.dark)
-        adu = xr["adu"]
-        for t in drop_l:
-            if k0 <= t < k1:
-                adu[t - k0] = 0
-        xr_mm[k0:k1] = adu
-        st = fut.result()
-        for c, d in st.items():
-            code = encode_rows(d["profile_row"])
-            amp = d["profile_amp"]
-            for t in drop_f.get(c, ()):
+    try:
+        for k0 in range(0, nt, block):
+            k1 = min(nt, k0 + block)
+            st_seed = int(rng.integers(2 ** 31))
+            fut = pool.submit(render_stripe_windows, layout, rig, k0, k1, st_seed, optics, cams, False)
+            xr = render_xray_lines(layout, rig.xray, k0, k1, xr_rng, spectrum, gain_adu_px=det.gain,
+                                   dark_px=det.dark)
+            adu = xr["adu"]
+            for t in drop_l:
                 if k0 <= t < k1:
-                    code[t - k0] = ROW_MISSING
-                    amp[t - k0] = 0
-            prof[c][0][k0:k1] = code
-            prof[c][1][k0:k1] = amp
-        if progress is not None:
-            progress(done_units + sum(1 for e in ends if e <= k1), total_units)
-    pool.shutdown()
+                    adu[t - k0] = 0
+            xr_mm[k0:k1] = adu
+            st = fut.result()
+            for c, d in st.items():
+                code = encode_rows(d["profile_row"])
+                amp = d["profile_amp"]
+                for t in drop_f.get(c, ()):
+                    if k0 <= t < k1:
+                        code[t - k0] = ROW_MISSING
+                        amp[t - k0] = 0
+                prof[c][0][k0:k1] = code
+                prof[c][1][k0:k1] = amp
+            if progress is not None:
+                progress(done_units + sum(1 for e in ends if e <= k1), total_units)
+    finally:
+        pool.shutdown()
     xr_mm.flush()
     del xr_mm
     for a_, b_ in prof.values():

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "select_labels"]
+__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "select_labels", "boundary_pairs"]
 
 
 @njit(cache=True, nogil=True)
@@ -120,3 +120,26 @@ def select_labels(labels, keep, out):  # pragma: no cover - compiled
     for r in range(h):
         for c in range(w):
             out[r, c] = 1 if keep[labels[r, c]] else 0
+
+
+@njit(cache=True, nogil=True)
+def boundary_pairs(row0, last_ids, out):  # pragma: no cover - compiled
+    """8-connected contacts between the first line of a block and the last line of the previous one.
+
+    ``row0``: labels of the new block's first line (0 = background); ``last_ids``:
+    open-object id of each pixel of the previous block's last line (-1 = none).
+    Writes ``(label, id)`` pairs into ``out`` (shape (3 * width, 2)); returns their count
+    (with repetitions).
+    """
+    w = row0.shape[0]
+    m = 0
+    for c in range(w):
+        lab = row0[c]
+        if lab > 0:
+            for dc in range(-1, 2):
+                cc = c + dc
+                if 0 <= cc < w and last_ids[cc] >= 0:
+                    out[m, 0] = lab
+                    out[m, 1] = last_ids[cc]
+                    m += 1
+    return m

@@ -15,21 +15,24 @@ stream into complete objects (fragments, or touching fragments as one object):
    translucent light meat is darker than the bare diffusing belt).  One
    compiled pass gives the foreground and the background statistics.
 3. **Stitching.**  Connected components (8-connectivity, OpenCV) are labelled
-   on the block *plus a carry* of the previous lines: a component that touches
-   the last line of the buffer may continue in the next block, so its lines are
-   carried (only its own pixels; everything already emitted is cleared from the
-   carry) and it is labelled again with the next block.  A component is emitted
-   exactly once, when a line without it follows.  The carry never grows beyond
-   ``max_object_lines``: a longer object (a jam) is emitted as ``oversize`` and
-   the sorter rejects it.
+   on each block alone, so every pixel is labelled once.  An object that
+   reaches the block's last line is kept *open* (its pieces, flat-fielded
+   crops with their masks, and running area, extent and centroid sums) with
+   the id of each of its pixels on that line; a component of the next block
+   that touches one of those pixels (8-connected: the pixel above or either
+   diagonal) joins the object, and objects can merge through it (union-find).
+   An object is emitted exactly once, when none of its pixels reaches the last
+   line, its pieces assembled into one crop.  An open object never spans more
+   than ``max_object_lines``: a longer one (a jam) is emitted as ``oversize``
+   and the sorter rejects it.
 4. **Bad data.**  A block of the wrong shape or dtype, or with too little
    background to be a plausible backlit image (lamp failure, sensor glitch), or
    a gap in the encoder ticks (dropped lines) is not segmented: its tick range
    is returned as a *bad region* (the sorter fires the whole bank over it) and
    the open objects that run into it are emitted flagged ``truncated``.
 
-Memory is bounded by ``width * (block_lines + max_object_lines)`` pixels,
-whatever the length of the stream.
+Memory is bounded by one block plus the crops of the open objects (at most
+``max_object_lines`` long each), whatever the length of the stream.
 
 References
 ----------
@@ -95,7 +98,9 @@ class Segment:
     image : ndarray, shape (h, w), uint8
         Flat-fielded grey crop: the bounding box plus ``crop_margin`` pixels on
         each side where the stream has them (texture features need a pixel's
-        whole 3 x 3 neighbourhood inside the image).
+        whole 3 x 3 neighbourhood inside the image).  Only the object's pixels
+        (``mask``) are defined; of an object stitched across blocks, crop
+        pixels outside every piece hold ``reference_level``.
     mask : ndarray of bool, same shape
         The object's pixels in the crop.
     crop_tick0, crop_col0 : int
@@ -130,6 +135,41 @@ class BadRegion:
     tick0: int
     tick1: int
     reason: str
+
+
+class _Open:
+    """An object that may continue in the next block: its pieces and running statistics (global)."""
+
+    __slots__ = ("pieces", "area", "top", "bottom", "left", "right", "sum_r", "sum_c")
+
+    def __init__(self) -> None:
+        self.pieces: list[tuple] = []
+        self.area = 0
+        self.top = self.left = 1 << 62
+        self.bottom = self.right = -1
+        self.sum_r = self.sum_c = 0.0
+
+    @classmethod
+    def merge(cls, objs: list[_Open]) -> _Open:
+        out = cls()
+        for o in objs:
+            out.pieces += o.pieces
+            out.area += o.area
+            out.top, out.bottom = min(out.top, o.top), max(out.bottom, o.bottom)
+            out.left, out.right = min(out.left, o.left), max(out.right, o.right)
+            out.sum_r += o.sum_r
+            out.sum_c += o.sum_c
+        return out
+
+    def add(self, st: list, tick0: int, piece: tuple) -> None:
+        """Add a component with stats row ``st`` (block-local) of the block starting at ``tick0``."""
+        a = int(st[0])
+        self.pieces.append(piece)
+        self.area += a
+        self.top, self.bottom = min(self.top, tick0 + int(st[1])), max(self.bottom, tick0 + int(st[2]))
+        self.left, self.right = min(self.left, int(st[3])), max(self.right, int(st[4]))
+        self.sum_r += float(st[5]) + a * tick0
+        self.sum_c += float(st[6])
 
 
 class StreamSegmenter:
@@ -202,10 +242,10 @@ class StreamSegmenter:
         self.crop_margin = int(crop_margin)
         self.backlight: np.ndarray | None = None  # per-column backlight, float32
         self.next_tick: int | None = None
-        self._carry_img = np.empty((0, self.width), np.uint8)
-        self._carry_mask = np.empty((0, self.width), np.uint8)
-        self._carry_tick0 = 0
-        self._carry_fg = 0
+        self._open: dict[int, _Open] = {}        # objects that reached the last line of the previous block
+        self._last_ids: np.ndarray | None = None   # open-object id of each pixel of that line (-1 none)
+        self._next_open = 0
+        self._pairs = np.empty((3 * self.width, 2), np.int64)
         self.blocks_seen = 0
         self.bad_blocks = 0
 
@@ -254,23 +294,41 @@ class StreamSegmenter:
         _kernels.flat_field_crop(np.ascontiguousarray(raw), gain, out)
         return out
 
-    def _emit(self, labels: np.ndarray, img: np.ndarray, stats: np.ndarray, cents: np.ndarray, k: int,
-              tick0: int, flags: list[str]) -> Segment:
-        x, y, w, h, area = (int(v) for v in stats[k])
+    def _piece(self, labels: np.ndarray, img: np.ndarray, st: list, k: int, tick0: int) -> tuple:
+        """(crop tick, crop col, flat-fielded crop, mask) of component ``k`` (stats row ``st``) of a
+        block, with the margin."""
         p = self.crop_margin
-        ya, yb = max(y - p, 0), min(y + h + p, labels.shape[0])
-        xa, xb = max(x - p, 0), min(x + w + p, labels.shape[1])
+        top, bottom, left, right = int(st[1]), int(st[2]), int(st[3]), int(st[4])
+        ya, yb = max(top - p, 0), min(bottom + 1 + p, labels.shape[0])
+        xa, xb = max(left - p, 0), min(right + 1 + p, labels.shape[1])
         mask = labels[ya:yb, xa:xb] == k
+        return tick0 + ya, xa, self.flat_field(img[ya:yb, xa:xb], xa), mask
+
+    def _segment(self, obj: _Open, flags: list[str]) -> Segment:
+        """Assemble an object's pieces into one crop."""
         fl = list(flags)
-        if x == 0 or x + w == self.width:
+        if obj.left == 0 or obj.right == self.width - 1:
             fl.append("edge")
-        return Segment(tick0 + y, tick0 + y + h - 1, x, x + w - 1, self.flat_field(img[ya:yb, xa:xb], xa), mask, area,
-                       (tick0 + float(cents[k, 1]), float(cents[k, 0])), fl, self.blocks_seen,
-                       tick0 + ya, xa)
+        if len(obj.pieces) == 1:
+            r0, c0, im, m = obj.pieces[0]
+        else:
+            r0 = min(q[0] for q in obj.pieces)
+            c0 = min(q[1] for q in obj.pieces)
+            r1 = max(q[0] + q[3].shape[0] for q in obj.pieces)
+            c1 = max(q[1] + q[3].shape[1] for q in obj.pieces)
+            im = np.full((r1 - r0, c1 - c0), min(255, int(round(self.reference_level))), np.uint8)
+            m = np.zeros((r1 - r0, c1 - c0), np.bool_)
+            for pr, pc, pim, pm in obj.pieces:
+                h, w = pm.shape
+                im[pr - r0:pr - r0 + h, pc - c0:pc - c0 + w] = pim
+                m[pr - r0:pr - r0 + h, pc - c0:pc - c0 + w] |= pm
+        a = max(obj.area, 1)
+        return Segment(obj.top, obj.bottom, obj.left, obj.right, im, m, obj.area,
+                       (obj.sum_r / a, obj.sum_c / a), fl, self.blocks_seen, r0, c0)
 
     @staticmethod
-    def _label(mask: np.ndarray, n_fg: int | None = None) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-        """8-connected labelling with OpenCV-style stats (x, y, w, h, area) and centroids (x, y).
+    def _label(mask: np.ndarray, n_fg: int | None = None) -> tuple[int, np.ndarray, np.ndarray]:
+        """8-connected labelling and per-label (area, top, bottom, left, right, sum_rows, sum_cols).
 
         ``cv2.connectedComponents`` without its stats plus one compiled pass
         for them is about 3 times faster than ``connectedComponentsWithStats``;
@@ -279,28 +337,13 @@ class StreamSegmenter:
         """
         small = n_fg is not None and n_fg < 65535
         n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U if small else cv2.CV_32S)
-        st = _kernels.component_stats(labels, n)
-        stats = np.empty((n, 5), np.int64)
-        stats[:, 0] = st[:, 3]
-        stats[:, 1] = st[:, 1]
-        stats[:, 2] = st[:, 4] - st[:, 3] + 1
-        stats[:, 3] = st[:, 2] - st[:, 1] + 1
-        stats[:, 4] = st[:, 0]
-        area = np.maximum(st[:, 0], 1)
-        cents = np.stack([st[:, 6] / area, st[:, 5] / area], axis=1)
-        return n, labels, stats, cents
+        return n, labels, _kernels.component_stats(labels, n)
 
-    def _drain_carry(self, flag: str) -> list[Segment]:
-        """Emit whatever is carried (it can no longer continue) flagged ``flag``."""
-        out: list[Segment] = []
-        if self._carry_mask.shape[0]:
-            n, labels, stats, cents = self._label(self._carry_mask)
-            for k in range(1, n):
-                if stats[k, cv2.CC_STAT_AREA] >= self.min_area:
-                    out.append(self._emit(labels, self._carry_img, stats, cents, k, self._carry_tick0, [flag]))
-        self._carry_img = self._carry_img[:0]
-        self._carry_mask = self._carry_mask[:0]
-        self._carry_fg = 0
+    def _drain_open(self, flag: str) -> list[Segment]:
+        """Emit the open objects (they can no longer continue) flagged ``flag``."""
+        out = [self._segment(o, [flag]) for o in self._open.values() if o.area >= self.min_area]
+        self._open = {}
+        self._last_ids = None
         return out
 
     # ------------------------------------------------------------------ public
@@ -328,7 +371,7 @@ class StreamSegmenter:
                 bad.append(BadRegion(self.next_tick, block.tick0 - 1, "tick_gap"))
             else:
                 bad.append(BadRegion(block.tick0, self.next_tick - 1, "tick_overlap"))
-            out += self._drain_carry("truncated")
+            out += self._drain_open("truncated")
         problem = self._check_block(block)
         if problem is None and self.backlight is None:
             problem = self._init_backlight(block.image)
@@ -346,56 +389,82 @@ class StreamSegmenter:
             self.bad_blocks += 1
             n_bad = max(n_lines, 1)
             bad.append(BadRegion(block.tick0, block.tick0 + n_bad - 1, f"bad_block: {problem}"))
-            out += self._drain_carry("truncated")
+            out += self._drain_open("truncated")
             self.next_tick = block.tick0 + n_bad
             return out, bad
         self._update_backlight(bg_sum, bg_cnt, n_lines)
         self.next_tick = block.tick0 + n_lines
-        flat = img
-
-        carry_rows = self._carry_mask.shape[0]
-        if carry_rows:
-            buf_img = np.concatenate([self._carry_img, flat])
-            buf_mask = np.concatenate([self._carry_mask, fg])
-            tick0 = self._carry_tick0
-        else:
-            buf_img, buf_mask, tick0 = flat, fg, block.tick0
-        n, labels, stats, cents = self._label(buf_mask, n_fg + self._carry_fg)
-        rows = buf_mask.shape[0]
-        bottom = stats[:, cv2.CC_STAT_TOP] + stats[:, cv2.CC_STAT_HEIGHT]
-        open_ids = []
-        for k in range(1, n):
-            if stats[k, cv2.CC_STAT_AREA] < self.min_area and bottom[k] < rows:
-                continue
-            if bottom[k] == rows:
-                if stats[k, cv2.CC_STAT_HEIGHT] >= self.max_object_lines:
-                    out.append(self._emit(labels, buf_img, stats, cents, k, tick0, ["oversize"]))
-                else:
-                    open_ids.append(k)
-            else:
-                out.append(self._emit(labels, buf_img, stats, cents, k, tick0, []))
-        if open_ids:
-            r0 = max(int(min(stats[k, cv2.CC_STAT_TOP] for k in open_ids)) - self.crop_margin, 0)
-            keep = np.zeros(n, np.bool_)
-            keep[open_ids] = True
-            carry = np.empty((rows - r0, self.width), np.uint8)
-            _kernels.select_labels(labels[r0:], keep, carry)
-            self._carry_mask = carry
-            self._carry_fg = int(sum(int(stats[k, cv2.CC_STAT_AREA]) for k in open_ids))
-            self._carry_img = np.ascontiguousarray(buf_img[r0:])
-            self._carry_tick0 = tick0 + r0
-        else:
-            self._carry_mask = buf_mask[:0]
-            self._carry_img = buf_img[:0]
-            self._carry_fg = 0
-        out.sort(key=lambda s: s.tick0)
+        out += self._stitch(img, fg, n_fg, block.tick0)
+        out.sort(key=lambda q: q.tick0)
         return out, bad
+
+    def _stitch(self, img: np.ndarray, fg: np.ndarray, n_fg: int, tick0: int) -> list[Segment]:
+        """Label the block alone and join its components to the open objects across the boundary.
+
+        Every pixel is labelled once: a component of the new block that touches
+        (8-connected) the previous block's last line through an open object's
+        pixel joins that object (objects can merge through it); an object none
+        of whose pixels reach the block's last line is complete.
+        """
+        rows = fg.shape[0]
+        n, labels, st = self._label(fg, n_fg)
+        # union-find over the new components (1..n-1) and the open objects (n + index)
+        open_ids = list(self._open)
+        parent = list(range(n + len(open_ids)))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        if open_ids and self._last_ids is not None:
+            index = {oid: n + j for j, oid in enumerate(open_ids)}
+            m = _kernels.boundary_pairs(labels[0], self._last_ids, self._pairs)
+            for lab, oid in set(map(tuple, self._pairs[:m].tolist())):
+                ra, rb = find(int(lab)), find(index[int(oid)])
+                if ra != rb:
+                    parent[max(ra, rb)] = min(ra, rb)
+        stl = st.tolist()
+        groups: dict[int, tuple[list[int], list[int]]] = {}
+        for k in range(1, n):
+            a, top, bottom = stl[k][0], stl[k][1], stl[k][2]
+            if a < self.min_area and top > 0 and bottom < rows - 1:
+                continue                               # a speck that can join nothing
+            groups.setdefault(find(k), ([], []))[0].append(k)
+        for j, oid in enumerate(open_ids):
+            groups.setdefault(find(n + j), ([], []))[1].append(oid)
+        out: list[Segment] = []
+        new_open: dict[int, _Open] = {}
+        lab2open = np.full(n, -1, np.int64)
+        for comps, olds in groups.values():
+            if not comps:                              # an open object that did not continue
+                o = self._open[olds[0]]
+                if o.area >= self.min_area:
+                    out.append(self._segment(o, []))
+                continue
+            obj = _Open.merge([self._open[oid] for oid in olds])
+            for k in comps:
+                obj.add(stl[k], tick0, self._piece(labels, img, stl[k], k, tick0))
+            if any(stl[k][2] == rows - 1 for k in comps):
+                if obj.bottom - obj.top + 1 >= self.max_object_lines:
+                    out.append(self._segment(obj, ["oversize"]))
+                    continue
+                oid = self._next_open
+                self._next_open += 1
+                new_open[oid] = obj
+                lab2open[comps] = oid
+            elif obj.area >= self.min_area:
+                out.append(self._segment(obj, []))
+        self._open = new_open
+        self._last_ids = lab2open[labels[-1]] if new_open else None
+        return out
 
     def flush(self) -> list[Segment]:
         """End of stream: emit the objects still open (flagged ``truncated``)."""
-        return self._drain_carry("truncated")
+        return self._drain_open("truncated")
 
     @property
     def carry_lines(self) -> int:
-        """Lines currently carried to the next block."""
-        return int(self._carry_mask.shape[0])
+        """Lines spanned by the longest object still open."""
+        return max((o.bottom - o.top + 1 for o in self._open.values()), default=0)

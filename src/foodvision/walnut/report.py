@@ -201,9 +201,10 @@ def write_report(result: dict[str, Any], folder: str | os.PathLike, *, title: st
             rep.paragraph(f"Synthetic images from {g.get('name')} version {g.get('version')}, seed {g.get('seed')}, "
                           f"difficulty {g.get('parameters', {}).get('difficulty')}, "
                           f"{dataset.mm_per_px} mm per pixel.", note=True)
-        ims = [dataset.image(i) for i in range(len(dataset))] if len(dataset) <= 2000 else []
-        if ims:
-            rep.figure(montage_figure(ims, dataset.subtypes or dataset.labels), "samples",
+        kinds = [s or lab for s, lab in zip(dataset.subtypes, dataset.labels)]
+        pick = [i for k in dict.fromkeys(kinds) for i in [j for j, kk in enumerate(kinds) if kk == k][:6]]
+        if pick:
+            rep.figure(montage_figure([dataset.image(i) for i in pick], [kinds[i] for i in pick]), "samples",
                        "Backlit images (compare fig. 5.1b): rows light meat, dark meat, shell inner side up, "
                        "shell outer side up.")
     tabs = table_rows(result)
@@ -224,6 +225,14 @@ def write_report(result: dict[str, Any], folder: str | os.PathLike, *, title: st
     rep.heading("Shell recall against meat loss")
     rep.figure(recall_figure(result), "shell_recall", "Pooled test decision values of all trials; a sorter picks "
                "its threshold on this curve for a target shell recall.")
+    rep.heading("Hyper-parameters chosen by cross-validation (times over the trials)")
+    hrows = []
+    for key, name in [("svm_rfe", "SVM-RFE"), ("svm_all", "SVM (56)")] + [
+            (f, FAMILY_TITLES.get(f, f)) for f in result.get("families", {})]:
+        hp = (result[key] if key in ("svm_rfe", "svm_all") else result["families"][key])["hyperparameters"]
+        hrows.append([name, ", ".join(f"{c}: {n}" for c, n in hp["C"].items()),
+                      ", ".join(f"{g}: {n}" for g, n in hp["g"].items())])
+    rep.table(["method", "C", "g (gamma = g / k)"], hrows)
     leak = result["standardisation_leak"]
     rep.heading("Standardisation leak")
     rep.paragraph(f"SVM on all 56 features, same C and gamma: standardised with the training split "

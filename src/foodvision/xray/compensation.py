@@ -316,7 +316,8 @@ def attenuation(adu, dark, bright, floor: float = 1e-4) -> np.ndarray:
     d = np.asarray(dark, np.float64)
     b = np.asarray(bright, np.float64)
     if d.shape != (x.shape[-1],) or b.shape != (x.shape[-1],):
-        raise ValueError(f"dark and bright must have shape ({x.shape[-1]},) like the lines, got {d.shape} and {b.shape}")
+        raise ValueError(f"dark and bright must have shape ({x.shape[-1]},) like the lines, "
+                         f"got {d.shape} and {b.shape}")
     den = b - d
     if np.any(den <= 0):
         bad = int(np.argmax(den <= 0))

@@ -306,7 +306,8 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
     s = np.asarray(sigma, np.float64)
     v = np.asarray(valid, bool)
     if r.ndim != 2 or r.shape != s.shape or r.shape != v.shape:
-        raise ValueError(f"residual, sigma and valid must be 2-D arrays of one shape, got {r.shape}, {s.shape}, {v.shape}")
+        raise ValueError(f"residual, sigma and valid must be 2-D arrays of one shape, "
+                         f"got {r.shape}, {s.shape}, {v.shape}")
     check_positive(smooth_sigma_px, "smooth_sigma_px")
     if not 0 < hysteresis <= 1:
         raise ValueError(f"hysteresis must be in (0, 1], got {hysteresis}")

@@ -96,7 +96,8 @@ def evaluate(truth: dict, products: list[dict], *, key: str = "detections", deci
             sel = [h for s, h in items if lo <= s < hi or (hi == SIZE_BINS_MM[cat][-1][1] and s == hi)]
             bins.append({"min": lo, "max": hi, "n": len(sel), "detected": int(sum(sel))})
         ge2 = [h for s, h in items if s >= 2.0]
-        det[cat] = {"by_size_mm": bins, "n": len(items), "recall": (sum(h for _, h in items) / len(items)) if items else None,
+        rec = (sum(h for _, h in items) / len(items)) if items else None
+        det[cat] = {"by_size_mm": bins, "n": len(items), "recall": rec,
                     "recall_ge_2mm": (sum(ge2) / len(ge2)) if ge2 else None}
     clean = [f for f in truth["fillets"] if not f["contaminants"]]
     dirty = [f for f in truth["fillets"] if f["contaminants"]]

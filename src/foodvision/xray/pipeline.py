@@ -68,7 +68,7 @@ class InspectorConfig:
     registration_px : float
         Range-to-X-ray misregistration (pixels) in the local noise model.
     psf_sigma_px : float or None
-        Detector blur (pixels); None: estimated from the first product.
+        Detector blur (pixels); None: estimated from the first four products.
     degree : int
         Degree of f_XL in D.
     object_mm : float
@@ -211,6 +211,8 @@ class Inspector:
         self.seconds = 0.0
         self.mapping_history: list[list[float]] = []
         self._bands: dict = {}
+        self._psf_scores = None
+        self._psf_seen = 0
 
     # ------------------------------------------------------------------ per block
     def _band(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -345,15 +347,24 @@ class Inspector:
         yield from self.finish()
 
     # ------------------------------------------------------------------ per product
+    _PSF_GRID = (0.0, 0.3, 0.45, 0.6, 0.75, 0.9, 1.2)
+    _PSF_PRODUCTS = 4
+
     def _estimate_psf(self, A, D, valid) -> float:
-        best, best_s = 0.0, np.inf
-        for s in (0.0, 0.3, 0.45, 0.6, 0.75, 0.9, 1.2):
+        """Detector blur from the data: the sigma whose blurred pseudo X-ray leaves the smallest residual.
+
+        The robust residual scale (MAD) of each candidate is accumulated over
+        the first ``_PSF_PRODUCTS`` products (in the rims, where the blur
+        matters, one product is a noisy judge); then the estimate is frozen.
+        """
+        if self._psf_scores is None:
+            self._psf_scores = np.zeros(len(self._PSF_GRID))
+        for i, s in enumerate(self._PSF_GRID):
             r = compensate(np.where(valid, A, 0.0), self.mapping, np.where(valid, D, 0.0), s)["log"][valid]
-            med = np.median(r)
-            sc = np.median(np.abs(r - med))
-            if sc < best_s:
-                best, best_s = s, sc
-        return best
+            if r.size:
+                self._psf_scores[i] += np.median(np.abs(r - np.median(r))) ** 2 * r.size
+        self._psf_seen += 1
+        return float(self._PSF_GRID[int(np.argmin(self._psf_scores))])
 
     def _eroded(self, mask: np.ndarray) -> np.ndarray:
         from scipy.ndimage import binary_erosion
@@ -405,7 +416,7 @@ class Inspector:
         Az = np.where(good, A, 0.0)
         resid = np.zeros_like(Az)
         if self.mapping is not None:
-            if self.psf_sigma_px is None:
+            if self.config.psf_sigma_px is None and self._psf_seen < self._PSF_PRODUCTS:
                 self.psf_sigma_px = self._estimate_psf(A, D, good & (D > cfg.d_min_mm))
             comp = compensate(Az, self.mapping, Dz, self.psf_sigma_px)
             resid = np.where(good, comp["log"], 0.0)

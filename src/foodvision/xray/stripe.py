@@ -81,7 +81,8 @@ def detect_stripe(image, *, method: str = "gaussian", row_range=None, min_peak: 
         lo = np.asarray(row_range[0], np.int64)
         hi = np.asarray(row_range[1], np.int64)
         if lo.shape != (W,) or hi.shape != (W,):
-            raise ValueError(f"row_range must be two arrays of shape ({W},) (one per column), got {lo.shape}, {hi.shape}")
+            raise ValueError(f"row_range must be two arrays of shape ({W},) (one per column), "
+                             f"got {lo.shape}, {hi.shape}")
     if not 0.0 < threshold < 1.0:
         raise ValueError(f"threshold must be in (0, 1), got {threshold}")
     rows = np.empty(W)

@@ -86,3 +86,27 @@ def test_range_mapper_bad_input(mapper):
         mapper.map_camera("Z9", np.zeros((2, 640)))
     with pytest.raises(ValueError, match="empty"):
         mapper.range_lines({})
+
+
+def test_live_twin_full_frames_range_line(rig, mapper):
+    """The fillet layout as a Scene of the rig twin: full CCD frames -> stripe -> LUTs -> range line."""
+    from foodvision.sim.materials import transmission
+    from foodvision.sim.twin import LiveSource, RigTwin
+    from foodvision.xray.pipeline import Inspector
+    from foodvision.xray.source import blocks_from_ticks
+
+    lay = make_layout(np.random.default_rng(8), 1, belt_x_range=tuple(rig.belt_x_range))
+    k0, k1 = lay.tick_range(lay.fillets[0])
+    mid = (k0 + k1) // 2
+    ticks = range(mid, mid + 4)
+    src = LiveSource(RigTwin(rig, seed=2), lay, ticks, transmission=lambda p: transmission(p))
+    insp = Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm)
+    blocks = list(blocks_from_ticks(src, mapper.n_pixels, block=8))
+    assert len(blocks) == 1 and blocks[0]["xray"].shape == (4, mapper.n_pixels)
+    rows = insp._rows(blocks[0])
+    D, flag = mapper.range_lines(rows)
+    Dt = true_path_lengths(lay, rig.xray, list(ticks))
+    m = (flag == MEASURED) & (Dt > 2.0)
+    e = np.abs(D[m] - Dt[m])
+    assert e.size > 200
+    assert np.median(e) < TOL["xray_range_median_abs_mm"]
