@@ -139,7 +139,7 @@ def main() -> int:
 
     # warm-up (numba caches, first-call costs) on a separate sorter
     warm = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz)
-    warm.warmup()
+    warm.warmup()                 # also freezes the garbage collector's view of the start-up objects
     for b in blocks[:8]:
         warm.process(b)
 

@@ -146,14 +146,18 @@ def test_late_decision(model, monkeypatch, policy):
         assert s.stats["accepted"] == 1 and cmds == []
 
 
-def test_object_detected_too_late_is_unejectable(model):
+def test_object_detected_too_late_is_unejectable(model, tmp_path):
     img = _empty()
     cv2.ellipse(img, (800, 300), (40, 25), 30, 0, 360, 90, -1)
     bank = NozzleBank(width_px=W, n_nozzles=64, distance_ticks=60, valve_latency_s=0.01)   # 12 mm away
-    s = WalnutSorter(model, bank, nominal_ticks_per_s=RATE)
+    log = AuditLog(tmp_path / "a.jsonl")
+    s = WalnutSorter(model, bank, nominal_ticks_per_s=RATE, audit=log)
     cmds = _run(s, img)
-    assert s.stats["unejectable"] == 1 and cmds == []
-    assert s.recent_rejects[-1].reason.startswith("unejectable")
+    log.close()
+    assert s.stats["unejectable"] == 1 and cmds == [] and s.stats["rejected"] == 0
+    (rec,) = [json.loads(x) for x in (tmp_path / "a.jsonl").read_text().splitlines() if '"decision"' in x
+              and '"type":"decision"' in x]
+    assert rec["decision"] == "unejectable" and rec["nozzles"] is None
 
 
 def test_watershed_splits_two_touching_discs():
@@ -227,3 +231,18 @@ def test_malformed_blocks_never_raise(model, bad):
     cmds = s.process(LineBlock(256, img[256:], 383 / RATE))
     if bad == "no_tick":
         assert any(c.fragment_id == -1 for c in cmds)
+
+
+def test_feature_threads_give_the_same_decisions(model):
+    img = _empty(640)
+    rng = np.random.default_rng(4)
+    for _ in range(12):
+        c = (int(rng.integers(60, W - 60)), int(rng.integers(40, 600)))
+        cv2.ellipse(img, c, (int(rng.integers(15, 40)), int(rng.integers(15, 30))), float(rng.uniform(0, 180)),
+                    0, 360, int(rng.integers(40, 160)), -1)
+    runs = []
+    for n_jobs in (1, 2):
+        s = _sorter(model, n_jobs=n_jobs, threshold=-1e9)      # reject all: every decision is kept
+        _run(s, img)
+        runs.append(sorted((d.fragment_id, d.score) for d in s.recent_rejects))
+    assert runs[0] == runs[1] and len(runs[0]) > 3

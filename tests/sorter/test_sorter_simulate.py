@@ -25,7 +25,7 @@ def test_accounting_is_consistent(model):
     assert s["meat_lost"] + s["meat_kept"] == s["meats"]
     assert s["mistimed_rejects"] == 0
     assert s["decisions_logged"] == 0            # no audit log given
-    assert s["rejected"] + s["accepted"] == s["fragments"]
+    assert s["rejected"] + s["accepted"] + s["unejectable"] == s["fragments"]
     assert s["realtime_factor"] > 0 and s["fragments_per_s"] > 0
     json.dumps(s, allow_nan=False)
 

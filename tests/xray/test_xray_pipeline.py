@@ -137,3 +137,18 @@ def test_rig_inspect_cli_json(rig, tmp_path):
     res3 = CliRunner().invoke(inspect, [str(rec), "--rig", str(rigfile), "--out", str(tmp_path / "o"), "--force",
                                         "--no-report"])
     assert res3.exit_code == 0 and "realtime factor" in res3.output
+
+
+def test_stream_without_range_and_tiny_product_is_strict_json(mapper):
+    """No camera data at all and a tiny absorber: flagged, rejected fail-safe, strict-JSON results."""
+    from foodvision.xray.run import _finite
+
+    n = mapper.n_pixels
+    dark = np.full(n, 600, np.uint16)
+    bright = np.full(n, 40600, np.uint16)
+    lines = np.repeat(bright[None], 60, axis=0)
+    lines[20:23, 600:606] = 20600  # half transmission on a 3 x 6 pixel spot
+    insp = Inspector(mapper, dark, bright)
+    res = insp.feed({"k0": 0, "k1": 60, "xray": lines, "profiles": {}}) + insp.finish()
+    assert len(res) == 1 and res[0].decision == "reject" and res[0].bad_ticks > 0
+    json.dumps(_finite([r.to_dict() for r in res]), allow_nan=False)

@@ -110,3 +110,25 @@ def test_live_twin_full_frames_range_line(rig, mapper):
     e = np.abs(D[m] - Dt[m])
     assert e.size > 200
     assert np.median(e) < TOL["xray_range_median_abs_mm"]
+
+
+@given(st.floats(1.5, 2.5), st.floats(-50.0, 50.0), st.floats(0.01, 0.2), st.floats(100.0, 300.0))
+@settings(max_examples=25, deadline=None)
+def test_fusion_exact_for_linear_luts(scale, offset, slope, row):
+    """Law: LUTs linear in (col, row) and a straight stripe give a range line linear in u', exactly."""
+    H, W = 480, 640
+    rr, cc = np.mgrid[0:H, 0:W].astype(float)
+    pos = scale * cc + offset + 0.01 * rr        # u' grows with the column
+    path = slope * rr                            # D grows with the row
+    m = RangeMapper({"A1": (pos, path)}, 1280)
+    rows = np.full((1, W), row)
+    D, flag = m.range_lines({"A1": rows})
+    j = np.nonzero(flag[0] == MEASURED)[0]
+    assert j.size > 100
+    # the stripe row is constant, so D is constant on every measured detector pixel
+    assert np.allclose(D[0, j], slope * row, atol=1e-9)
+    # detector pixels outside the camera's u' span are never reported as measured
+    u_lo = offset + 0.01 * row
+    u_hi = scale * (W - 1) + offset + 0.01 * row
+    outside = (np.arange(1280) < u_lo - 1e-9) | (np.arange(1280) > u_hi + 1e-9)
+    assert not np.any(flag[0, outside] == MEASURED)

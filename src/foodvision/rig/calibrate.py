@@ -415,13 +415,13 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         raise RigCalibrationError("combined check: no CCD sees a pin end in its calibration frame")
     errors = {}
     for name, r in ccd.items():
-        errors[name] = _strip_n(r.calibration.errors)
-    errors["xray"] = _strip_n(xcal.errors)
-    errors["combined"] = _strip_n(error_statistics(np.concatenate(all_d), pixel_mm))
+        errors[name] = _as_floats(r.calibration.errors)
+    errors["xray"] = _as_floats(xcal.errors)
+    errors["combined"] = _as_floats(error_statistics(np.concatenate(all_d), pixel_mm))
     result = RigCalibration(ccd=ccd, xray=xcal, faces=faces, frames=sel, shadows=shadows, shadow_pin=shadow_pin,
                             xray_dropped=xdropped, combined=combined, errors=errors, rig_public=pub)
     result.frame_offset_mm = frame_offset
-    result.combined_by_camera = {n: _strip_n(error_statistics(np.abs(c["u_estimated"] - c["u_extracted"]), pixel_mm))
+    result.combined_by_camera = {n: _as_floats(error_statistics(np.abs(c["u_estimated"] - c["u_extracted"]), pixel_mm))
                                  for n, c in combined.items()}
     from foodvision.rig.coplanarity import sheet_camera, shift_camera_z
     result.beam_cameras = {n: shift_camera_z(r.calibration.camera, frame_offset[n] if compensate_frame_offset
@@ -452,5 +452,5 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     return result
 
 
-def _strip_n(stats: dict) -> dict:
+def _as_floats(stats: dict) -> dict:
     return {u: {k: float(v) for k, v in s.items()} for u, s in stats.items()}

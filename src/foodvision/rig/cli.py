@@ -125,6 +125,6 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     from rich.console import Console
 
     from foodvision.rig._demo import print_tables
-    print_tables(Console(), cal.errors)
+    print_tables(Console(), cal.errors, cal.combined_by_camera)
     click.echo(f"rig: {path}\nreport: {page}")
 

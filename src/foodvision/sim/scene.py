@@ -16,7 +16,7 @@ Laser
     surface above the belt at scene (x, z); 0 on the bare belt.  The twin cuts
     it with the laser sheet, projects the stripe into each CCD through the
     true camera, tests occlusion along the line of sight, and adds blur,
-    speckle and noise (:func:`foodvision.sim.ccd_render.render_stripe_frame`).
+    speckle and noise (:func:`foodvision.sim.ccd_render.stripe_image`).
     A scene may instead provide ``render_ccd(ccd, tick, pitch, laser) -> float
     image`` when it has texture the height field cannot carry (the printed
     dots of the calibration model); the twin still adds blur and noise.

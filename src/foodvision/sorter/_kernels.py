@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "select_labels", "boundary_pairs"]
+__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "boundary_pairs"]
 
 
 @njit(cache=True, nogil=True)
@@ -111,15 +111,6 @@ def component_stats(labels, n):  # pragma: no cover - compiled
                 st[q, 5] += r
                 st[q, 6] += c
     return st
-
-
-@njit(cache=True, nogil=True)
-def select_labels(labels, keep, out):  # pragma: no cover - compiled
-    """``out = keep[labels]`` as uint8 0/1 (the carry of the open components)."""
-    h, w = labels.shape
-    for r in range(h):
-        for c in range(w):
-            out[r, c] = 1 if keep[labels[r, c]] else 0
 
 
 @njit(cache=True, nogil=True)

@@ -118,7 +118,7 @@ class SorterConfig:
         nothing; the fsync, in a background thread off the critical path,
         bounds what a power failure can lose to these blocks).
     n_jobs : int
-        Threads for feature extraction.
+        Threads for feature extraction (a persistent pool; -1 = all cores).
     """
 
     target_shell_recall: float = 0.999
@@ -148,6 +148,8 @@ class SorterConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.solidity_split <= 1:
             raise ValueError(f"solidity_split must be in (0, 1], got {self.solidity_split!r}")
+        if not isinstance(self.n_jobs, (int, np.integer)) or self.n_jobs == 0:
+            raise ValueError(f"n_jobs must be a non-zero integer (-1 = all cores), got {self.n_jobs!r}")
         if int(self.audit_sync_blocks) < 1:
             raise ValueError(f"audit_sync_blocks must be >= 1, got {self.audit_sync_blocks!r}")
 
@@ -164,7 +166,7 @@ class Decision:
     centroid: tuple[float, float]
     area_px: int
     score: float | None
-    decision: str            # "reject" or "accept"
+    decision: str            # "reject", "accept" or "unejectable" (detected after its open tick)
     reason: str              # "shell", "meat" or a fail-safe reason
     parts: int = 1
     part_scores: list[float] | None = None
@@ -358,6 +360,14 @@ class WalnutSorter:
         self.scheduler = EjectorScheduler(bank)
         self.clock = TickClock(nominal_ticks_per_s)
         self.audit = audit
+        self._pool = None
+        if int(self.config.n_jobs) != 1:
+            import os
+            from concurrent.futures import ThreadPoolExecutor
+
+            nj = int(self.config.n_jobs)
+            self._n_workers = max(1, (os.cpu_count() or 1) + 1 + nj if nj < 0 else nj)
+            self._pool = ThreadPoolExecutor(max_workers=self._n_workers, thread_name_prefix="sorter-features")
         self._syncer = _AuditSyncer(audit.path) if audit is not None and hasattr(audit, "path") else None
         self.model_sha256 = model.sha256
         self.feature_names = list(model.feature_names)
@@ -386,10 +396,17 @@ class WalnutSorter:
                                "target_shell_recall": c.target_shell_recall, "config": asdict(c),
                                "bank": bank.to_dict(), "reference_level": ref, "mm_per_px": self.mm_per_px})
 
-    def warmup(self) -> float:
-        """Run the whole chain once on synthetic blocks (a bare belt and one dark disc) so that
-        compiled kernels and lazy imports are loaded before the belt starts; the sorter's own
-        state, counters and audit log are untouched.  Returns the seconds it took."""
+    def warmup(self, freeze_gc: bool = True) -> float:
+        """Get ready before the belt starts; return the seconds it took.
+
+        Runs the whole chain once on synthetic blocks (a bare belt and two
+        touching discs) so that compiled kernels and lazy imports are loaded;
+        the sorter's own state, counters and audit log are untouched.  With
+        ``freeze_gc`` the process's objects so far (modules, models: several
+        hundred thousand) are moved out of the cyclic garbage collector's
+        reach (:func:`gc.freeze`): otherwise a full collection traverses them
+        all and stalls one block by ~80 ms, long enough to make decisions late.
+        """
         t0 = time.perf_counter()
         tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
                            config=self.config, audit=None)
@@ -406,7 +423,12 @@ class WalnutSorter:
         for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
             lab = np.zeros((2, 2), dt)
             _kernels.component_stats(lab, 1)
-            _kernels.select_labels(lab, np.zeros(1, np.bool_), np.zeros((2, 2), np.uint8))
+            _kernels.boundary_pairs(lab[0], np.full(2, -1, np.int64), np.zeros((6, 2), np.int64))
+        if freeze_gc:
+            import gc
+
+            gc.collect()
+            gc.freeze()
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------ classification
@@ -420,8 +442,16 @@ class WalnutSorter:
         from foodvision.texture import extract_batch
 
         try:
-            F = extract_batch([c[0] for c in crops], [c[1] for c in crops], features=self.feature_names,
-                              n_jobs=self.config.n_jobs, errors="nan")
+            images, masks = [c[0] for c in crops], [c[1] for c in crops]
+            if self._pool is not None and n > 1:
+                # a persistent pool (the texture kernels release the GIL): one chunk per thread
+                k = self._n_workers
+                cuts = np.linspace(0, n, min(k, n) + 1).astype(int)
+                futs = [self._pool.submit(extract_batch, images[a:b], masks[a:b], self.feature_names, 1,
+                                          errors="nan") for a, b in zip(cuts[:-1], cuts[1:])]
+                F = np.concatenate([f.result() for f in futs])
+            else:
+                F = extract_batch(images, masks, features=self.feature_names, n_jobs=1, errors="nan")
         except Exception as exc:  # noqa: BLE001 - any failure of the feature code fails safe
             return scores, [f"classifier_error: features: {exc}"] * n
         ok = np.isfinite(F).all(axis=1)
@@ -557,6 +587,9 @@ class WalnutSorter:
         decisions, commands = self._decide(segments, [], ref, w0, time.perf_counter(), self.clock.rate)
         self._finish_block(decisions, time.perf_counter() - w0)
         self.processing_seconds += time.perf_counter() - w0
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
         if self.audit is not None:
             self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
                                "decisions_logged": self.decisions_logged})
@@ -643,7 +676,7 @@ class WalnutSorter:
                 if k_detect > cmd.open_tick:
                     # even the provisional command could not be sent in time
                     self.stats["unejectable"] += 1
-                    verdict, why = "reject", f"unejectable ({why})"
+                    verdict = "unejectable"      # the classifier's verdict stays in the reason
                 elif c.late_policy == "reject":
                     out_cmd = FireCommand(fid, cmd.nozzle0, cmd.nozzle1, cmd.open_tick, cmd.close_tick, k_detect,
                                           "late" if why == "meat" else why)
@@ -689,7 +722,9 @@ class WalnutSorter:
         mm = self.mm_per_px
         for d in decisions:
             self.stats["objects"] += 1
-            if d.decision == "reject":
+            if d.decision == "unejectable":
+                pass                            # counted in stats["unejectable"] when decided
+            elif d.decision == "reject":
                 self.stats["rejected"] += 1
                 key = d.reason.split(":")[0].split(" (")[0]
                 self.reject_reasons[key] = self.reject_reasons.get(key, 0) + 1

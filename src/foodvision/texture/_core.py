@@ -9,35 +9,30 @@ from typing import Any
 
 import numpy as np
 
-from foodvision.texture import gabor, glcm, histogram, lbp, wavelet
+from foodvision.texture import _kernels, gabor, glcm, histogram, lbp, wavelet
 from foodvision.texture._fragment import prepare
 from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES
 
 __all__ = ["extract", "extract_batch", "resolve_features"]
 
 _INDEX = {n: i for i, n in enumerate(FEATURE_NAMES)}
-_FAMILY_MODULES = {"lbp_var": lbp, "gabor": gabor, "wavelet": wavelet, "cs_glcm": glcm, "histogram": histogram}
 
 
 class _Request:
-    """A checked feature request: names in the caller's order and, per family needed,
-    (values function, plan, indices into the family's values, indices into the output)."""
+    """A checked feature request: the names in the caller's order, what to compute, and where the
+    values sit in the 56-vector the kernels fill (``order``; None = all 56 in FEATURE_NAMES order)."""
 
-    __slots__ = ("names", "steps")
+    __slots__ = ("names", "core_flags", "do_core", "gabor", "order")
 
     def __init__(self, names: tuple[str, ...]) -> None:
         self.names = names
         want = frozenset(names)
-        pos = {n: i for i, n in enumerate(names)}
-        self.steps = []
-        for fam, members in FEATURE_FAMILIES.items():
-            mod = _FAMILY_MODULES[fam]
-            plan = mod._plan(want)
-            if plan is None:
-                continue
-            src = np.array([k for k, n in enumerate(members) if n in want], dtype=np.intp)
-            dst = np.array([pos[members[k]] for k in src], dtype=np.intp)
-            self.steps.append((mod._values, plan, src, dst))
+        do_lbp, do_var = lbp._plan(want) or (False, False)
+        do_g1, do_g2 = glcm._plan(want) or (False, False)
+        self.core_flags = (do_lbp, do_var, bool(wavelet._plan(want)), do_g1, do_g2, bool(histogram._plan(want)))
+        self.do_core = any(self.core_flags)
+        self.gabor = gabor._plan(want)
+        self.order = None if names == FEATURE_NAMES else np.array([_INDEX[n] for n in names], dtype=np.intp)
 
 
 _ALL = _Request(FEATURE_NAMES)
@@ -81,10 +76,14 @@ def resolve_features(features: Any) -> _Request:
 
 def _extract_resolved(image: Any, mask: Any, request: _Request) -> np.ndarray:
     frag = prepare(image, mask)
-    out = np.empty(len(request.names), dtype=np.float64)
-    for values, plan, src, dst in request.steps:
-        out[dst] = values(frag, plan)[src]
-    return out
+    img, m, use_mask = frag.image, frag.mask, frag.use_mask
+    full = np.zeros(56)
+    # one compiled call for the LBP/VAR, wavelet, CS-GLCM and histogram families (it also gives
+    # the foreground size and mean the Gabor family needs)
+    n, mean = _kernels.core_features(img, m, use_mask, *request.core_flags, full)
+    if request.gabor is not None:
+        gabor._into(img, m, use_mask, mean, n, request.gabor, full, _kernels.O_GABOR)
+    return full if request.order is None else full[request.order]
 
 
 def extract(image: Any, mask: Any = None, features: Sequence[str] | None = None) -> np.ndarray:

@@ -9,9 +9,7 @@ import numpy as np
 from foodvision._validation import check_image_uint8
 from foodvision.texture import _kernels
 
-__all__ = ["Fragment", "prepare"]
-
-_GREY = np.arange(256, dtype=np.float64)
+__all__ = ["Fragment", "prepare", "check_mask"]
 
 
 class Fragment:
@@ -23,7 +21,7 @@ class Fragment:
     the image) as a uniform background at the foreground mean.
     """
 
-    __slots__ = ("image", "mask", "use_mask", "_hist", "_mean")
+    __slots__ = ("image", "mask", "use_mask", "_hist", "_mean", "_n")
 
     def __init__(self, image: np.ndarray, mask: np.ndarray, use_mask: bool) -> None:
         self.image = image
@@ -31,6 +29,7 @@ class Fragment:
         self.use_mask = use_mask
         self._hist: np.ndarray | None = None
         self._mean: float | None = None
+        self._n: int = 0
 
     @property
     def hist256(self) -> np.ndarray:
@@ -41,15 +40,16 @@ class Fragment:
 
     @property
     def n_foreground(self) -> int:
-        return int(self.hist256.sum())
+        if self._mean is None:
+            self._n, self._mean = _kernels.hist_mean(self.hist256)
+        return int(self._n)
 
     @property
     def grey_mean(self) -> float:
-        """Mean grey value (0..255) of the foreground."""
+        """Mean grey value (0..255) of the foreground (the same arithmetic as ``_kernels.core_features``)."""
         if self._mean is None:
-            h = self.hist256
-            self._mean = float(np.dot(h, _GREY)) / float(h.sum())
-        return self._mean
+            self._n, self._mean = _kernels.hist_mean(self.hist256)
+        return float(self._mean)
 
 
 def check_mask(mask: Any, shape: tuple[int, ...], name: str = "mask") -> np.ndarray:
@@ -84,12 +84,10 @@ def prepare(image: Any, mask: Any = None, *, image_name: str = "image", mask_nam
                              f"neighbourhood inside it, got shape {img.shape}")
         return Fragment(img, np.ones((1, 1), dtype=np.bool_), False)
     m = check_mask(mask, img.shape, mask_name)
-    rows = np.flatnonzero(m.any(axis=1))
-    if rows.size == 0:
+    r0, r1, c0, c1 = _kernels.mask_bbox(m)
+    if r0 < 0:
         raise ValueError(f"{mask_name} has no foreground pixel (all False); pass mask=None for the whole "
                          "image or check the segmentation")
-    cols = np.flatnonzero(m.any(axis=0))
-    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
     if r0 or c0 or r1 < m.shape[0] or c1 < m.shape[1]:
         img = np.ascontiguousarray(img[r0:r1, c0:c1])
         m = np.ascontiguousarray(m[r0:r1, c0:c1])

@@ -2,7 +2,12 @@
 
 Private: the public functions in the family modules validate their input and
 call these.  Every kernel works on a C-contiguous uint8 image and a boolean
-foreground mask of the same shape and touches each pixel once per pass.
+foreground mask of the same shape.  :func:`core_features` computes every
+non-Gabor family in one call (one histogram pass, one LBP/VAR pass, one
+co-occurrence pass, one pass per wavelet level) and writes them straight into
+the 56-vector, so a fragment costs one dispatch from Python; the Gabor family
+uses :func:`fill_centered32`, :func:`unpack_ccs` and :func:`abs_moments` around
+OpenCV's DFTs (``gabor.py``).
 """
 
 from __future__ import annotations
@@ -10,8 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["RIU2_TABLE", "has_interior", "fg_histogram", "lbp_var_pass", "select_ranks", "glcm_counts",
-           "glcm_props", "level16_moments", "hist_stats", "fill_centered", "haar_band_energies", "gabor_moments"]
+__all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
+           "lbp_var_pass", "select_ranks", "glcm_counts", "glcm_props", "level16_moments", "hist_stats",
+           "haar_band_energies", "core_features", "fill_centered32", "unpack_ccs", "abs_moments"]
+
+#: Offsets of the families in the 56-vector (FEATURE_NAMES order).
+O_LBP, O_VAR, O_GABOR, O_WAVELET, O_GLCM, O_HIST = 0, 10, 21, 29, 33, 43
 
 
 def _riu2_table() -> np.ndarray:
@@ -26,6 +35,10 @@ def _riu2_table() -> np.ndarray:
 
 #: riu2 mapping of the 256 codes of the 8-neighbour LBP (Ojala et al. 2002).
 RIU2_TABLE: np.ndarray = _riu2_table()
+#: Histogram family: bin (0..6) of each grey value, floor(7 g / 256), and the bin centres Val_k.
+BIN_OF_GREY: np.ndarray = ((7 * np.arange(256)) >> 8).astype(np.int64)
+BIN_VALUES: np.ndarray = (np.arange(7) + 0.5) * 256.0 / 7.0 - 0.5
+_K12 = np.arange(1, 12, dtype=np.int64)
 
 
 @njit(cache=True, nogil=True)
@@ -45,15 +58,70 @@ def has_interior(mask):
 
 
 @njit(cache=True, nogil=True)
-def fg_histogram(img, mask, use_mask):
-    """256-bin grey histogram of the foreground pixels."""
-    hist = np.zeros(256, dtype=np.int64)
-    h, w = img.shape
+def mask_bbox(mask):
+    """``(r0, r1, c0, c1)``: the bounding box of the True pixels (``r0 = -1`` when there is none)."""
+    h, w = mask.shape
+    m8 = mask.view(np.uint8)
+    r0 = -1
+    r1 = 0
+    c0 = w
+    c1 = 0
     for r in range(h):
+        row = m8[r]
+        acc = 0
         for c in range(w):
-            if (not use_mask) or mask[r, c]:
-                hist[img[r, c]] += 1
+            acc |= row[c]
+        if acc == 0:
+            continue
+        if r0 < 0:
+            r0 = r
+        r1 = r + 1
+        c = 0
+        while c < c0 and row[c] == 0:
+            c += 1
+        c0 = min(c0, c)
+        c = w
+        while c > c1 and row[c - 1] == 0:
+            c -= 1
+        c1 = max(c1, c)
+    return r0, r1, c0, c1
+
+
+@njit(cache=True, nogil=True)
+def fg_histogram(img, mask, use_mask):
+    """256-bin grey histogram (int64 counts) of the foreground pixels.
+
+    Branch-free (the mask bit is added) into 4 interleaved sub-histograms so that
+    runs of equal grey values do not serialise on one counter.
+    """
+    h, w = img.shape
+    sub = np.zeros((4, 256), dtype=np.int32)
+    m8 = mask.view(np.uint8)
+    for r in range(h):
+        g = img[r]
+        if use_mask:
+            mk = m8[r]
+            for c in range(w):
+                sub[c & 3, g[c]] += mk[c]
+        else:
+            for c in range(w):
+                sub[c & 3, g[c]] += 1
+    hist = np.zeros(256, dtype=np.int64)
+    for k in range(4):
+        for g in range(256):
+            hist[g] += sub[k, g]
     return hist
+
+
+@njit(cache=True, nogil=True)
+def hist_mean(hist256):
+    """(number of foreground pixels, their mean grey value) from the 256-bin histogram (exact integer sums)."""
+    n = 0
+    s = 0
+    for g in range(256):
+        n += hist256[g]
+        s += hist256[g] * g
+    return n, s / n
 
 
 @njit(cache=True, nogil=True)
@@ -65,10 +133,11 @@ def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
     n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (an exact integer; VAR =
     var_num / 64) for the ``n`` interior pixels in raster order.  Each row is
     done in two loops: a branch-free one (codes, numerators, interior flags;
-    vectorised) and a short one that histograms the interior pixels.
+    vectorised) and a short one that histograms the interior pixels (into 4
+    interleaved sub-histograms, so that runs of one label do not serialise).
     """
     h, w = img.shape
-    counts = np.zeros(10, dtype=np.int64)
+    sub = np.zeros((4, 10), dtype=np.int64)
     cap = (h - 2) * (w - 2) if (do_var and h > 2 and w > 2) else 0
     var_num = np.empty(cap, dtype=np.int64)
     code = np.empty(w, dtype=np.uint8)
@@ -113,10 +182,14 @@ def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
         for c in range(1, w - 1):
             if inter[c]:
                 if do_lbp:
-                    counts[table[code[c]]] += 1
+                    sub[c & 3, table[code[c]]] += 1
                 if do_var:
                     var_num[n] = vn[c]
                 n += 1
+    counts = np.zeros(10, dtype=np.int64)
+    for k in range(4):
+        for j in range(10):
+            counts[j] += sub[k, j]
     return counts, var_num[:n] if do_var else var_num[:0], n
 
 
@@ -182,166 +255,68 @@ def select_ranks(values, ranks):
 def glcm_counts(img, mask, use_mask, do_r1, do_r2):
     """Ordered foreground pairs at chessboard distance 1 and 2, counted over half rings.
 
-    The image is quantised (grey >> 4) into a copy padded by 2 pixels in which
-    background and outside pixels get the extra level 16, so the inner loop
-    needs no bounds or mask tests; row/column 16 of the 17 x 17 counts are then
-    dropped.  Only one offset of each opposite pair is visited (4 for r = 1, 8
-    for r = 2); the caller adds the transpose.  Returns two (16, 16) int64
-    arrays (zeros for a radius not asked for).
+    The image is quantised (grey >> 4) into a uint8 copy padded by 2 pixels in
+    which background and outside pixels get the extra level 16, so the inner
+    loop needs no bounds or mask tests; row/column 16 of the 17 x 17 counts are
+    then dropped.  Only one offset of each opposite pair is visited (4 for
+    r = 1, 8 for r = 2; each into its own int32 table, so that the increments
+    of one pixel are independent); the caller adds the transpose.  Returns two
+    (16, 16) int64 arrays (zeros for a radius not asked for).
     """
     h, w = img.shape
-    q = np.full((h + 4, w + 4), 16, dtype=np.int64)
+    W = w + 4
+    q = np.full((h + 4) * W, 16, dtype=np.uint8)
+    m8 = mask.view(np.uint8)
     for r in range(h):
-        for c in range(w):
-            if (not use_mask) or mask[r, c]:
-                q[r + 2, c + 2] = img[r, c] >> 4
-    acc1 = np.zeros((4, 17 * 17), dtype=np.int64)
-    acc2 = np.zeros((8, 17 * 17), dtype=np.int64)
+        g = img[r]
+        base = (r + 2) * W + 2
+        if use_mask:
+            mk = m8[r]
+            for c in range(w):
+                q[base + c] = (g[c] >> 4) if mk[c] else 16
+        else:
+            for c in range(w):
+                q[base + c] = g[c] >> 4
+    T = 17 * 17
+    acc1 = np.zeros(4 * T if do_r1 else 1, dtype=np.int32)
+    acc2 = np.zeros(8 * T if do_r2 else 1, dtype=np.int32)
     for r in range(2, h + 2):
+        row = r * W
         for c in range(2, w + 2):
-            a = q[r, c]
+            i = row + c
+            a = q[i]
             if a == 16:
                 continue
-            base = a * 17
+            b = np.int64(a) * 17
             if do_r1:
-                acc1[0, base + q[r, c + 1]] += 1
-                acc1[1, base + q[r + 1, c - 1]] += 1
-                acc1[2, base + q[r + 1, c]] += 1
-                acc1[3, base + q[r + 1, c + 1]] += 1
+                acc1[b + q[i + 1]] += 1
+                acc1[T + b + q[i + W - 1]] += 1
+                acc1[2 * T + b + q[i + W]] += 1
+                acc1[3 * T + b + q[i + W + 1]] += 1
             if do_r2:
-                acc2[0, base + q[r, c + 2]] += 1
-                acc2[1, base + q[r + 1, c - 2]] += 1
-                acc2[2, base + q[r + 1, c + 2]] += 1
-                acc2[3, base + q[r + 2, c - 2]] += 1
-                acc2[4, base + q[r + 2, c - 1]] += 1
-                acc2[5, base + q[r + 2, c]] += 1
-                acc2[6, base + q[r + 2, c + 1]] += 1
-                acc2[7, base + q[r + 2, c + 2]] += 1
+                acc2[b + q[i + 2]] += 1
+                acc2[T + b + q[i + W - 2]] += 1
+                acc2[2 * T + b + q[i + W + 2]] += 1
+                acc2[3 * T + b + q[i + 2 * W - 2]] += 1
+                acc2[4 * T + b + q[i + 2 * W - 1]] += 1
+                acc2[5 * T + b + q[i + 2 * W]] += 1
+                acc2[6 * T + b + q[i + 2 * W + 1]] += 1
+                acc2[7 * T + b + q[i + 2 * W + 2]] += 1
     c1 = np.zeros((16, 16), dtype=np.int64)
     c2 = np.zeros((16, 16), dtype=np.int64)
     for i in range(16):
         for j in range(16):
-            s1 = 0
-            for k in range(4):
-                s1 += acc1[k, i * 17 + j]
-            c1[i, j] = s1
-            s2 = 0
-            for k in range(8):
-                s2 += acc2[k, i * 17 + j]
-            c2[i, j] = s2
+            if do_r1:
+                s1 = 0
+                for k in range(4):
+                    s1 += acc1[k * T + i * 17 + j]
+                c1[i, j] = s1
+            if do_r2:
+                s2 = 0
+                for k in range(8):
+                    s2 += acc2[k * T + i * 17 + j]
+                c2[i, j] = s2
     return c1, c2
-
-
-@njit(cache=True, nogil=True)
-def fill_centered(img, mask, use_mask, mean, out):
-    """Write ``img - mean`` on the foreground and 0 elsewhere into ``out`` (top-left corner)."""
-    h, w = img.shape
-    for r in range(out.shape[0]):
-        for c in range(out.shape[1]):
-            out[r, c] = 0.0
-    for r in range(h):
-        for c in range(w):
-            if (not use_mask) or mask[r, c]:
-                out[r, c] = img[r, c] - mean
-
-
-@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
-def _haar_level(x, y, s, r0, r1, c0, c1):
-    """One undecimated Haar level at dilation s on rows [r0, r1), columns [c0, c1).
-
-    y[r, c] = low-pass of the 2 x 2 block x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s];
-    returns the sum over these block positions of HL^2 + LH^2 + HH^2.
-    """
-    e = 0.0
-    for r in range(r0, r1):
-        x0 = x[r]
-        x1 = x[r + s]
-        yr = y[r]
-        for c in range(c0, c1):
-            a = x0[c]
-            b = x0[c + s]
-            cc = x1[c]
-            d = x1[c + s]
-            u0 = a + b
-            u1 = cc + d
-            v0 = a - b
-            v1 = cc - d
-            du = u0 - u1
-            e += 0.5 * (v0 * v0 + v1 * v1) + 0.25 * du * du
-            yr[c] = 0.5 * (u0 + u1)
-    return e
-
-
-@njit(cache=True, nogil=True)
-def haar_band_energies(x, pad, h, w, levels):
-    """Band energies of the 2-D Haar DWT averaged over every placement of the dyadic grid.
-
-    ``x`` holds the h x w signal at offset (pad, pad), with pad >= 2**levels - 1
-    zero rows/columns around it (so nothing wraps).  Level j (dilation
-    s = 2**(j-1)) computes the Haar low-pass of the 2 x 2 block
-    ``x[r, c], x[r, c+s], x[r+s, c], x[r+s, c+s]`` at every block position that
-    touches the signal and accumulates the squared HL, LH and HH coefficients;
-    dividing by 4**j gives the mean over the 4**j grid placements of the
-    decimated DWT's level-j detail energy.  Returns ``[E_LL_levels, E_H1, ...,
-    E_H_levels]``; they add up to ``sum(x**2)`` (Parseval).
-    """
-    out = np.zeros(levels + 1, dtype=np.float64)
-    buf = [x, np.zeros_like(x)]
-    s = 1
-    scale = 1.0
-    lo = pad
-    for lev in range(levels):
-        scale *= 0.25
-        lo -= s                              # block positions touching the support start s earlier
-        src = buf[lev % 2]
-        dst = buf[(lev + 1) % 2]
-        out[lev + 1] = _haar_level(src, dst, s, lo, pad + h, lo, pad + w) * scale
-        s *= 2
-    final = buf[levels % 2]
-    e = 0.0
-    for r in range(lo, pad + h):
-        for c in range(lo, pad + w):
-            e += final[r, c] * final[r, c]
-    out[0] = e * scale
-    return out
-
-
-@njit(cache=True, nogil=True, fastmath=True)
-def gabor_moments(zf, row_len, mask8):
-    """Mean and population standard deviation of |z| over the foreground.
-
-    ``zf`` is the flat float32 view of OpenCV's (P, Q, 2) complex DFT output
-    (``row_len = 2 Q`` floats per row); ``mask8`` (h x w, uint8 0/1) is the
-    foreground of the top-left h x w block.  Two passes (mean, then squared
-    deviations) avoid the cancellation of E|z|^2 - mean^2; each row is summed in
-    float32 (vectorised; 1e-7 relative) and the rows in float64.
-    """
-    h, w = mask8.shape
-    t1 = 0.0
-    n = 0
-    for r in range(h):
-        s1 = np.float32(0.0)
-        base = r * row_len
-        for c in range(w):
-            re = zf[base + 2 * c]
-            im = zf[base + 2 * c + 1]
-            s1 += np.float32(mask8[r, c]) * np.sqrt(re * re + im * im)
-            n += mask8[r, c]
-        t1 += s1
-    mean = t1 / n
-    m32 = np.float32(mean)
-    t2 = 0.0
-    for r in range(h):
-        s2 = np.float32(0.0)
-        base = r * row_len
-        for c in range(w):
-            re = zf[base + 2 * c]
-            im = zf[base + 2 * c + 1]
-            d = np.sqrt(re * re + im * im) - m32
-            s2 += np.float32(mask8[r, c]) * d * d
-        t2 += s2
-    var = t2 / n
-    return mean, np.sqrt(var) if var > 0.0 else 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -431,3 +406,224 @@ def level16_moments(hist256):
         d = (g >> 4) - mu
         s2 += hist256[g] * d * d
     return mu, np.sqrt(s2 / n)
+
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _ll_level(x, y, s, lo, r1, c1):
+    """y[r, c] = Haar low-pass (a + b + c + d) / 2 of the 2 x 2 block x[r, c], x[r, c+s], x[r+s, c],
+    x[r+s, c+s] for lo <= r < r1, lo <= c < c1; returns the sum of y^2 over these positions."""
+    e = 0.0
+    for r in range(lo, r1):
+        x0 = x[r]
+        x1 = x[r + s]
+        yr = y[r]
+        for c in range(lo, c1):
+            v = 0.5 * ((x0[c] + x0[c + s]) + (x1[c] + x1[c + s]))
+            yr[c] = v
+            e += v * v
+    return e
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def haar_band_energies(img, mask, use_mask, mean, levels):
+    """Band energies of the 2-D Haar DWT averaged over every placement of the dyadic grid.
+
+    The signal is ``img - mean`` on the foreground, 0 elsewhere, placed in a
+    zero grid with pad = 2**levels - 1 rows/columns around it (so nothing
+    wraps).  Level j (dilation s = 2**(j-1)) computes the undecimated Haar
+    low-pass LL_j of the 2 x 2 block ``x[r, c], x[r, c+s], x[r+s, c],
+    x[r+s, c+s]`` at every block position that touches the support of
+    LL_{j-1} (LL_0 = x).  The Haar block transform is orthonormal, so at each
+    position HL^2 + LH^2 + HH^2 = (a^2 + b^2 + c^2 + d^2) - LL^2 and, as every
+    pixel of the support lies in exactly 4 blocks, the summed level-j detail
+    energy is ``4 E_{j-1} - E_j`` with ``E_j = sum LL_j^2``.  Dividing by 4**j
+    (the mean over the 4**j grid placements of the decimated DWT) gives, with
+    ``F_j = E_j / 4**j``: ``E_Hj = F_{j-1} - F_j`` and ``E_LL = F_levels``.
+    Returns ``[E_LL_levels, E_H1, ..., E_H_levels]``; they add up to
+    ``sum(x**2)`` (Parseval).
+    """
+    h, w = img.shape
+    pad = (1 << levels) - 1
+    a = np.zeros((h + 2 * pad, w + 2 * pad), dtype=np.float64)
+    b = np.zeros((h + 2 * pad, w + 2 * pad), dtype=np.float64)
+    m8 = mask.view(np.uint8)
+    e0 = 0.0
+    for r in range(h):
+        g = img[r]
+        ar = a[r + pad]
+        if use_mask:
+            mk = m8[r]
+            for c in range(w):
+                v = (g[c] - mean) * mk[c]
+                ar[c + pad] = v
+                e0 += v * v
+        else:
+            for c in range(w):
+                v = g[c] - mean
+                ar[c + pad] = v
+                e0 += v * v
+    out = np.zeros(levels + 1, dtype=np.float64)
+    f_prev = e0
+    scale = 1.0
+    s = 1
+    lo = pad
+    for lev in range(levels):
+        scale *= 0.25
+        lo -= s                              # block positions touching the support start s earlier
+        if lev % 2 == 0:
+            e = _ll_level(a, b, s, lo, pad + h, pad + w)
+        else:
+            e = _ll_level(b, a, s, lo, pad + h, pad + w)
+        f = e * scale
+        out[lev + 1] = max(f_prev - f, 0.0)
+        f_prev = f
+        s *= 2
+    out[0] = f_prev
+    return out
+
+
+@njit(cache=True, nogil=True)
+def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_hist, out):
+    """Every non-Gabor family of one (cropped) fragment, written into the 56-vector ``out``.
+
+    Entries of families not asked for are left untouched.  Returns ``(n, mean)``:
+    the number of foreground pixels and their mean grey value (for the Gabor
+    family's background treatment).
+    """
+    hist = fg_histogram(img, mask, use_mask)
+    n, mean = hist_mean(hist)
+    if do_lbp or do_var:
+        counts, var_num, n_in = lbp_var_pass(img, mask, use_mask, RIU2_TABLE, do_lbp, do_var)
+        if do_lbp:
+            for k in range(10):
+                out[O_LBP + k] = counts[k] / n_in
+        if do_var:
+            idx = (_K12 * n_in + 11) // 12 - 1      # ceil(k n / 12) - 1 (exact integer arithmetic)
+            cent = select_ranks(var_num, idx)
+            for k in range(11):
+                out[O_VAR + k] = cent[k] / 64.0
+    if do_wav:
+        e = haar_band_energies(img, mask, use_mask, mean, 3)
+        total = e[0] + e[1] + e[2] + e[3]
+        for k in range(4):
+            out[O_WAVELET + k] = e[k] / total if total > 0.0 else 0.0
+    if do_g1 or do_g2:
+        mu, sigma = level16_moments(hist)
+        c1, c2 = glcm_counts(img, mask, use_mask, do_g1, do_g2)
+        if do_g1:
+            p = glcm_props(c1, mu, sigma)
+            for k in range(5):
+                out[O_GLCM + k] = p[k]
+        if do_g2:
+            p = glcm_props(c2, mu, sigma)
+            for k in range(5):
+                out[O_GLCM + 5 + k] = p[k]
+    if do_hist:
+        st = hist_stats(hist, BIN_OF_GREY, BIN_VALUES)
+        for k in range(13):
+            out[O_HIST + k] = st[k]
+    return n, mean
+
+
+@njit(cache=True, nogil=True)
+def fill_centered32(img, mask, use_mask, mean, out):
+    """``out`` (P x Q float32 DFT grid) = img - mean on the foreground (top-left h x w block), 0 elsewhere."""
+    h, w = img.shape
+    P, Q = out.shape
+    m8 = mask.view(np.uint8)
+    m32 = np.float32(mean)
+    for r in range(h):
+        o = out[r]
+        g = img[r]
+        if use_mask:
+            mk = m8[r]
+            for c in range(w):
+                o[c] = (np.float32(g[c]) - m32) * np.float32(mk[c])
+        else:
+            for c in range(w):
+                o[c] = np.float32(g[c]) - m32
+        for c in range(w, Q):
+            o[c] = 0.0
+    for r in range(h, P):
+        o = out[r]
+        for c in range(Q):
+            o[c] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def unpack_ccs(ccs, xf):
+    """The full complex spectrum from OpenCV's packed ("CCS") real 2-D DFT of a real image.
+
+    ``ccs`` is the (P, Q) float32 output of ``cv2.dft`` (P, Q even); ``xf`` the
+    (P, 2 Q) float32 view of the (P, Q) complex64 result X.  Row k, columns
+    1 .. Q-2 of CCS hold X[k, l] for l = 1 .. Q/2 - 1; columns 0 and Q - 1 hold
+    the 1-D packed spectra of X[:, 0] and X[:, Q/2]; the rest follows from
+    Hermitian symmetry X[-k, -l] = conj(X[k, l]).
+    """
+    P, Q = ccs.shape
+    hq = Q // 2
+    hp = P // 2
+    for k in range(P):
+        cr = ccs[k]
+        xr = xf[k]
+        for j in range(1, Q - 1):
+            xr[j + 1] = cr[j]
+        kk = (P - k) % P
+        cm = ccs[kk]
+        for l in range(hq + 1, Q):
+            j = 2 * (Q - l)
+            xr[2 * l] = cm[j - 1]
+            xr[2 * l + 1] = -cm[j]
+    for cc, l in ((0, 0), (Q - 1, hq)):
+        xf[0, 2 * l] = ccs[0, cc]
+        xf[0, 2 * l + 1] = 0.0
+        xf[hp, 2 * l] = ccs[P - 1, cc]
+        xf[hp, 2 * l + 1] = 0.0
+        for k in range(1, hp):
+            re = ccs[2 * k - 1, cc]
+            im = ccs[2 * k, cc]
+            xf[k, 2 * l] = re
+            xf[k, 2 * l + 1] = im
+            xf[P - k, 2 * l] = re
+            xf[P - k, 2 * l + 1] = -im
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def abs_moments(zf, mask, use_mask, h, w, n):
+    """Mean and population standard deviation of |z| over the foreground, in one pass.
+
+    ``zf`` is the (P, 2 Q) float32 view of OpenCV's complex DFT output (re, im
+    interleaved); ``mask`` (h x w) is the foreground of its top-left h x w block
+    and ``n`` its number of True pixels.  |z| is evaluated in float32 and
+    accumulated, with its square, in float64, so the variance
+    ``mean(a^2) - mean(a)^2`` is that of the float32 values up to float64
+    rounding (no cancellation at float32 precision).
+    """
+    m8 = mask.view(np.uint8)
+    s1 = 0.0
+    s2 = 0.0
+    for r in range(h):
+        zr = zf[r]
+        a1 = 0.0
+        a2 = 0.0
+        if use_mask:
+            mr = m8[r]
+            for c in range(w):
+                re = zr[2 * c]
+                im = zr[2 * c + 1]
+                a = np.float64(np.sqrt(re * re + im * im) * np.float32(mr[c]))
+                a1 += a
+                a2 += a * a
+        else:
+            for c in range(w):
+                re = zr[2 * c]
+                im = zr[2 * c + 1]
+                a = np.float64(np.sqrt(re * re + im * im))
+                a1 += a
+                a2 += a * a
+        s1 += a1
+        s2 += a2
+    mean = s1 / n
+    var = s2 / n - mean * mean
+    return mean, np.sqrt(var) if var > 0.0 else 0.0

@@ -35,6 +35,7 @@ doi:10.1016/0031-3203(91)90143-S.
 from __future__ import annotations
 
 import math
+import threading
 from functools import lru_cache
 
 import cv2
@@ -87,10 +88,11 @@ def gabor_kernel(frequency: float) -> np.ndarray:
 
 @lru_cache(maxsize=128)
 def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
-    """FFT of the kernel centred at (0, 0) (wrapped) on an FFT grid of ``shape``, divided by its size.
+    """DFT of the kernel centred at (0, 0) (wrapped) on a DFT grid of ``shape``, divided by its size.
 
-    complex64, so that a product with the image spectrum goes straight to an
-    unscaled inverse DFT.
+    complex64 (P, Q), so that its product with the image spectrum goes straight to
+    an unscaled inverse DFT.  The sampled kernel's real and imaginary parts are
+    even in x and in y, so this spectrum is ``A + jB`` with A, B real and even.
     """
     k = gabor_kernel(GABOR_FREQUENCIES[label_index])
     r = (k.shape[0] - 1) // 2
@@ -101,18 +103,27 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     return spec
 
 
-#: DFT sizes of the FFT grid (measured fast in OpenCV); a fragment uses the smallest >= its size +
-#: the kernel radius along each axis, so only a few filter spectra are ever computed.  At most 128
-#: are cached (complex64: 0.3 MB each at 192 x 192, i.e. < 40 MB for fragments up to ~150 px).
-_LADDER: tuple[int, ...] = (16, 24, 32, 40, 48, 64, 72, 80, 96, 112, 128, 144, 160, 192, 240, 256, 288, 320,
-                            384, 480, 512)
+#: DFT sizes of the grid and OpenCV's (IPP's) measured cost of a complex inverse 2-D DFT at that
+#: size, in ns per point (2-core Xeon, float32).  Only even sizes (the packed real spectrum is
+#: unpacked for even sizes).  A fragment's grid per axis is the smallest size >= its extent +
+#: the kernel radius; beyond the table, the next even ``cv2.getOptimalDFTSize``.
+_COST: dict[int, float] = {16: 5.9, 24: 5.6, 32: 2.4, 40: 3.0, 48: 2.7, 56: 2.45, 64: 1.43, 72: 2.41, 80: 2.08,
+                           96: 1.96, 104: 2.13, 112: 1.81, 128: 1.72, 144: 1.95, 160: 1.72, 176: 1.85,
+                           192: 1.95, 224: 2.03, 240: 1.79, 256: 1.99, 288: 2.39, 320: 2.22}
+_LADDER: tuple[int, ...] = tuple(sorted(_COST))
+#: Fixed costs (ns) per forward DFT (fill, DFT call, unpacking) and per filter (product, inverse DFT,
+#: moments), and the forward real DFT's cost relative to a complex inverse of the same size.
+_FWD_FIXED, _INV_FIXED, _FWD_REL = 4000.0, 2500.0, 0.75
 
 
 def _fast_len(n: int) -> int:
     for p in _LADDER:
         if p >= n:
             return p
-    return cv2.getOptimalDFTSize(n)
+    m = cv2.getOptimalDFTSize(n)
+    while m % 2:
+        m = cv2.getOptimalDFTSize(m + 1)
+    return m
 
 
 def _fft_shape(h: int, w: int, radius: int) -> tuple[int, int]:
@@ -120,32 +131,109 @@ def _fft_shape(h: int, w: int, radius: int) -> tuple[int, int]:
     return _fast_len(h + radius), _fast_len(w + radius)
 
 
+def _inv_cost(shape: tuple[int, int]) -> float:
+    p, q = shape
+    return p * q * (_COST.get(p, 2.3) + _COST.get(q, 2.3)) / 2.0
+
+
 _RADII = tuple(_radius(f) for f in GABOR_FREQUENCIES)
 
 
-def _plan(want: frozenset[str]) -> tuple[tuple[int, ...], int] | None:
-    """(indices of the frequencies asked for, the largest kernel radius among them), or None."""
+@lru_cache(maxsize=4096)
+def _grids(h: int, w: int, which: tuple[int, ...]) -> tuple[tuple[tuple[int, int], tuple[int, ...]], ...]:
+    """How to group the frequencies ``which`` onto DFT grids for an h x w fragment.
+
+    Each frequency needs a grid of at least (h + R, w + R) (R its kernel radius);
+    a group shares one forward DFT at the grid of its largest radius.  Among the
+    2^(k-1) ways of cutting the frequencies (sorted by radius) into consecutive
+    groups, the cheapest by the cost model above.  Returns ``((shape, indices), ...)``.
+    """
+    best, best_cost = None, math.inf
+    k = len(which)
+    for cuts in range(1 << max(k - 1, 0)):
+        groups, cur = [], [which[0]]
+        for j in range(1, k):
+            if cuts >> (j - 1) & 1:
+                groups.append(cur)
+                cur = []
+            cur.append(which[j])
+        groups.append(cur)
+        plan, cost = [], 0.0
+        for g in groups:
+            shape = _fft_shape(h, w, max(_RADII[i] for i in g))
+            inv = _inv_cost(shape)
+            cost += _FWD_FIXED + _FWD_REL * inv + len(g) * (_INV_FIXED + inv)
+            plan.append((shape, tuple(g)))
+        if cost < best_cost:
+            best, best_cost = tuple(plan), cost
+    return best
+
+
+class _Buffers:
+    """Per-thread work arrays for one DFT grid shape (no allocation per fragment)."""
+
+    __slots__ = ("x", "ccs", "spec", "spec_f", "prod", "prod_3", "resp", "resp_f")
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        p, q = shape
+        self.x = np.empty(shape, dtype=np.float32)
+        self.ccs = np.empty(shape, dtype=np.float32)
+        self.spec = np.empty(shape, dtype=np.complex64)
+        self.spec_f = self.spec.view(np.float32)                    # (P, 2Q)
+        self.prod = np.empty(shape, dtype=np.complex64)
+        self.prod_3 = self.prod.view(np.float32).reshape(p, q, 2)   # OpenCV's 2-channel layout
+        self.resp = np.empty((p, q, 2), dtype=np.float32)
+        self.resp_f = self.resp.reshape(p, 2 * q)
+
+
+_TLS = threading.local()
+
+
+def _buffers(shape: tuple[int, int]) -> _Buffers:
+    cache = getattr(_TLS, "bufs", None)
+    if cache is None:
+        cache = _TLS.bufs = {}
+    b = cache.get(shape)
+    if b is None:
+        if len(cache) >= 16:                  # fragments of many sizes: keep memory bounded
+            cache.clear()
+        b = cache[shape] = _Buffers(shape)
+    return b
+
+
+def _plan(want: frozenset[str]) -> tuple[int, ...] | None:
+    """Indices of the frequencies asked for (ascending kernel radius), or None."""
     which = tuple(i for i, k in enumerate(GABOR_LABELS)
                   if f"gabor_mean_f{k}" in want or f"gabor_std_f{k}" in want)
-    return (which, max(_RADII[i] for i in which)) if which else None
+    return which or None
 
 
-def _values(frag: Fragment, plan: tuple[tuple[int, ...], int]) -> np.ndarray:
+def _into(image: np.ndarray, mask: np.ndarray, use_mask: bool, mean: float, n: int, which: tuple[int, ...],
+          out: np.ndarray, offset: int = 0) -> None:
+    """Write mean and std of |G| of the frequencies ``which`` into ``out[offset + 2 i], out[offset + 2 i + 1]``.
+
+    ``image``/``mask``: the cropped fragment; ``mean``, ``n``: its foreground mean
+    and pixel count.  Per DFT grid: one forward real DFT (OpenCV, packed output,
+    unpacked to the full complex spectrum X); per frequency: X times the cached
+    filter spectrum, one complex inverse DFT (the real and imaginary parts of G =
+    I * h come out of one transform), then one pass for the moments of |G|.
+    """
+    h, w = image.shape
+    for shape, idx in _grids(h, w, which):
+        b = _buffers(shape)
+        _kernels.fill_centered32(image, mask, use_mask, mean, b.x)
+        cv2.dft(b.x, b.ccs)
+        _kernels.unpack_ccs(b.ccs, b.spec_f)
+        for i in idx:
+            np.multiply(b.spec, _spectrum(shape, i), out=b.prod)
+            cv2.idft(b.prod_3, b.resp, flags=cv2.DFT_COMPLEX_OUTPUT)
+            out[offset + 2 * i], out[offset + 2 * i + 1] = _kernels.abs_moments(b.resp_f, mask, use_mask, h, w, n)
+
+
+def _values(frag: Fragment, plan: tuple[int, ...]) -> np.ndarray:
     """The 8 values (mean, std per frequency; frequencies not in ``plan`` give 0s)."""
-    which, radius = plan
-    h, w = frag.image.shape
-    shape = _fft_shape(h, w, radius)
-    x = np.empty(shape, dtype=np.float32)
-    _kernels.fill_centered(frag.image, frag.mask, frag.use_mask, frag.grey_mean, x)
-    # (P, Q, 2) float32 <-> (P, Q) complex64 views: no copies between OpenCV and numpy
-    spec_img = cv2.dft(x, flags=cv2.DFT_COMPLEX_OUTPUT, nonzeroRows=h).view(np.complex64)[..., 0]
-    mask8 = frag.mask.view(np.uint8) if frag.use_mask else np.ones((h, w), dtype=np.uint8)
-    row_len = 2 * shape[1]
     out = np.zeros(8)
-    for i in which:
-        prod = spec_img * _spectrum(shape, i)
-        z = cv2.idft(prod.view(np.float32).reshape(shape[0], shape[1], 2), flags=cv2.DFT_COMPLEX_OUTPUT)
-        out[2 * i], out[2 * i + 1] = _kernels.gabor_moments(z.reshape(-1), row_len, mask8)
+    _into(frag.image, frag.mask, frag.use_mask, frag.grey_mean, frag.n_foreground, plan, out)
     return out
 
 

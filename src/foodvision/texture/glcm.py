@@ -61,16 +61,11 @@ def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
-    """The 10 values (a radius not asked for by ``plan`` gives 0s)."""
+    """The 10 values (a radius not asked for by ``plan`` gives 0s); the kernel :func:`extract` runs."""
     do1, do2 = plan
-    mu, sigma = _kernels.level16_moments(frag.hist256)
-    c1, c2 = _kernels.glcm_counts(frag.image, frag.mask, frag.use_mask, do1, do2)
-    out = np.zeros(10)
-    if do1:
-        out[:5] = _kernels.glcm_props(c1, mu, sigma)
-    if do2:
-        out[5:] = _kernels.glcm_props(c2, mu, sigma)
-    return out
+    out = np.zeros(56)
+    _kernels.core_features(frag.image, frag.mask, frag.use_mask, False, False, False, do1, do2, False, out)
+    return out[_kernels.O_GLCM:_kernels.O_GLCM + 10]
 
 
 def cs_glcm(image, mask=None, r: int = 1) -> np.ndarray:

@@ -31,8 +31,7 @@ __all__ = ["histogram_features", "BIN_EDGES", "BIN_VALUES"]
 #: Bin edges in grey levels (continuous; bin k holds the integers g with BIN_EDGES[k] <= g < BIN_EDGES[k+1]).
 BIN_EDGES: np.ndarray = 256.0 * np.arange(8) / 7.0
 #: Val_k: the centre of each bin in grey levels.
-BIN_VALUES: np.ndarray = (np.arange(7) + 0.5) * 256.0 / 7.0 - 0.5
-_BIN_OF_GREY = ((7 * np.arange(256)) >> 8).astype(np.int64)
+BIN_VALUES: np.ndarray = _kernels.BIN_VALUES
 
 
 def _plan(want: frozenset[str]) -> bool | None:
@@ -40,7 +39,7 @@ def _plan(want: frozenset[str]) -> bool | None:
 
 
 def _values(frag: Fragment, plan: bool = True) -> np.ndarray:
-    return _kernels.hist_stats(frag.hist256, _BIN_OF_GREY, BIN_VALUES)
+    return _kernels.hist_stats(frag.hist256, _kernels.BIN_OF_GREY, _kernels.BIN_VALUES)
 
 
 def histogram_features(image, mask=None) -> np.ndarray:

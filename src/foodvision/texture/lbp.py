@@ -35,7 +35,6 @@ __all__ = ["lbp_var_features", "riu2_labels"]
 
 _LBP_NAMES = FEATURE_FAMILIES["lbp_var"][:10]
 _VAR_NAMES = FEATURE_FAMILIES["lbp_var"][10:]
-_K = np.arange(1, 12, dtype=np.int64)
 
 
 def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
@@ -46,17 +45,11 @@ def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
-    """The 21 values (entries not asked for by ``plan`` are 0)."""
+    """The 21 values (entries not asked for by ``plan`` are 0); the kernel :func:`extract` runs."""
     do_lbp, do_var = plan
-    counts, var_num, n = _kernels.lbp_var_pass(frag.image, frag.mask, frag.use_mask, _kernels.RIU2_TABLE,
-                                               do_lbp, do_var)
-    out = np.zeros(21)
-    if do_lbp:
-        out[:10] = counts / float(n)
-    if do_var:
-        idx = (_K * n + 11) // 12 - 1           # ceil(k n / 12) - 1 (exact integer arithmetic)
-        out[10:] = _kernels.select_ranks(var_num, idx) / 64.0
-    return out
+    out = np.zeros(56)
+    _kernels.core_features(frag.image, frag.mask, frag.use_mask, do_lbp, do_var, False, False, False, False, out)
+    return out[_kernels.O_LBP:_kernels.O_LBP + 21]
 
 
 def lbp_var_features(image, mask=None) -> np.ndarray:

@@ -52,25 +52,15 @@ MODE = "periodization"
 LEVELS = 3
 
 
-_PAD = (1 << LEVELS) - 1
-
-
-def _padded(frag: Fragment) -> np.ndarray:
-    h, w = frag.image.shape
-    x = np.zeros((h + 2 * _PAD, w + 2 * _PAD), dtype=np.float64)
-    _kernels.fill_centered(frag.image, frag.mask, frag.use_mask, frag.grey_mean, x[_PAD:_PAD + h, _PAD:_PAD + w])
-    return x
-
-
 def _plan(want: frozenset[str]) -> bool | None:
     return True if any(n in want for n in FEATURE_FAMILIES["wavelet"]) else None
 
 
 def _values(frag: Fragment, plan: bool = True) -> np.ndarray:
-    h, w = frag.image.shape
-    e = _kernels.haar_band_energies(_padded(frag), _PAD, h, w, LEVELS)
-    total = float(e.sum())
-    return e / total if total > 0.0 else np.zeros_like(e)
+    """The 4 values; the kernel :func:`extract` runs (``_kernels.haar_band_energies``)."""
+    out = np.zeros(56)
+    _kernels.core_features(frag.image, frag.mask, frag.use_mask, False, False, True, False, False, False, out)
+    return out[_kernels.O_WAVELET:_kernels.O_WAVELET + 4]
 
 
 def wavelet_features(image, mask=None) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Computational kernels of the walnut protocol (vectorised numpy on scikit-learn's libsvm).
+"""Computational kernels of the walnut protocol (vectorised numpy around scikit-learn's SVC).
 
 Private: :mod:`foodvision.walnut.protocol` is the public interface.
 """
@@ -23,37 +23,25 @@ def sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 class PrecomputedSVC:
-    """Binary C-SVC on a precomputed kernel, straight on scikit-learn's libsvm binding.
+    """Binary C-SVC on a precomputed Gaussian kernel, with a numpy decision function.
 
-    The protocol fits ~250 small SVMs per trial, for which scikit-learn's
-    per-call input validation costs about as much as libsvm itself.  This calls
-    the same ``sklearn.svm._libsvm.fit`` that :class:`sklearn.svm.SVC` calls
-    (same solver, tolerance 1e-3, shrinking) and applies SVC's sign convention
-    for two classes; the tests check it against ``SVC(kernel="precomputed")``.
-    If that private binding is unavailable, it falls back to ``SVC``.
-    Labels must be 0/1.
+    Fits :class:`sklearn.svm.SVC` (``kernel="precomputed"``, its defaults:
+    tolerance 1e-3, shrinking) through the public API and keeps only the
+    support indices, dual coefficients and intercept, so that the protocol's
+    many small predictions on precomputed kernels are plain matrix products.
+    Labels must be 0/1; ``decision_function > 0`` means class 1.
+    (:func:`foodvision.walnut.protocol.run_trial` switches scikit-learn's
+    per-call validation off around the trial, which leaves libsvm's own time.)
     """
 
     def __init__(self, C: float) -> None:
         self.C = float(C)
 
     def fit(self, K: np.ndarray, y: np.ndarray) -> "PrecomputedSVC":
-        try:
-            from sklearn.svm import _libsvm
-        except ImportError:  # pragma: no cover - depends on the scikit-learn build
-            _libsvm = None
-        if _libsvm is None:  # pragma: no cover
-            from sklearn.svm import SVC
+        from sklearn.svm import SVC
 
-            m = SVC(kernel="precomputed", C=self.C).fit(K, y)
-            self.support_, self.coef_, self.b_ = m.support_, m.dual_coef_[0], float(m.intercept_[0])
-            return self
-        _libsvm.set_verbosity_wrap(0)
-        out = _libsvm.fit(np.ascontiguousarray(K, dtype=np.float64), np.asarray(y, dtype=np.float64),
-                          svm_type=0, kernel="precomputed", C=self.C, tol=1e-3, cache_size=200.0)
-        support, _sv, _nsv, coef, intercept = out[:5]
-        # scikit-learn negates libsvm's binary coefficients so that > 0 means classes_[1]
-        self.support_, self.coef_, self.b_ = support, -coef[0], -float(intercept[0])
+        m = SVC(kernel="precomputed", C=self.C).fit(K, y)
+        self.support_, self.coef_, self.b_ = m.support_, m.dual_coef_[0], float(m.intercept_[0])
         return self
 
     def decision_function(self, K: np.ndarray) -> np.ndarray:

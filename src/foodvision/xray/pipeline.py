@@ -153,7 +153,8 @@ class ProductResult:
                 "baseline_decision": self.baseline_decision,
                 "baseline_detections": [d.to_dict() for d in self.baseline_detections],
                 "bad_ticks": self.bad_ticks, "filled_fraction": round(self.filled_fraction, 4),
-                "unknown_fraction": round(self.unknown_fraction, 4), "threshold": round(self.threshold, 3),
+                "unknown_fraction": round(self.unknown_fraction, 4),
+                "threshold": round(self.threshold, 3) if np.isfinite(self.threshold) else None,
                 "crop": self.crop}
 
 

@@ -129,7 +129,15 @@ def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0)) -> tu
     -------
     luts : dict[str, (position, path)]
     info : dict
-        ``n_pixels`` (from the rig if present, else 1280) and ``pixel_mm``.
+        ``n_pixels`` (from the rig if present, else 1280), ``pixel_mm`` and
+        ``ccd_source`` (``"ccd_laser_sheet"`` or ``"ccd"``).
+
+    Notes
+    -----
+    With a misaligned laser sheet the X-ray line that sees a stripe point
+    comes ``tick_offset`` ticks after the CCD frame (``RIG.luts.npz``); the
+    inspector registers range and X-ray lines tick for tick (offset 0, the
+    coplanar rig), see ``docs/inspection.md``.
     """
     from foodvision.camera import LineScanCamera, TsaiCamera, build_ccd_xray_luts  # noqa: PLC0415
 
@@ -148,9 +156,15 @@ def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0)) -> tu
             raise KeyError(f"rig JSON lacks '{k}': expected the schema of 'rig calibrate' (ccd, xray)")
     xr = LineScanCamera.from_dict(rig["xray"])
     luts = {}
-    for name, d in rig["ccd"].items():
+    # a rig calibrated with the laser-sheet (coplanarity) correction stores the cameras whose plane
+    # Z_w = 0 is the estimated sheet as ``ccd_laser_sheet`` (docs/rig.md); their LUTs are the
+    # corrected ones.  Older files and truth.json have ``ccd`` only.
+    cams = rig.get("ccd_laser_sheet") or rig["ccd"]
+    for name, d in cams.items():
         cam = TsaiCamera.from_dict(d)
         shape = image_shape or (int(d.get("height", 480)), int(d.get("width", 640)))
         lut = build_ccd_xray_luts(cam, xr, image_shape=shape, height_range_mm=height_range_mm)
         luts[name] = (lut.position, lut.path)
-    return luts, {"n_pixels": int(rig["xray"].get("n_pixels", 1280)), "pixel_mm": xr.pixel_mm}
+    return luts, {"n_pixels": int(rig["xray"].get("n_pixels", 1280)), "pixel_mm": xr.pixel_mm,
+                  "ccd_source": "ccd_laser_sheet" if rig.get("ccd_laser_sheet") else "ccd",
+                  "laser_sheet": rig.get("laser_sheet")}

@@ -16,6 +16,17 @@ from foodvision.xray.source import open_fillet_pass
 
 __all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
 
+
+def _finite(obj: Any) -> Any:
+    """Replace NaN / inf floats by None, recursively (strict JSON)."""
+    if isinstance(obj, float):
+        return obj if obj == obj and abs(obj) != float("inf") else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
 TICK_RATE_NOTE = "realtime_factor = (n_ticks * pitch / belt_speed) / wall seconds of the inspection loop"
 
 
@@ -124,7 +135,8 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                                "f_xl": {"coef": [float(c) for c in insp.mapping.coef_],
                                         "coef_std": [float(c) for c in insp.mapping.coef_std_],
                                         "scale": insp.mapping.scale_} if insp.mapping is not None else None,
-                               "psf_sigma_px": insp.psf_sigma_px,
+                               "psf_sigma_px": insp.psf_sigma_px, "lut_cameras": info.get("ccd_source"),
+                               "laser_sheet": info.get("laser_sheet"),
                                "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out)}
     truth = None
     try:
@@ -144,6 +156,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     else:
         summary.update(detection=None, baseline_uncompensated={"detection": None, "false_positive_fillets": None},
                        note="no fillets_truth.json beside the recording: decisions only, no recall")
+    products = _finite(products)
     atomic_write_json(out / "products.json", products, overwrite=True)
     if report and truth is not None:
         from foodvision.xray.report import write_report
@@ -152,5 +165,6 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
             ev["_contaminant_ticks"] = [c["tick"] for f in truth["fillets"] for c in f["contaminants"]]
         cases = worst_cases(products, ev)
         summary["report"] = str(write_report(out / "report", summary, products, out / "crops", truth, cases))
+    summary = _finite(summary)
     atomic_write_json(result_file, summary, overwrite=True)
     return summary
