@@ -182,10 +182,27 @@ class RigCalibration:
                 "seconds": self.seconds, "notes": self.notes}
 
     def save(self, path: str | os.PathLike, *, overwrite: bool = False, luts: bool = True) -> Path:
-        """Write ``RIG.json`` (and ``RIG.luts.npz``: per camera ``<cam>_position``, ``_path``, ``_height``,
-        ``_x_w`` (:class:`foodvision.camera.CcdXrayLuts`, built from the laser-sheet cameras, so corrected
-        for a misaligned sheet) and ``_tick_offset`` (ticks from a CCD frame to the X-ray line that sees the
-        pixel's point, 0 for a sheet in the beam plane)."""
+        """Write ``RIG.json`` atomically, and with ``luts`` its look-up tables ``RIG.luts.npz``.
+
+        The tables, per camera: ``<cam>_position``, ``_path``, ``_height``, ``_x_w``
+        (:class:`foodvision.camera.CcdXrayLuts` of the image shape, float32; built from the laser-sheet
+        cameras, so corrected for a misaligned sheet) and ``_tick_offset`` (ticks from a CCD frame to the
+        X-ray line that sees the pixel's point; 0 for a sheet in the beam plane).
+
+        Parameters
+        ----------
+        path : path-like
+            ``RIG.json``; the tables go to the same stem with suffix ``.luts.npz``.
+        overwrite : bool
+            Replace existing files (otherwise :class:`FileExistsError`).
+        luts : bool
+            Also write the tables.
+
+        Returns
+        -------
+        pathlib.Path
+            The path of ``RIG.json``.
+        """
         path = Path(path)
         d = self.to_dict()
         d["input_hash"] = hashlib.sha256(json.dumps({k: d[k] for k in ("ccd", "xray")}, sort_keys=True,

@@ -6,7 +6,7 @@ foreground mask of the same shape.  :func:`core_features` computes every
 non-Gabor family in one call (one histogram pass, one LBP/VAR pass, one
 co-occurrence pass, one pass per wavelet level) and writes them straight into
 the 56-vector, so a fragment costs one dispatch from Python; the Gabor family
-uses :func:`fill_centered32`, :func:`unpack_ccs` and :func:`abs_moments` around
+uses :func:`fill_centered32`, :func:`ccs_product` and :func:`abs_moments` around
 OpenCV's DFTs (``gabor.py``).
 """
 
@@ -17,7 +17,7 @@ from numba import njit
 
 __all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
            "lbp_var_pass", "select_ranks", "glcm_counts", "glcm_props", "level16_moments", "hist_stats",
-           "haar_band_energies", "core_features", "fill_centered32", "unpack_ccs", "abs_moments"]
+           "haar_band_energies", "core_features", "fill_centered32", "ccs_product", "abs_moments"]
 
 #: Offsets of the families in the 56-vector (FEATURE_NAMES order).
 O_LBP, O_VAR, O_GABOR, O_WAVELET, O_GLCM, O_HIST = 0, 10, 21, 29, 33, 43
@@ -551,42 +551,64 @@ def fill_centered32(img, mask, use_mask, mean, out):
             o[c] = 0.0
 
 
-@njit(cache=True, nogil=True)
-def unpack_ccs(ccs, xf):
-    """The full complex spectrum from OpenCV's packed ("CCS") real 2-D DFT of a real image.
+@njit(cache=True, nogil=True, fastmath={"nsz", "contract"})
+def ccs_product(ccs, qa, qb, zf):
+    """Z = X H on the full (P, Q) grid, from OpenCV's packed ("CCS") real DFT X of a real image.
 
-    ``ccs`` is the (P, Q) float32 output of ``cv2.dft`` (P, Q even); ``xf`` the
-    (P, 2 Q) float32 view of the (P, Q) complex64 result X.  Row k, columns
-    1 .. Q-2 of CCS hold X[k, l] for l = 1 .. Q/2 - 1; columns 0 and Q - 1 hold
-    the 1-D packed spectra of X[:, 0] and X[:, Q/2]; the rest follows from
-    Hermitian symmetry X[-k, -l] = conj(X[k, l]).
+    ``ccs`` is the (P, Q) float32 output of ``cv2.dft`` (P, Q even): row k,
+    columns 1 .. Q-2 hold X[k, l] (re, im) for l = 1 .. Q/2 - 1; columns 0 and
+    Q - 1 hold the 1-D packed spectra of X[:, 0] and X[:, Q/2]; the other half
+    follows from Hermitian symmetry X[-k, -l] = conj(X[k, l]).  The filter
+    spectrum H = A + jB has A, B real and even in k and in l (the sampled
+    kernel's real and imaginary parts are even in x and in y), so only its
+    quarter ``qa = A[:P/2+1, :Q/2+1]``, ``qb = B[...]`` is stored and read.
+    ``zf`` is the (P, 2 Q) float32 view of the complex64 product.
     """
     P, Q = ccs.shape
     hq = Q // 2
     hp = P // 2
     for k in range(P):
-        cr = ccs[k]
-        xr = xf[k]
-        for j in range(1, Q - 1):
-            xr[j + 1] = cr[j]
         kk = (P - k) % P
+        kq = k if k <= hp else P - k
+        cr = ccs[k]
         cm = ccs[kk]
+        ar = qa[kq]
+        br = qb[kq]
+        zr = zf[k]
+        for l in range(1, hq):
+            xr = cr[2 * l - 1]
+            xi = cr[2 * l]
+            a = ar[l]
+            b = br[l]
+            zr[2 * l] = xr * a - xi * b
+            zr[2 * l + 1] = xr * b + xi * a
         for l in range(hq + 1, Q):
             j = 2 * (Q - l)
-            xr[2 * l] = cm[j - 1]
-            xr[2 * l + 1] = -cm[j]
+            xr = cm[j - 1]
+            xi = -cm[j]
+            a = ar[Q - l]
+            b = br[Q - l]
+            zr[2 * l] = xr * a - xi * b
+            zr[2 * l + 1] = xr * b + xi * a
     for cc, l in ((0, 0), (Q - 1, hq)):
-        xf[0, 2 * l] = ccs[0, cc]
-        xf[0, 2 * l + 1] = 0.0
-        xf[hp, 2 * l] = ccs[P - 1, cc]
-        xf[hp, 2 * l + 1] = 0.0
-        for k in range(1, hp):
-            re = ccs[2 * k - 1, cc]
-            im = ccs[2 * k, cc]
-            xf[k, 2 * l] = re
-            xf[k, 2 * l + 1] = im
-            xf[P - k, 2 * l] = re
-            xf[P - k, 2 * l + 1] = -im
+        for k in range(P):
+            kq = k if k <= hp else P - k
+            if k == 0:
+                xr = ccs[0, cc]
+                xi = np.float32(0.0)
+            elif k == hp:
+                xr = ccs[P - 1, cc]
+                xi = np.float32(0.0)
+            elif k < hp:
+                xr = ccs[2 * k - 1, cc]
+                xi = ccs[2 * k, cc]
+            else:
+                xr = ccs[2 * (P - k) - 1, cc]
+                xi = -ccs[2 * (P - k), cc]
+            a = qa[kq, l]
+            b = qb[kq, l]
+            zf[k, 2 * l] = xr * a - xi * b
+            zf[k, 2 * l + 1] = xr * b + xi * a
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})

@@ -86,21 +86,33 @@ def gabor_kernel(frequency: float) -> np.ndarray:
     return g * np.exp(2j * math.pi * f * rho)
 
 
-@lru_cache(maxsize=128)
 def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     """DFT of the kernel centred at (0, 0) (wrapped) on a DFT grid of ``shape``, divided by its size.
 
-    complex64 (P, Q), so that its product with the image spectrum goes straight to
-    an unscaled inverse DFT.  The sampled kernel's real and imaginary parts are
-    even in x and in y, so this spectrum is ``A + jB`` with A, B real and even.
+    complex128 (P, Q).  The sampled kernel's real and imaginary parts are even in
+    x and in y, so this spectrum is ``A + jB`` with A, B real and even in each
+    frequency index.
     """
     k = gabor_kernel(GABOR_FREQUENCIES[label_index])
     r = (k.shape[0] - 1) // 2
     grid = np.zeros(shape, dtype=np.complex128)
     grid[np.ix_(np.arange(-r, r + 1) % shape[0], np.arange(-r, r + 1) % shape[1])] = k
-    spec = (sfft.fft2(grid) / (shape[0] * shape[1])).astype(np.complex64)
-    spec.setflags(write=False)
-    return spec
+    return sfft.fft2(grid) / (shape[0] * shape[1])
+
+
+@lru_cache(maxsize=512)
+def _quarter_spectrum(shape: tuple[int, int], label_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of :func:`_spectrum` on the quarter ``[:P/2+1, :Q/2+1]``, float32 (the rest is its mirror).
+
+    At most 512 are cached (~40 kB each for a 144 x 144 grid).
+    """
+    spec = _spectrum(shape, label_index)
+    p, q = shape[0] // 2 + 1, shape[1] // 2 + 1
+    qa = np.ascontiguousarray(spec.real[:p, :q], dtype=np.float32)
+    qb = np.ascontiguousarray(spec.imag[:p, :q], dtype=np.float32)
+    qa.setflags(write=False)
+    qb.setflags(write=False)
+    return qa, qb
 
 
 #: DFT sizes of the grid and OpenCV's (IPP's) measured cost of a complex inverse 2-D DFT at that
@@ -170,19 +182,19 @@ def _grids(h: int, w: int, which: tuple[int, ...]) -> tuple[tuple[tuple[int, int
 
 
 class _Buffers:
-    """Per-thread work arrays for one DFT grid shape (no allocation per fragment)."""
+    """Views, for one DFT grid shape, on a per-thread work area (no allocation per fragment)."""
 
-    __slots__ = ("x", "ccs", "spec", "spec_f", "prod", "prod_3", "resp", "resp_f")
+    __slots__ = ("x", "ccs", "prod_f", "prod_3", "resp", "resp_f")
 
-    def __init__(self, shape: tuple[int, int]) -> None:
+    def __init__(self, mem: np.ndarray, shape: tuple[int, int]) -> None:
         p, q = shape
-        self.x = np.empty(shape, dtype=np.float32)
-        self.ccs = np.empty(shape, dtype=np.float32)
-        self.spec = np.empty(shape, dtype=np.complex64)
-        self.spec_f = self.spec.view(np.float32)                    # (P, 2Q)
-        self.prod = np.empty(shape, dtype=np.complex64)
-        self.prod_3 = self.prod.view(np.float32).reshape(p, q, 2)   # OpenCV's 2-channel layout
-        self.resp = np.empty((p, q, 2), dtype=np.float32)
+        n = p * q
+        f = mem
+        self.x = f[:n].reshape(p, q)
+        self.ccs = f[n:2 * n].reshape(p, q)
+        self.prod_f = f[2 * n:4 * n].reshape(p, 2 * q)               # complex64 (P, Q) as float32 pairs
+        self.prod_3 = self.prod_f.reshape(p, q, 2)                   # OpenCV's 2-channel layout
+        self.resp = f[4 * n:6 * n].reshape(p, q, 2)
         self.resp_f = self.resp.reshape(p, 2 * q)
 
 
@@ -190,14 +202,16 @@ _TLS = threading.local()
 
 
 def _buffers(shape: tuple[int, int]) -> _Buffers:
-    cache = getattr(_TLS, "bufs", None)
-    if cache is None:
-        cache = _TLS.bufs = {}
-    b = cache.get(shape)
+    """This thread's work arrays for ``shape`` (all shapes share one area, grown to the largest)."""
+    need = 6 * shape[0] * shape[1]
+    mem = getattr(_TLS, "mem", None)
+    if mem is None or mem.size < need:
+        mem = _TLS.mem = np.empty(max(need, 6 * 160 * 160), dtype=np.float32)
+        _TLS.views = {}
+    views = _TLS.views
+    b = views.get(shape)
     if b is None:
-        if len(cache) >= 16:                  # fragments of many sizes: keep memory bounded
-            cache.clear()
-        b = cache[shape] = _Buffers(shape)
+        b = views[shape] = _Buffers(mem, shape)
     return b
 
 
@@ -213,9 +227,9 @@ def _into(image: np.ndarray, mask: np.ndarray, use_mask: bool, mean: float, n: i
     """Write mean and std of |G| of the frequencies ``which`` into ``out[offset + 2 i], out[offset + 2 i + 1]``.
 
     ``image``/``mask``: the cropped fragment; ``mean``, ``n``: its foreground mean
-    and pixel count.  Per DFT grid: one forward real DFT (OpenCV, packed output,
-    unpacked to the full complex spectrum X); per frequency: X times the cached
-    filter spectrum, one complex inverse DFT (the real and imaginary parts of G =
+    and pixel count.  Per DFT grid: one forward real DFT (OpenCV, packed output);
+    per frequency: the product of the packed spectrum with the cached quarter of
+    the filter spectrum, written out as the full complex spectrum, one complex inverse DFT (the real and imaginary parts of G =
     I * h come out of one transform), then one pass for the moments of |G|.
     """
     h, w = image.shape
@@ -223,9 +237,9 @@ def _into(image: np.ndarray, mask: np.ndarray, use_mask: bool, mean: float, n: i
         b = _buffers(shape)
         _kernels.fill_centered32(image, mask, use_mask, mean, b.x)
         cv2.dft(b.x, b.ccs)
-        _kernels.unpack_ccs(b.ccs, b.spec_f)
         for i in idx:
-            np.multiply(b.spec, _spectrum(shape, i), out=b.prod)
+            qa, qb = _quarter_spectrum(shape, i)
+            _kernels.ccs_product(b.ccs, qa, qb, b.prod_f)
             cv2.idft(b.prod_3, b.resp, flags=cv2.DFT_COMPLEX_OUTPUT)
             out[offset + 2 * i], out[offset + 2 * i + 1] = _kernels.abs_moments(b.resp_f, mask, use_mask, h, w, n)
 

@@ -379,10 +379,33 @@ class WalnutModel:
                 f"gamma={self.svc._gamma:.4g}, sha256={self.sha256[:12]}...)")
 
 
+def _fit_recipe(F: np.ndarray, y: np.ndarray, n_features: int, C_grid: tuple[float, ...], g_grid: tuple[float, ...],
+                cv_folds: int, rng: np.random.Generator) -> dict[str, Any]:
+    """Steps 1-4 of :func:`train_model` on ``(F, y)``: the selection, scaler and SVC."""
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    from foodvision.selection import SVMRFE
+    from foodvision.walnut import protocol as P
+
+    Z = StandardScaler().fit_transform(F)
+    C_all, _g_all, _ = P.cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
+    rfe = SVMRFE(C=C_all, gamma="scale", n_features_to_select=int(n_features)).fit(Z, y)
+    # the kept features in column order (so that a model of all features takes them in
+    # FEATURE_NAMES order); their RFE order, best first, goes into the metadata
+    sel = np.flatnonzero(rfe.support_)
+    C_k, g_k, cv_acc = P.cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
+    scaler = StandardScaler().fit(F[:, sel])
+    svc = SVC(C=C_k, gamma=g_k / sel.size, kernel="rbf").fit(scaler.transform(F[:, sel]), y)
+    return {"selected": sel, "scaler": scaler, "svc": svc, "C_rfe": float(C_all), "cv_accuracy": float(cv_acc),
+            "best_first": [int(i) for i in rfe.elimination_order_[::-1] if rfe.support_[i]]}
+
+
 def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int = 0,
                 C_grid: Sequence[float] | None = None, g_grid: Sequence[float] | None = None,
                 cv_folds: int = 3, oof_folds: int = 5, feature_names: Sequence[str] | None = None,
-                mm_per_px: float | None = None, n_jobs: int = 1, metadata: dict | None = None) -> WalnutModel:
+                mm_per_px: float | None = None, n_jobs: int = 1, metadata: dict | None = None,
+                oof: str = "nested") -> WalnutModel:
     """Train the shell/meat model: standardise, SVM-RFE, CV of C and gamma, final SVM.
 
     Steps (the same as one trial of the protocol, on all the data):
@@ -393,10 +416,13 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
        the features; keep the best ``n_features``;
     4. choose C and gamma again by CV on the kept features, fit the final SVC
        and a scaler on those features only;
-    5. out-of-fold decision values (``oof_folds``-fold, the kept features and
-       the chosen C, gamma held fixed; scaler refitted per fold) for choosing
-       operating points.  Because the selection is not repeated inside those
-       folds they are slightly optimistic.
+    5. out-of-fold decision values (``oof_folds``-fold) for choosing operating
+       points.  With ``oof="nested"`` (default) steps 1-4, the selection
+       included, are repeated on each fold's training part, so the scores are
+       those of the whole recipe on unseen samples (honest, ``oof_folds + 1``
+       times the work); ``oof="fixed"`` keeps the final selection, C and gamma
+       and refits only the scaler and SVC per fold (faster, slightly
+       optimistic because the selection has seen the held-out fold).
 
     Parameters
     ----------
@@ -421,16 +447,18 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
         Feature extraction workers.
     metadata : dict, optional
         Extra provenance stored in the model.
+    oof : {"nested", "fixed"}
+        How the out-of-fold scores are made (step 5).
 
     Returns
     -------
     WalnutModel
     """
+    import sklearn
     from sklearn.model_selection import StratifiedKFold
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
-    from foodvision.selection import SVMRFE
     from foodvision.texture import FEATURE_NAMES
     from foodvision.walnut import protocol as P
 
@@ -454,34 +482,35 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
     mm_per_px = 0.2 if mm_per_px is None else float(mm_per_px)
     if not (isinstance(n_features, (int, np.integer)) and 1 <= n_features <= F.shape[1]):
         raise ValueError(f"n_features must be an int in [1, {F.shape[1]}], got {n_features!r}")
+    if oof not in ("nested", "fixed"):
+        raise ValueError(f"oof must be 'nested' or 'fixed', got {oof!r}")
     counts = np.bincount(y, minlength=2)
-    if counts.min() < max(cv_folds, oof_folds):
-        raise ValueError(f"need at least {max(cv_folds, oof_folds)} samples of each class, got "
-                         f"{int(counts[0])} meat and {int(counts[1])} shell")
+    # nested: each fold's training part is CV-split again
+    need = max(cv_folds, oof_folds) if oof == "fixed" else max(oof_folds, int(np.ceil(cv_folds * oof_folds
+                                                                                     / (oof_folds - 1))))
+    if counts.min() < need:
+        raise ValueError(f"need at least {need} samples of each class (cv_folds={cv_folds}, oof_folds={oof_folds}, "
+                         f"oof={oof!r}), got {int(counts[0])} meat and {int(counts[1])} shell")
     C_grid = tuple(C_grid or P.DEFAULT_C_GRID)
     g_grid = tuple(g_grid or P.DEFAULT_G_GRID)
     rng = np.random.default_rng(seed)
-    Z = StandardScaler().fit_transform(F)
-    C_all, _g_all, _ = P.cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
-    rfe = SVMRFE(C=C_all, gamma="scale", n_features_to_select=int(n_features)).fit(Z, y)
-    # the kept features in column order (so that a model of all features takes them in
-    # FEATURE_NAMES order); their RFE order, best first, goes into the metadata
-    best_first = [int(i) for i in rfe.elimination_order_[::-1] if rfe.support_[i]]
-    sel = np.flatnonzero(rfe.support_)
-    C_k, g_k, cv_acc = P.cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
-    gamma = g_k / sel.size
-    Fs = F[:, sel]
-    scaler = StandardScaler().fit(Fs)
-    svc = SVC(C=C_k, gamma=gamma, kernel="rbf").fit(scaler.transform(Fs), y)
-    oof = np.empty(y.shape[0])
-    skf = StratifiedKFold(n_splits=oof_folds, shuffle=True, random_state=int(rng.integers(2**31 - 1)))
-    for tr, te in skf.split(Fs, y):
-        sc = StandardScaler().fit(Fs[tr])
-        m = SVC(C=C_k, gamma=gamma, kernel="rbf").fit(sc.transform(Fs[tr]), y[tr])
-        oof[te] = m.decision_function(sc.transform(Fs[te]))
+    with sklearn.config_context(assume_finite=True):   # F was checked finite above
+        fit = _fit_recipe(F, y, int(n_features), C_grid, g_grid, cv_folds, rng)
+        sel, scaler, svc = fit["selected"], fit["scaler"], fit["svc"]
+        scores = np.empty(y.shape[0])
+        skf = StratifiedKFold(n_splits=oof_folds, shuffle=True, random_state=int(rng.integers(2**31 - 1)))
+        for tr, te in skf.split(F, y):
+            if oof == "nested":
+                f = _fit_recipe(F[tr], y[tr], int(n_features), C_grid, g_grid, cv_folds, rng)
+            else:
+                sc = StandardScaler().fit(F[tr][:, sel])
+                f = {"selected": sel, "scaler": sc,
+                     "svc": SVC(C=svc.C, gamma=svc.gamma, kernel="rbf").fit(sc.transform(F[tr][:, sel]), y[tr])}
+            scores[te] = f["svc"].decision_function(f["scaler"].transform(F[te][:, f["selected"]]))
     meta.update({"n_samples": int(y.size), "n_shell": int(counts[1]), "n_meat": int(counts[0]),
-                 "C": float(C_k), "gamma": float(gamma), "C_rfe": float(C_all), "cv_accuracy": float(cv_acc),
-                 "oof_accuracy": float(np.mean((oof > 0) == (y == 1))), "seed": int(seed),
-                 "rfe_order_best_first": [names[i] for i in best_first]})
-    return WalnutModel([names[i] for i in sel], scaler, svc, oof_scores=oof, oof_labels=y,
+                 "C": float(svc.C), "gamma": float(svc.gamma), "C_rfe": fit["C_rfe"],
+                 "cv_accuracy": fit["cv_accuracy"], "oof": oof,
+                 "oof_accuracy": float(np.mean((scores > 0) == (y == 1))), "seed": int(seed),
+                 "rfe_order_best_first": [names[i] for i in fit["best_first"]]})
+    return WalnutModel([names[i] for i in sel], scaler, svc, oof_scores=scores, oof_labels=y,
                        mm_per_px=mm_per_px, metadata=meta)
