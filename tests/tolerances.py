@@ -140,6 +140,10 @@ TOL: dict[str, float] = {
     # fixed-seed fragments; float32 rendering through OpenCV may differ in the last bits
     # between builds, far below any change of the model
     "walnut.regression_abs": 1e-4,
+    # nested out-of-fold accuracy of the training recipe on pure-noise features, mean of
+    # 3 x 80 decisions: chance is 0.5 with std ~0.032, so 0.6 is ~3 std (a leak of the
+    # selection into the held-out folds gives ~0.62-0.68)
+    "walnut.chance_accuracy_max": 0.6,
     # --- sorter ------------------------------------------------------------------------
     # compiled RBF decision vs SVC.decision_function (float64 round-off of the kernel sums)
     "sorter.decision_abs": 1e-9,

@@ -45,7 +45,8 @@ def test_default_rig_meets_table_4_3_and_truth(default_calibration, live_pass):
 def test_wrong_frame_gives_a_measurably_worse_calibration(default_calibration, live_pass):
     cal, rig = default_calibration
     good = compare_to_truth(rig, live_pass.truth())
-    wrong = {n: t + (2 if n[0] == "A" else -2) for n, t in cal.frames.items()}
+    # the adjacent frame: the face 0.4 mm off the laser plane (A one tick late, B one tick early)
+    wrong = {n: t + (1 if n[0] == "A" else -1) for n, t in cal.frames.items()}
     # the text's method: the face in the chosen frame is taken as the laser plane
     bad_cal = calibrate_rig(live_pass, frames=wrong, coplanarity=False, compensate_frame_offset=False)
     bad = compare_to_truth(_as_json(bad_cal), live_pass.truth())
@@ -55,7 +56,7 @@ def test_wrong_frame_gives_a_measurably_worse_calibration(default_calibration, l
     # the face's crossing in the X-ray image says how far off the plane that frame was: compensated, the
     # same wrong frames give a calibration within the acceptance tolerance again
     fixed_cal = calibrate_rig(live_pass, frames=wrong, coplanarity=False)
-    assert all(abs(abs(v) - 0.8) < 0.05 for v in fixed_cal.frame_offset_mm.values())
+    assert all(abs(abs(v) - 0.4) < 0.05 for v in fixed_cal.frame_offset_mm.values())
     fixed = compare_to_truth(_as_json(fixed_cal), live_pass.truth())
     assert fixed["mapping_mm"]["all"] <= TOL["rig_mapping_vs_truth_rms_mm"]
     for n in ("A1", "A2", "B1", "B2"):
@@ -118,7 +119,7 @@ def test_bad_inputs_name_camera_and_frame(live_pass):
         calibrate_rig("REC")
 
 
-def test_laser_misalignment_estimated_and_corrected():
+def test_laser_misalignment_estimated_and_corrected(tmp_path):
     rig = default_rig()
     rig.laser.offset_mm, rig.laser.tilt_x, rig.laser.tilt_y = 0.6, 0.003, -0.001
     src = LiveSource.calibration_pass(rig, seed=2)
@@ -147,6 +148,18 @@ def test_laser_misalignment_estimated_and_corrected():
     assert cmp["sheet_mapping_mm"]["all"] <= TOL["rig_mapping_vs_truth_rms_mm"]
     assert cmp["sheet_world_mm"]["all"] < TOL["rig_laser_point_mm"] < cmp["sheet_world_uncorrected_mm"]["all"]
     assert cmp["sheet_mapping_mm"]["all"] < cmp["sheet_mapping_uncorrected_mm"]["all"]
+    # the saved tick-offset table: ticks from the frame to the X-ray line that sees the TRUE sheet point
+    cal.save(tmp_path / "RIG.json")
+    luts = np.load(tmp_path / "RIG.luts.npz")
+    rows, cols = np.mgrid[0:480:16, 0:640:16]
+    ok = np.isfinite(luts["B1_tick_offset"][rows, cols])
+    px = np.column_stack([cols[ok], rows[ok]]).astype(float)
+    P_true, dt_true = laser_points(cam_true, px, {"offset_mm": 0.6, "tilt_x": 0.003, "tilt_y": -0.001},
+                                   pitch=rig.pitch_mm)
+    assert ok.sum() > 300
+    err = luts["B1_tick_offset"][rows, cols][ok] - dt_true
+    assert np.abs(dt_true).mean() > 1.0  # the sheet is 1.5 ticks off: a real delay
+    assert np.sqrt(np.mean(err ** 2)) < TOL["rig_laser_point_mm"] / rig.pitch_mm
 
 
 def test_calibrate_reports_and_saves(default_calibration, live_pass, tmp_path):

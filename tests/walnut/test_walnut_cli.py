@@ -75,3 +75,26 @@ def test_train_and_classify(data, tmp_path):
     assert r.exit_code == 1
     c = json.loads(r.output)
     assert [x["status"] for x in c["results"]] == ["error", "ok"] and "bad.png" in c["results"][0]["error"]
+
+
+def test_evaluate_cv_grids(data):
+    args = ["walnut", "evaluate", str(data), "--trials", "1", "--no-families", "--json", "--c-grid", "1,10",
+            "--g-grid", "1"]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 0, r.output
+    cfg = json.loads(r.output)["config"]
+    assert cfg["C_grid"] == [1.0, 10.0] and cfg["g_grid"] == [1.0]
+    for bad in ("a,b", "1,-1"):
+        r = CliRunner().invoke(main, ["walnut", "evaluate", str(data), "--trials", "1", "--c-grid", bad])
+        assert r.exit_code != 0 and "--c-grid" in r.output
+
+
+def test_grid_edge_notes():
+    from foodvision.walnut.report import grid_edge_notes
+
+    hp = {"C": {"1.0": 1, "100.0": 3}, "g": {"0.3": 2, "1.0": 2}}
+    res = {"config": {"C_grid": [1.0, 10.0, 100.0], "g_grid": [0.3, 1.0, 3.0]}, "n_trials": 4,
+           "svm_rfe": {"hyperparameters": hp}, "svm_all": {"hyperparameters": {"C": {"10.0": 4}, "g": {"1.0": 4}}},
+           "families": {"histogram": {"hyperparameters": hp}}}
+    # C = 100 in 3 of 4 trials is flagged; g = 0.3 in 2 of 4 (not more than half) is not
+    assert grid_edge_notes(res) == ["SVM-RFE: C = 100 (3 of 4)", "Histogram based statistics: C = 100 (3 of 4)"]

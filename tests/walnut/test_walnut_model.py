@@ -119,6 +119,61 @@ def test_load_refuses_untrusted_and_foreign_files(model, tmp_path):
         WalnutModel.load(tmp_path / "none.skops")
 
 
+def _rewrite_member(src, dst, name, edit):
+    import zipfile
+
+    with zipfile.ZipFile(src) as z, zipfile.ZipFile(dst, "w") as w:
+        for n in z.namelist():
+            b = z.read(n)
+            w.writestr(n, edit(b) if n == name else b)
+
+
+def test_load_refuses_edited_and_damaged_files(model, tmp_path):
+    import zipfile
+
+    good = tmp_path / "good.skops"
+    model.save(good)
+    with zipfile.ZipFile(good) as z:
+        big = max((n for n in z.namelist() if n.endswith(".npy")), key=lambda n: z.getinfo(n).file_size)
+    edited = tmp_path / "edited.skops"      # one bit of the largest array (the support vectors) flipped
+    _rewrite_member(good, edited, big, lambda b: b[:-3] + bytes([b[-3] ^ 0x10]) + b[-2:])
+    with pytest.raises(ValueError, match="altered or damaged"):
+        WalnutModel.load(edited)
+    torn = tmp_path / "torn.skops"          # an array cut in half
+    _rewrite_member(good, torn, big, lambda b: b[: len(b) // 2])
+    with pytest.raises(ValueError, match="torn.skops"):
+        WalnutModel.load(torn)
+    half = tmp_path / "half.skops"          # the file cut in half
+    half.write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(ValueError, match="not a foodvision model file"):
+        WalnutModel.load(half)
+    st = model._state()
+    del st["sha256"]
+    unhashed = tmp_path / "unhashed.skops"
+    unhashed.write_bytes(sio.dumps(st))
+    with pytest.raises(ValueError, match="not a complete"):
+        WalnutModel.load(unhashed)
+
+
+def test_nested_out_of_fold_scores_are_not_optimistic():
+    """On pure noise the whole recipe scores at chance on unseen folds; keeping the
+    selection made on all the data ("fixed") is optimistic (the bias nested removes)."""
+    names = [f"f{i}" for i in range(30)]
+    acc = {"nested": [], "fixed": []}
+    for seed in range(3):
+        X = np.random.default_rng(seed).normal(size=(80, 30))
+        y = np.r_[np.zeros(40, int), np.ones(40, int)]
+        for oof in acc:
+            m = train_model(X, y, n_features=2, seed=seed, oof=oof, feature_names=names)
+            assert m.metadata["oof"] == oof
+            acc[oof].append(m.metadata["oof_accuracy"])
+    # 240 pooled out-of-fold decisions at chance: std 0.032, so 0.6 is 3 std above 0.5
+    assert np.mean(acc["nested"]) < TOL["walnut.chance_accuracy_max"]
+    assert np.mean(acc["fixed"]) > np.mean(acc["nested"])
+    with pytest.raises(ValueError, match="oof"):
+        train_model(X, y, oof="loo", feature_names=names)
+
+
 def test_bad_inputs(model):
     with pytest.raises(ValueError, match="columns"):
         model.decision_function_features(np.zeros((2, 5)))

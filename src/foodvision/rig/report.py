@@ -189,8 +189,8 @@ def write_report(cal, source, folder: str | os.PathLike, *, truth_comparison: di
     dropped_pins = {d["pin"] for d in cal.xray_dropped}
     keep &= np.array([int(p) not in dropped_pins for p in cal.shadow_pin])
     u_est = cal.xray.camera.project(np.asarray(source.calibration_model["pins"], float)[cal.shadow_pin[keep]])
-    pair([("xray", u_sh[keep], u_est)], "fig4_16_17_xray", "X-ray camera: extracted vs estimated shadows; error against "
-                                               "detector coordinate.", "4.16-4.17")
+    pair([("xray", u_sh[keep], u_est)], "fig4_16_17_xray",
+         "X-ray camera: extracted vs estimated shadows; error against detector coordinate.", "4.16-4.17")
     pair([(n, np.asarray(c["u_extracted"]), np.asarray(c["u_estimated"])) for n, c in sorted(cal.combined.items())],
          "fig4_18_19_combined", "combined CCD -> X-ray on the pins; error against detector coordinate.",
          "4.18-4.19")

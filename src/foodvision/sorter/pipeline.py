@@ -60,7 +60,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy import ndimage as ndi
 
 from foodvision.io.audit import AuditLog
 from foodvision.sorter.ejector import EjectorScheduler, FireCommand, NozzleBank, TickClock

@@ -38,7 +38,7 @@ References
 ----------
 Wu, K., Otoo, E. and Suzuki, K. (2009).  Optimizing two-pass connected-component
 labeling algorithms.  Pattern Analysis and Applications 12(2), 117-135.
-doi:10.1007/s10044-008-0109-y (the labelling behind ``cv2.connectedComponentsWithStats``).
+doi:10.1007/s10044-008-0109-y (the labelling behind ``cv2.connectedComponents``).
 """
 
 from __future__ import annotations

@@ -124,68 +124,82 @@ def hist_mean(hist256):
     return n, s / n
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
 def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
     """One pass over the interior pixels: riu2 LBP histogram and VAR numerators.
 
     A pixel is interior when it is not on the image border and (with a mask) its
     whole 3 x 3 neighbourhood is foreground.  Returns ``(lbp_counts[10], var_num[n],
-    n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (an exact integer; VAR =
-    var_num / 64) for the ``n`` interior pixels in raster order.  Each row is
-    done in two loops: a branch-free one (codes, numerators, interior flags;
-    vectorised) and a short one that histograms the interior pixels (into 4
-    interleaved sub-histograms, so that runs of one label do not serialise).
+    n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (VAR = var_num / 64) for the
+    ``n`` interior pixels in raster order.  Each row is done in branch-free
+    vectorised loops (codes; numerators in float32, exact because every partial
+    sum is an integer below 2^24; interior flags) over row slices indexed from 0,
+    then one loop that histograms the labels (4 interleaved sub-histograms, so
+    that runs of one label do not serialise) and compacts the numerators.
     """
     h, w = img.shape
     sub = np.zeros((4, 10), dtype=np.int64)
-    cap = (h - 2) * (w - 2) if (do_var and h > 2 and w > 2) else 0
-    var_num = np.empty(cap, dtype=np.int64)
-    code = np.empty(w, dtype=np.uint8)
-    vn = np.empty(w, dtype=np.int32)
-    inter = np.ones(w, dtype=np.uint8)
+    n2 = max(w - 2, 0)
+    cap = (h - 2) * n2 if (do_var and h > 2) else 0
+    var_num = np.empty(cap + 1, dtype=np.int64)
+    code = np.empty(n2, dtype=np.uint8)
+    vn = np.zeros(n2, dtype=np.float32)
+    inter = np.ones(n2, dtype=np.uint8)
     m8 = mask.view(np.uint8)
     n = 0
     for r in range(1, h - 1):
-        p = img[r - 1]
-        q = img[r]
-        s = img[r + 1]
-        for c in range(1, w - 1):
-            gc = q[c]
-            g0 = p[c - 1]
-            g1 = p[c]
-            g2 = p[c + 1]
-            g3 = q[c + 1]
-            g4 = s[c + 1]
-            g5 = s[c]
-            g6 = s[c - 1]
-            g7 = q[c - 1]
-            code[c] = ((g0 >= gc) | ((g1 >= gc) << 1) | ((g2 >= gc) << 2) | ((g3 >= gc) << 3)
-                       | ((g4 >= gc) << 4) | ((g5 >= gc) << 5) | ((g6 >= gc) << 6) | ((g7 >= gc) << 7))
-            a0 = np.int32(g0)
-            a1 = np.int32(g1)
-            a2 = np.int32(g2)
-            a3 = np.int32(g3)
-            a4 = np.int32(g4)
-            a5 = np.int32(g5)
-            a6 = np.int32(g6)
-            a7 = np.int32(g7)
-            s1 = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
-            s2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6 + a7 * a7
-            vn[c] = 8 * s2 - s1 * s1            # <= 1 040 400: fits int32
+        p0 = img[r - 1, 0:]
+        p1 = img[r - 1, 1:]
+        p2 = img[r - 1, 2:]
+        q0 = img[r, 0:]
+        q1 = img[r, 1:]
+        q2 = img[r, 2:]
+        s0 = img[r + 1, 0:]
+        s1 = img[r + 1, 1:]
+        s2 = img[r + 1, 2:]
+        if do_lbp:
+            # neighbours in circular order: (-1,-1) (-1,0) (-1,1) (0,1) (1,1) (1,0) (1,-1) (0,-1)
+            for c in range(n2):
+                gc = q1[c]
+                code[c] = ((p0[c] >= gc) * np.uint8(1) + (p1[c] >= gc) * np.uint8(2)
+                           + (p2[c] >= gc) * np.uint8(4) + (q2[c] >= gc) * np.uint8(8)
+                           + (s2[c] >= gc) * np.uint8(16) + (s1[c] >= gc) * np.uint8(32)
+                           + (s0[c] >= gc) * np.uint8(64) + (q0[c] >= gc) * np.uint8(128))
+        if do_var:
+            for c in range(n2):
+                a0 = np.float32(p0[c])
+                a1 = np.float32(p1[c])
+                a2 = np.float32(p2[c])
+                a3 = np.float32(q2[c])
+                a4 = np.float32(s2[c])
+                a5 = np.float32(s1[c])
+                a6 = np.float32(s0[c])
+                a7 = np.float32(q0[c])
+                t1 = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
+                t2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6 + a7 * a7
+                vn[c] = np.float32(8.0) * t2 - t1 * t1          # <= 1 040 400, exact
         if use_mask:
-            mp = m8[r - 1]
-            mq = m8[r]
-            ms = m8[r + 1]
-            for c in range(1, w - 1):
-                inter[c] = (mp[c - 1] & mp[c] & mp[c + 1] & mq[c - 1] & mq[c] & mq[c + 1]
-                            & ms[c - 1] & ms[c] & ms[c + 1])
-        for c in range(1, w - 1):
-            if inter[c]:
-                if do_lbp:
-                    sub[c & 3, table[code[c]]] += 1
-                if do_var:
-                    var_num[n] = vn[c]
-                n += 1
+            mp0 = m8[r - 1, 0:]
+            mp1 = m8[r - 1, 1:]
+            mp2 = m8[r - 1, 2:]
+            mq0 = m8[r, 0:]
+            mq1 = m8[r, 1:]
+            mq2 = m8[r, 2:]
+            ms0 = m8[r + 1, 0:]
+            ms1 = m8[r + 1, 1:]
+            ms2 = m8[r + 1, 2:]
+            for c in range(n2):
+                inter[c] = mp0[c] & mp1[c] & mp2[c] & mq0[c] & mq1[c] & mq2[c] & ms0[c] & ms1[c] & ms2[c]
+        if do_lbp:
+            for c in range(n2):
+                sub[c & 3, table[code[c]]] += inter[c]
+        if do_var:
+            for c in range(n2):
+                var_num[n] = np.int64(vn[c])
+                n += inter[c]
+        else:
+            for c in range(n2):
+                n += inter[c]
     counts = np.zeros(10, dtype=np.int64)
     for k in range(4):
         for j in range(10):
@@ -412,14 +426,21 @@ def level16_moments(hist256):
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
 def _ll_level(x, y, s, lo, r1, c1):
     """y[r, c] = Haar low-pass (a + b + c + d) / 2 of the 2 x 2 block x[r, c], x[r, c+s], x[r+s, c],
-    x[r+s, c+s] for lo <= r < r1, lo <= c < c1; returns the sum of y^2 over these positions."""
+    x[r+s, c+s] for lo <= r < r1, lo <= c < c1; returns the sum of y^2 over these positions.
+
+    (Row slices indexed from 0, so that numba's negative-index handling does not
+    stop the loop from vectorising.)
+    """
     e = 0.0
+    n = c1 - lo
     for r in range(lo, r1):
-        x0 = x[r]
-        x1 = x[r + s]
-        yr = y[r]
-        for c in range(lo, c1):
-            v = 0.5 * ((x0[c] + x0[c + s]) + (x1[c] + x1[c + s]))
+        a0 = x[r, lo:]
+        a1 = x[r, lo + s:]
+        b0 = x[r + s, lo:]
+        b1 = x[r + s, lo + s:]
+        yr = y[r, lo:]
+        for c in range(n):
+            v = 0.5 * ((a0[c] + a1[c]) + (b0[c] + b1[c]))
             yr[c] = v
             e += v * v
     return e
@@ -451,17 +472,17 @@ def haar_band_energies(img, mask, use_mask, mean, levels):
     e0 = 0.0
     for r in range(h):
         g = img[r]
-        ar = a[r + pad]
+        ar = a[r + pad, pad:]
         if use_mask:
             mk = m8[r]
             for c in range(w):
                 v = (g[c] - mean) * mk[c]
-                ar[c + pad] = v
+                ar[c] = v
                 e0 += v * v
         else:
             for c in range(w):
                 v = g[c] - mean
-                ar[c + pad] = v
+                ar[c] = v
                 e0 += v * v
     out = np.zeros(levels + 1, dtype=np.float64)
     f_prev = e0

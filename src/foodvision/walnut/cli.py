@@ -117,25 +117,38 @@ def _features(ds: Any, n_jobs: int, quiet: bool):
 @click.option("--top", "n_top", type=click.IntRange(min=1), default=6, show_default=True,
               help="Features kept by SVM-RFE.")
 @click.option("--no-families", is_flag=True, help="Skip table 5.4 (each family alone).")
+@click.option("--c-grid", "c_grid", type=str, default=None,
+              help="Comma-separated CV grid of C (default 1,10,100).")
+@click.option("--g-grid", "g_grid", type=str, default=None,
+              help="Comma-separated CV grid of g, gamma = g / n_features (default 0.3,1,3).")
 @click.option("--out", "out", type=click.Path(file_okay=False), default=None,
               help="Write the HTML report, figures, results.json and features.csv into this folder.")
 @click.option("--force", is_flag=True, help="Replace an existing report in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout, no progress bar.")
-def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_families: bool, out: str | None,
-             force: bool, as_json: bool) -> None:
+def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_families: bool, c_grid: str | None,
+             g_grid: str | None, out: str | None, force: bool, as_json: bool) -> None:
     """Run the evaluation protocol of section 5.5 on a dataset folder (tables 5.3-5.5, fig. 5.8)."""
-    from foodvision.walnut.protocol import ProtocolConfig
+    from foodvision.walnut.protocol import DEFAULT_C_GRID, DEFAULT_G_GRID, ProtocolConfig
     from foodvision.walnut.protocol import evaluate as run_protocol
 
     if n_jobs == 0 or n_jobs < -1:
         _fail(f"--n-jobs must be a positive integer or -1, got {n_jobs}")
+    grids = {}
+    for flag, text, default in (("--c-grid", c_grid, DEFAULT_C_GRID), ("--g-grid", g_grid, DEFAULT_G_GRID)):
+        try:
+            grids[flag] = default if text is None else tuple(float(v) for v in text.split(","))
+        except ValueError:
+            _fail(f"{flag} must be comma-separated positive numbers, e.g. 1,10,100; got {text!r}")
+        if not all(v > 0 for v in grids[flag]):
+            _fail(f"{flag} must be comma-separated positive numbers, e.g. 1,10,100; got {text!r}")
     if out is not None and (Path(out) / "index.html").exists() and not force:
         _fail(f"'{Path(out) / 'index.html'}' exists: choose another --out or pass --force")
     t0 = time.perf_counter()
     ds = _load(data)
     F = _features(ds, n_jobs, as_json)
     t_feat = time.perf_counter() - t0
-    cfg = ProtocolConfig(n_trials=trials, n_top=n_top, families=not no_families)
+    cfg = ProtocolConfig(n_trials=trials, n_top=n_top, families=not no_families, C_grid=grids["--c-grid"],
+                         g_grid=grids["--g-grid"])
     try:
         with _progress("trials", trials, as_json) as adv:
             res = run_protocol(F, ds.labels, config=cfg, seed=seed, n_jobs=n_jobs, progress=adv)

@@ -193,7 +193,7 @@ class WalnutDataset:
     def _where(self, i: int) -> str:
         if self.root is None:
             return f"image {i} ({self.paths[i]})"
-        return f"'{self.root / self.paths[i]}' ({LABELS_FILE} row {i + 2})"
+        return f"'{self.root / self.paths[i]}' ({LABELS_FILE} line {i + 2})"
 
     def counts(self) -> dict[str, int]:
         """Number of images of each subtype (or label when the subtype is unknown)."""

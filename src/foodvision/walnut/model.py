@@ -14,8 +14,10 @@ means shell (default threshold 0, the SVM's own boundary).  Integer labels are
 
 File format (``save``/``load``): one skops file (``.skops``), format
 ``foodvision.walnut.model`` version 1, loaded with an explicit list of trusted
-types (:data:`TRUSTED_TYPES`); anything else in the file is refused.  Never
-pickle.  :attr:`WalnutModel.sha256` is a hash of the model's content (names,
+types (:data:`TRUSTED_TYPES`); anything else in the file is refused before
+anything is built (skops never unpickles).  The file records the model's
+:attr:`~WalnutModel.sha256`, checked on loading: an edited or damaged file is
+refused.  :attr:`WalnutModel.sha256` is a hash of the model's content (names,
 parameters and arrays in a canonical byte layout), identical before saving and
 after loading, for audit logs.
 """
@@ -309,11 +311,17 @@ class WalnutModel:
             "feature_names": list(self.feature_names), "scaler": self.scaler, "svc": self.svc,
             "oof_scores": self.oof_scores, "oof_labels": self.oof_labels,
             "mm_per_px": self.mm_per_px, "metadata_json": json.dumps(self.metadata, sort_keys=True, default=str),
+            "sha256": self.sha256,
         }
 
     @property
     def sha256(self) -> str:
-        """Hex SHA-256 of the model's content (canonical; stable across save/load)."""
+        """Hex SHA-256 of the model's content (canonical; stable across save/load).
+
+        Covers the feature names, C, gamma, kernel, resolution, every fitted
+        array of the scaler and the SVC, and the out-of-fold scores and
+        labels; not the free-form ``metadata``.
+        """
         if self._sha is None:
             h = hashlib.sha256()
             svc, sc = self.svc, self.scaler
@@ -321,11 +329,13 @@ class WalnutModel:
                     "C": float(svc.C), "gamma": float(svc._gamma), "kernel": svc.kernel,
                     "mm_per_px": self.mm_per_px}
             h.update(json.dumps(head, sort_keys=True).encode())
-            for arr in (sc.mean_, sc.scale_, svc.support_vectors_, svc.dual_coef_, svc.intercept_,
-                        self.oof_scores if self.oof_scores is not None else np.zeros(0),
-                        self.oof_labels if self.oof_labels is not None else np.zeros(0)):
-                a = np.ascontiguousarray(arr, dtype=np.float64)
-                h.update(str(a.shape).encode())
+            # every fitted array of the scaler and the SVC (libsvm's private copies included)
+            arrays = [(f"{obj}.{k}", v) for obj, est in (("scaler", sc), ("svc", svc))
+                      for k, v in sorted(vars(est).items()) if isinstance(v, np.ndarray)]
+            arrays += [("oof_scores", self.oof_scores), ("oof_labels", self.oof_labels)]
+            for key, arr in arrays:
+                a = np.zeros(0) if arr is None else np.ascontiguousarray(arr)
+                h.update(f"{key}:{a.dtype.str}:{a.shape}".encode())
                 h.update(a.tobytes())
             self._sha = h.hexdigest()
         return self._sha
@@ -344,7 +354,9 @@ class WalnutModel:
         ------
         FileNotFoundError, ValueError
             Missing file; not a model file; another format version; a type in
-            the file outside the trusted list (the file is not loaded).
+            the file outside the trusted list (the file is not loaded); a
+            damaged member; content that does not match the SHA-256 recorded
+            at saving (:attr:`sha256`: an edited or corrupted file).
         """
         import skops.io as sio
 
@@ -359,7 +371,10 @@ class WalnutModel:
         extra = sorted(present - set(TRUSTED_TYPES))
         if extra:
             raise ValueError(f"refusing to load '{path}': it contains types outside the trusted list: {extra}")
-        state = sio.loads(data, trusted=TRUSTED_TYPES)
+        try:
+            state = sio.loads(data, trusted=TRUSTED_TYPES)
+        except Exception as exc:  # a damaged member (array, schema) of an otherwise valid zip
+            raise ValueError(f"'{path}' is a damaged model file ({type(exc).__name__}: {exc})") from None
         if not isinstance(state, dict) or state.get("format") != MODEL_FORMAT:
             raise ValueError(f"'{path}' is not a foodvision walnut model (format {MODEL_FORMAT!r} expected)")
         if state.get("format_version") != MODEL_FORMAT_VERSION:
@@ -370,9 +385,19 @@ class WalnutModel:
 
         if not isinstance(state["scaler"], StandardScaler) or not isinstance(state["svc"], SVC):
             raise ValueError(f"'{path}': scaler/svc entries have unexpected types")
-        return cls(state["feature_names"], state["scaler"], state["svc"], oof_scores=state["oof_scores"],
-                   oof_labels=state["oof_labels"], mm_per_px=state["mm_per_px"],
-                   metadata=json.loads(state["metadata_json"]))
+        try:
+            model = cls(state["feature_names"], state["scaler"], state["svc"], oof_scores=state["oof_scores"],
+                        oof_labels=state["oof_labels"], mm_per_px=state["mm_per_px"],
+                        metadata=json.loads(state["metadata_json"]))
+            recorded = state["sha256"]
+            actual = model.sha256
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f"'{path}' is not a complete foodvision walnut model ({type(exc).__name__}: {exc}); "
+                             "retrain it with `foodvision walnut train`") from None
+        if recorded != actual:
+            raise ValueError(f"'{path}' has been altered or damaged: its content hashes to {actual[:16]}..., "
+                             f"not the recorded {str(recorded)[:16]}...; retrain it or restore the original")
+        return model
 
     def __repr__(self) -> str:
         return (f"WalnutModel(features={list(self.feature_names)}, C={self.svc.C:g}, "

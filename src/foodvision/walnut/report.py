@@ -146,6 +146,37 @@ def montage_figure(images: Sequence[np.ndarray], subtypes: Sequence[str], per_ro
     return fig
 
 
+def grid_edge_notes(result: dict[str, Any]) -> list[str]:
+    """Methods whose C or g was at the top or bottom of its CV grid in more than half the trials.
+
+    Parameters
+    ----------
+    result : dict
+        Output of :func:`foodvision.walnut.protocol.evaluate`.
+
+    Returns
+    -------
+    list of str
+        One note per such method and parameter, e.g. ``"CS-GLCM: C = 100 (18 of 20)"``.
+    """
+    cfg, n = result.get("config", {}), max(int(result.get("n_trials", 0)), 1)
+    notes = []
+    methods = [("svm_rfe", "SVM-RFE", result.get("svm_rfe")), ("svm_all", "SVM (56)", result.get("svm_all"))]
+    methods += [(f, FAMILY_TITLES.get(f, f), v) for f, v in result.get("families", {}).items()]
+    for _key, name, summary in methods:
+        if not summary:
+            continue
+        for par, grid in (("C", cfg.get("C_grid", ())), ("g", cfg.get("g_grid", ()))):
+            if len(grid) < 2:
+                continue
+            chosen = summary["hyperparameters"][par]
+            for edge in (min(grid), max(grid)):
+                k = int(chosen.get(str(float(edge)), 0))
+                if 2 * k > n:
+                    notes.append(f"{name}: {par} = {edge:g} ({k} of {n})")
+    return notes
+
+
 def print_tables(console: Any, result: dict[str, Any]) -> None:
     """Print tables 5.3-5.5 with rich."""
     from rich.table import Table
@@ -162,6 +193,9 @@ def print_tables(console: Any, result: dict[str, Any]) -> None:
         for row in rows:
             t.add_row(*[str(v) for v in row])
         console.print(t)
+    edges = grid_edge_notes(result)
+    if edges:
+        console.print("CV choice at the edge of its grid in most trials (try --c-grid/--g-grid): " + "; ".join(edges))
 
 
 def write_report(result: dict[str, Any], folder: str | os.PathLike, *, title: str = "Walnut shell/meat evaluation "
@@ -233,6 +267,10 @@ def write_report(result: dict[str, Any], folder: str | os.PathLike, *, title: st
         hrows.append([name, ", ".join(f"{c}: {n}" for c, n in hp["C"].items()),
                       ", ".join(f"{g}: {n}" for g, n in hp["g"].items())])
     rep.table(["method", "C", "g (gamma = g / k)"], hrows)
+    edges = grid_edge_notes(result)
+    if edges:
+        rep.paragraph("At the edge of the CV grid in more than half of the trials (a wider grid, "
+                      "`evaluate --c-grid/--g-grid`, may change these rows): " + "; ".join(edges) + ".")
     leak = result["standardisation_leak"]
     rep.heading("Standardisation leak")
     rep.paragraph(f"SVM on all 56 features, same C and gamma: standardised with the training split "
