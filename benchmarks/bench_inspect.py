@@ -12,7 +12,7 @@ Simulates a fillet pass with the twin (in memory), then times, in the same run:
 and prints both times per tick, the ratio, and the real-time factor
 ``(n_ticks * pitch / belt_speed) / wall``.  Run: ``python benchmarks/bench_inspect.py [n_fillets]``.
 
-``python benchmarks/bench_inspect.py --eval N`` instead measures detection statistics (recall by
+``python benchmarks/bench_inspect.py --eval N [--seed S]`` (S = 100 tuning, 0 held-out) instead measures detection statistics (recall by
 category and size, false-positive fillets, with 95 % Wilson intervals) on a long bone-heavy pass.
 """
 
@@ -115,12 +115,14 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return c - h, c + h
 
 
-def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-4, 1e-3, 1e-2, 5e-2)) -> None:
+def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) -> None:
     """Recall and false-positive rate on a long bone-heavy pass (statistics for the issue's targets).
 
     Not a timing: the detection performance on ``n_fillets`` fillets (60 % contaminated, bone 70 %
     of the contaminants), true calibration, 95 % Wilson intervals; one simulated stream feeds one
-    inspector per nominal false-alarm rate (the operating points of the detector).
+    inspector per nominal false-alarm rate (the operating points of the detector).  The layout is
+    drawn from ``seed`` and the noise from ``seed + 1``: seed 100 is the tuning pass the detector's
+    settings were chosen on, seed 0 the held-out pass its figures are reported on (docs/inspection.md).
     """
     from foodvision.sim.poultry import iter_fillet_pass, make_layout
     from foodvision.sim.rig import default_rig
@@ -165,6 +167,7 @@ def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-4, 1e-3, 1e-2, 5e-
 if __name__ == "__main__":
     with threadpool_limits(1):
         if len(sys.argv) > 2 and sys.argv[1] == "--eval":
-            evaluate_many(int(sys.argv[2]))
+            seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else 100
+            evaluate_many(int(sys.argv[2]), seed=seed)
         else:
             main(int(sys.argv[1]) if len(sys.argv) > 1 else 12)

@@ -147,11 +147,11 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as td:
         with AuditLog(Path(td) / "audit.jsonl", fsync=False) as log:
             s = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, audit=log)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for b in blocks:
                 s.process(b)
             s.finish()
-            t_sorter = time.perf_counter() - t0
+            t_sorter, c_sorter = time.perf_counter() - t0, time.process_time() - c0
     n_obj = s.stats["objects"]
     rate_sorter = n_obj / t_sorter
     rtf = belt_s / t_sorter
@@ -177,6 +177,18 @@ def main() -> int:
     t0 = time.perf_counter()
     extract_batch([c[0] for c in crops], [c[1] for c in crops], features=list(model.feature_names), errors="nan")
     t_feat = time.perf_counter() - t0
+    # per-fragment cost of the model's features, one call per fragment (foodvision.texture.extract),
+    # and of each family alone: what choosing a family costs on the line
+    from foodvision.texture import FEATURE_FAMILIES, extract
+
+    probe = crops[:200]
+    fam_ms = {}
+    for name, feats in [("model's 6", list(model.feature_names))] + list(FEATURE_FAMILIES.items()):
+        extract(*probe[0], features=feats)
+        t0 = time.perf_counter()
+        for img, m in probe:
+            extract(img, m, features=feats)
+        fam_ms[name] = 1e3 * (time.perf_counter() - t0) / len(probe)
     t0 = time.perf_counter()
     n_plain_seg = _plain_segmentation(blocks)
     t_plain_seg = time.perf_counter() - t0
@@ -225,10 +237,16 @@ def main() -> int:
     print(f"{'  all 56 features (foodvision.texture)':52s} {t_all56:8.3f}s {len(sub) / t_all56:10.0f} fr/s")
     print(f"{'plain skimage/pywt/scipy composition, 56 features':52s} {t_plain:8.3f}s {rate_plain:10.0f} fr/s")
     print()
+    print("per fragment, foodvision.texture.extract(img, mask, features=...) one call each, "
+          f"{len(probe)} fragments >= 12 mm^2:")
+    for name, ms in fam_ms.items():
+        print(f"    {name:30s} {ms:7.3f} ms")
+    print()
     print(f"objects decided: {n_obj} in {belt_s:.2f} s of belt ({n_obj / belt_s:.0f}/s arriving)")
     print(f"throughput ratio sorter / plain composition: {ratio:.1f}x   (goal >= 25)")
     print(f"  interleaved rounds: {', '.join(f'{r:.1f}x' for r in ratios)}   median {np.median(ratios):.1f}x")
-    print(f"realtime factor: {rtf:.2f}   (goal >= 2)")
+    print(f"realtime factor: {rtf:.2f}   (goal >= 2)   sorter CPU time {c_sorter:.2f} s for {t_sorter:.2f} s wall "
+          f"(CPU realtime factor {belt_s / max(c_sorter, 1e-9):.2f})")
     print(f"latency p99: {s.latency.quantile(0.99):.1f} ms   late: {s.stats['late']}   "
           f"unejectable: {s.stats['unejectable']}")
     print(f"cores: {os.cpu_count()}  load average: {os.getloadavg()[0]:.1f}")

@@ -100,6 +100,12 @@ TOL: dict[str, float] = {
     "xray_fxl_twin_abs": 0.01,
     # beam hardening: effective mu of 30 mm of meat is at least this much below that of 1 mm
     "xray_beam_hardening_min_drop": 0.03,
+    # whitened matched filter on pure heteroscedastic noise (sigma 0.5-2 px to px, elliptical mask):
+    # |std(z) - 1| over ~20 000 correlated pixels (sampling error ~0.02), inside and on the 3-px rim
+    "xray_whitened_null_std_abs": 0.06,
+    # roughness estimate of Gaussian-smoothed white noise (s = 1-1.6 px, 256 x 256): relative error of
+    # lambda = 1 / (2 s^2) (MAD of a ~20 000-difference subsample; the Gaussian-autocorrelation formula is exact)
+    "xray_smoothness_rel": 0.08,
     # --- texture features ------------------------------------------------------------
     # float64 features vs the independent reference (tests/texture/_texture_reference.py): same
     # formulas, different summation order -> a few ulps; 1e-9 leaves room for the ratios
@@ -161,6 +167,10 @@ TOL: dict[str, float] = {
     # growth of traced memory from the 1st to the 2nd half of a long run, bytes: a leak of one
     # crop per block would add ~1 MB over 200 blocks; a flat pipeline moves by allocator noise
     "sorter.memory_growth_bytes": 400_000,
+    # cascade estimate from pairs of looks, independent looks (400 fragments x 8 looks per
+    # class, rates 0.1 / 0.2): the conditional rate from ~22000 pairs has std ~0.005-0.007,
+    # so 0.03 is > 4 std; the product (rate x conditional) is within 0.2 of that
+    "sorter.cascade_independent_abs": 0.03,
     # flat-field under a 15 % illumination change: object areas within this fraction of those
     # at nominal light (the threshold is relative to the tracked backlight)
     "sorter.area_rel_drift": 0.05,

@@ -20,9 +20,13 @@ def test_default_model_is_cached_and_a_broken_cache_is_retrained(tmp_path):
     logs = []
     m1, p1 = default_model(seed=3, n_fragments=60, cache=tmp_path, log=logs.append)
     assert p1.exists() and any("training" in s for s in logs)
-    assert all(any(n.startswith(pre) for pre in ("lbp_", "var_", "wavelet_", "glcm_", "hist_"))
-               for n in m1.feature_names), "the default model must not use the Gabor family"
-    assert "gabor" not in DEFAULT_CANDIDATE_FAMILIES
+    from foodvision.texture import FEATURE_FAMILIES
+
+    allowed = {n for fam in DEFAULT_CANDIDATE_FAMILIES for n in FEATURE_FAMILIES[fam]}
+    assert set(m1.feature_names) <= allowed and len(m1.feature_names) == 6
+    assert set(DEFAULT_CANDIDATE_FAMILIES) == set(FEATURE_FAMILIES)      # SVM-RFE chooses among all five
+    cost = m1.metadata["training_cost"]
+    assert {"imaging_cpu_s", "features_cpu_s", "fit_cpu_s"} <= set(cost) and all(v >= 0 for v in cost.values())
     logs.clear()
     m2, p2 = default_model(seed=3, n_fragments=60, cache=tmp_path, log=logs.append)
     assert p2 == p1 and m2.sha256 == m1.sha256 and not logs          # loaded, not retrained
@@ -42,3 +46,12 @@ def test_dashboard_and_table_render(model):
     con.print(accounting_table(s))
     out = buf.getvalue()
     assert "recent rejects" in out and "shell escapes" in out
+
+
+def test_unknown_candidate_family_is_named():
+    import pytest
+
+    from foodvision.sorter.training import train_default_model
+
+    with pytest.raises(ValueError, match="candidate_families"):
+        train_default_model(40, candidate_families=("lbp_var", "zernike"))

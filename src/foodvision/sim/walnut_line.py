@@ -254,6 +254,7 @@ class FragmentTruth:
     mass_g: float
     cluster: int
     chip: bool = False
+    sprite: str = ""
 
 
 @dataclass
@@ -380,7 +381,7 @@ class SimulatedLine:
         return c.belt_speed_m_s * (1 + c.speed_variation * math.sin(2 * math.pi * t / c.speed_period_s))
 
     # ------------------------------------------------------------------ feeder
-    def _sprite(self, subtype: str, chip: bool) -> tuple[np.ndarray, np.ndarray, float, float]:
+    def _sprite(self, subtype: str, chip: bool) -> tuple[np.ndarray, np.ndarray, float, float, str]:
         c = self.config
         rng = self._rng_sprite
         bank = self._bank.setdefault(subtype, [])
@@ -392,16 +393,19 @@ class SimulatedLine:
             y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
             sp = (np.ascontiguousarray(app[y0:y1, x0:x1]), np.ascontiguousarray(mask[y0:y1, x0:x1]),
                   size, float(info["thickness_mm"]))
+            key = ""
             if not chip and c.sprite_bank > 0:
+                key = f"{subtype}:{len(bank)}"
                 bank.append(sp)
         else:
-            sp = bank[int(rng.integers(len(bank)))]
+            j = int(rng.integers(len(bank)))
+            sp, key = bank[j], f"{subtype}:{j}"
         app, mask, size, thick = sp
         k = int(rng.integers(8))
         app, mask = np.rot90(app, k % 4), np.rot90(mask, k % 4)
         if k >= 4:
             app, mask = app[:, ::-1], mask[:, ::-1]
-        return np.ascontiguousarray(app), np.ascontiguousarray(mask), size, thick
+        return np.ascontiguousarray(app), np.ascontiguousarray(mask), size, thick, key
 
     def _place_one(self, tick_c: float) -> None:
         c = self.config
@@ -410,7 +414,7 @@ class SimulatedLine:
         subtype = ("shell_inner" if rng.random() < 0.5 else "shell_outer") if shell else \
             ("light_meat" if rng.random() < 0.5 else "dark_meat")
         chip = rng.random() < c.chip_fraction
-        app, mask, size, thick = self._sprite(subtype, chip)
+        app, mask, size, thick, sprite = self._sprite(subtype, chip)
         h, w = mask.shape
         W = c.width_px
         touching = self._prev is not None and rng.random() < c.touching_fraction
@@ -444,7 +448,8 @@ class SimulatedLine:
         mass = c.meat_density_g_mm3 * area * c.mm_per_px ** 2 * 0.8 * thick if LABEL_OF_SUBTYPE[subtype] == "meat" \
             else 0.0
         truth = FragmentTruth(self._next_id, subtype, LABEL_OF_SUBTYPE[subtype], row0, row0 + h - 1, c0, c0 + w - 1,
-                              (row0 + float(ys.mean()), c0 + float(xs.mean())), area, size, mass, cluster, chip)
+                              (row0 + float(ys.mean()), c0 + float(xs.mean())), area, size, mass, cluster, chip,
+                              sprite)
         if touching:
             self._prev.truth.cluster = cluster
         self._next_id += 1

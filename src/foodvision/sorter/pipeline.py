@@ -387,6 +387,8 @@ class WalnutSorter:
                                       "region_rejects": 0, "bad_regions": 0, "parts": 0, "split_objects": 0}
         self.reject_reasons: dict[str, int] = {}
         self.decisions_logged = 0
+        #: the decisions of the last block processed (for after-the-fact accounting and live views)
+        self.last_decisions: list[Decision] = []
         #: wall seconds per stage (segment, parts, classify, audit; the rest is scheduling and bookkeeping)
         self.stage_seconds = {"segment": 0.0, "parts": 0.0, "classify": 0.0, "audit": 0.0}
         if self.audit is not None:
@@ -717,6 +719,7 @@ class WalnutSorter:
 
     def _finish_block(self, decisions: list[Decision], _dt: float) -> None:
         self.blocks += 1
+        self.last_decisions = decisions
         recs = []
         mm = self.mm_per_px
         for d in decisions:

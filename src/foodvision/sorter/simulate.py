@@ -19,12 +19,28 @@ which sees only line blocks) -> fire commands -> the line's simulated valves
 * ``shell_pieces_per_ton_meat``: shell escapes per tonne of meat kept (the
   meat that passes), the buyers' figure.
 
+* ``operating_points``: the same run re-thresholded: each fragment is matched
+  with the sorter's decision on the object covering its centroid; a fragment
+  whose decision was made by the score (``shell``/``meat``, not late) is
+  counted ejected at threshold ``t`` when its score is >= ``t`` (its actual
+  jet outcome when the verdict does not change), every other fragment
+  (fail-safe, late, region rejects) keeps its actual outcome.  The jets of
+  other objects are held fixed, so these rows are estimates; the row of the
+  threshold in use is exact;
+* ``cascade``: a second sorting pass, from measured per-pass rates.  The
+  simulated feeder draws physical fragments from a bank (``sprite_bank``),
+  so the same fragment is imaged several times in a run with a new
+  orientation, position, neighbours, light and noise: the pairs of looks at
+  one fragment measure how correlated two passes are.  Both the
+  independence product and the measured (correlated) estimate are given.
+
 Accounting is windowed (fragments and jets are settled once no later jet can
 reach them), so memory stays flat over any run length.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Callable
 
@@ -45,8 +61,16 @@ class Accountant:
         Camera line to nozzle line, ticks.
     """
 
-    def __init__(self, distance_ticks: int) -> None:
+    def __init__(self, distance_ticks: int, thresholds: Any = ()) -> None:
         self.D = int(distance_ticks)
+        #: thresholds of the re-thresholded table (fixed size: memory stays flat)
+        self.thresholds = np.asarray(sorted(set(float(t) for t in thresholds)), np.float64)
+        k = self.thresholds.size
+        self.at = {"shell_escapes": np.zeros(k, np.int64), "meat_lost": np.zeros(k, np.int64),
+                   "meat_lost_g": np.zeros(k), "meat_kept_g": np.zeros(k)}
+        self._decs: list[tuple[int, int, int, int, float, bool]] = []
+        #: per physical fragment (sprite): [looks, ejected looks, mass per look]; bounded by the bank
+        self.sprites: dict[str, list[float]] = {}
         self.keep_ticks = 2000
         self._accounted: set[int] = set()
         self._truth: list[FragmentTruth] = []
@@ -56,9 +80,34 @@ class Accountant:
                        "not_executed": 0, "touching_fragments": 0, "chips": 0}
         self.mass = {"meat_kept_g": 0.0, "meat_lost_g": 0.0}
         self.escaped: list[dict[str, Any]] = []   # the last few escapes (bounded)
+        self.thr_in_use: float | None = None       # the sorter's threshold (set by simulate_sort)
 
     def add_truth(self, truth: list[FragmentTruth]) -> None:
         self._truth.extend(truth)
+
+    def add_decisions(self, decisions: list[Any]) -> None:
+        """The sorter's decisions (box, score, whether the score decided) for the re-thresholded table."""
+        for d in decisions:
+            scored = d.reason in ("shell", "meat") and d.decision != "unejectable" and not d.late
+            sc = d.score if d.score is not None else float("nan")
+            self._decs.append((d.tick0, d.tick1, d.col0, d.col1, float(sc), bool(scored and math.isfinite(sc))))
+
+    def _match(self, rc: np.ndarray, cc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Score and 'decided by the score' of the decision whose box holds each centroid (NaN, False if none)."""
+        score = np.full(rc.size, np.nan)
+        scored = np.zeros(rc.size, bool)
+        if not self._decs or rc.size == 0:
+            return score, scored
+        D = np.array([d[:4] for d in self._decs], np.float64)
+        inside = ((D[:, 0][None] <= rc[:, None]) & (rc[:, None] <= D[:, 1][None]) &
+                  (D[:, 2][None] <= cc[:, None]) & (cc[:, None] <= D[:, 3][None]))
+        has = inside.any(axis=1)
+        j = inside.argmax(axis=1)
+        sv = np.array([d[4] for d in self._decs])
+        ok = np.array([d[5] for d in self._decs])
+        score[has] = sv[j[has]]
+        scored[has] = ok[j[has]]
+        return score, scored
 
     def add_jets(self, jets: list[Jet]) -> None:
         for j in jets:
@@ -109,8 +158,9 @@ class Accountant:
             rc = np.array([t.centroid[0] for t in truth_done])
             cc = np.array([t.centroid[1] for t in truth_done])
             hit = self._covers(self._jets, rc, cc, D).any(axis=0)
-            for t, h in zip(truth_done, hit):
-                self._account(t, bool(h))
+            score, scored = self._match(rc, cc)
+            for t, h, sc, ok in zip(truth_done, hit, score, scored):
+                self._account(t, bool(h), float(sc), bool(ok))
                 self._accounted.add(t.id)
         if jets_done:
             rc = np.array([t.centroid[0] for t in self._truth]) if self._truth else np.zeros(0)
@@ -133,8 +183,27 @@ class Accountant:
             for t in old:
                 self._accounted.discard(t.id)
             self._truth = [t for t in self._truth if t.centroid[0] >= horizon - self.keep_ticks]
+        if self._decs and self._decs[0][1] < horizon - self.keep_ticks:
+            self._decs = [d for d in self._decs if d[1] >= horizon - self.keep_ticks]
 
-    def _account(self, t: FragmentTruth, ejected: bool) -> None:
+    def _account(self, t: FragmentTruth, ejected: bool, score: float = float("nan"), scored: bool = False) -> None:
+        if self.thresholds.size:
+            if scored and self.thr_in_use is not None:
+                now = score >= self.thr_in_use
+                alt = score >= self.thresholds
+                ej = np.where(alt == now, ejected, alt)       # the verdict changes: its own jet fires or not
+            else:
+                ej = np.full(self.thresholds.size, ejected)   # fail-safe, late, region: unchanged
+            if t.label == "shell":
+                self.at["shell_escapes"] += ~ej
+            else:
+                self.at["meat_lost"] += ej
+                self.at["meat_lost_g"] += ej * t.mass_g
+                self.at["meat_kept_g"] += ~ej * t.mass_g
+        if t.sprite:
+            r = self.sprites.setdefault(t.sprite, [0, 0, t.mass_g, t.label == "shell"])
+            r[0] += 1
+            r[1] += int(ejected)
         c = self.counts
         c["truth_fragments"] += 1
         c["chips"] += int(t.chip)
@@ -205,7 +274,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     sorter = WalnutSorter(model, bank, nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
                           config=sorter_config, audit=audit)
     warmup_s = sorter.warmup()      # before the belt starts: not part of the line's processing time
-    acc = Accountant(cfg.nozzle_distance_ticks)
+    targets = _table_targets(model)
+    acc = Accountant(cfg.nozzle_distance_ticks, thresholds=[t for _, t in targets] + [sorter.threshold_])
+    acc.thr_in_use = sorter.threshold_
     n_blocks = int(np.ceil(float(seconds) * cfg.line_rate_hz / cfg.block_lines))
     carry = sorter.segmenter.max_object_lines + 2 * cfg.block_lines + 200
     wall0 = time.perf_counter()
@@ -222,12 +293,14 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
             continue
         last_block = block
         cmds = sorter.process(block)
+        acc.add_decisions(sorter.last_decisions)
         acc.add_jets(line.execute(cmds))
         acc.add_truth(line.take_truth(before_tick=line.imaged_ticks))
         acc.settle(line.imaged_ticks - carry)
         if on_block is not None:
             on_block(sorter, acc.counts)
     cmds = sorter.finish(last_block)
+    acc.add_decisions(sorter.last_decisions)
     acc.add_jets(line.execute(cmds))
     acc.add_truth(line.take_truth())
     acc.finish()
@@ -282,11 +355,150 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "threshold": sorter.threshold_,
         "model_sha256": sorter.model_sha256,
         "model_features": sorter.feature_names,
+        "shell_escape_rate": c["shell_escapes"] / c["shells"] if c["shells"] else None,
+        "shell_escape_rate_95_upper": _poisson_upper(c["shell_escapes"], c["shells"]),
+        "shell_pieces_per_ton_meat_95_upper": (_poisson_upper(c["shell_escapes"], c["shells"]) * c["shells"] / kept_t
+                                               if kept_t > 0 and c["shells"] else None),
+        "operating_points": _operating_points(acc, model, targets, sorter.threshold_),
+        "cascade": cascade_estimates(acc.sprites, c["shells"], acc.mass["meat_kept_g"] + acc.mass["meat_lost_g"]),
         "escapes": acc.escaped[:20],
         "seed": int(seed),
         "line": line.describe(),
     }
-    for k, v in list(summary.items()):
-        if isinstance(v, float) and not np.isfinite(v):
-            summary[k] = None     # e.g. no latency measured: JSON has no NaN
-    return summary
+    return _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
+
+
+def _json_clean(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _json_clean(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_json_clean(x) for x in v]
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+#: out-of-fold shell-recall targets of the re-thresholded table
+TABLE_TARGETS = (0.98, 0.99, 0.995, 0.998, 1.0)
+
+
+def _table_targets(model: Any) -> list[tuple[float, float]]:
+    """(target, threshold) pairs from the model's out-of-fold ROC (empty without one)."""
+    out = []
+    for t in TABLE_TARGETS:
+        try:
+            out.append((t, float(model.threshold_for_shell_recall(t))))
+        except Exception:  # noqa: BLE001 - a model without out-of-fold scores has no table
+            return []
+    return out
+
+
+def _poisson_upper(k: int, n: int, conf: float = 0.95) -> float | None:
+    """One-sided upper confidence bound of a rate of ``k`` events in ``n`` trials (Poisson, exact)."""
+    if not n:
+        return None
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(conf, 2 * (k + 1)) / 2 / n)
+
+
+def _operating_points(acc: Accountant, model: Any, targets: list[tuple[float, float]], thr: float) -> list[dict]:
+    """The re-thresholded table (see the module docstring): one row per threshold, loosest first."""
+    c = acc.counts
+    rows = []
+    tgt = {round(t, 12): a for a, t in targets}
+    for k, t in enumerate(acc.thresholds):
+        esc, lost = int(acc.at["shell_escapes"][k]), int(acc.at["meat_lost"][k])
+        kept_g, lost_g = float(acc.at["meat_kept_g"][k]), float(acc.at["meat_lost_g"][k])
+        try:
+            oof = model.operating_point(float(t))
+        except Exception:  # noqa: BLE001
+            oof = {"shell_recall": None, "meat_loss": None}
+        rows.append({"threshold": float(t), "in_use": bool(abs(t - thr) < 1e-12),
+                     "oof_target_shell_recall": tgt.get(round(float(t), 12)),
+                     "oof_shell_recall": oof["shell_recall"], "oof_meat_loss": oof["meat_loss"],
+                     "shells": c["shells"], "shell_escapes": esc,
+                     "shell_recall": 1 - esc / c["shells"] if c["shells"] else None,
+                     "meats": c["meats"], "meat_lost": lost,
+                     "meat_loss_mass_fraction": lost_g / max(kept_g + lost_g, 1e-12),
+                     "shell_pieces_per_ton_meat": esc / (kept_g / 1e6) if kept_g > 0 else None})
+    return rows
+
+
+def cascade_estimates(sprites: dict[str, list[float]], n_shells: int, meat_g: float) -> dict[str, Any]:
+    """A second sorting pass estimated from measured per-pass rates.
+
+    Parameters
+    ----------
+    sprites : dict
+        Per physical fragment: ``[looks, ejected looks, mass per look (g), is_shell]``
+        (:attr:`Accountant.sprites`).
+    n_shells : int
+        Shells per pass-1 stream (to scale the escape rate to pieces).
+    meat_g : float
+        Meat mass of the pass-1 stream, g.
+
+    Returns
+    -------
+    dict
+        ``pass1`` rates (over the fragments seen at least twice: the ones whose
+        pairs of looks measure the correlation), the conditional rates of a
+        second look at the same fragment, and two cascades, each under
+        independence and with the measured correlation:
+        ``resort_accepts`` (pass 2 on pass 1's accepted stream: fewer shell
+        escapes, more meat lost) and ``resort_rejects`` (pass 2 on the rejects,
+        its accepts rejoin the product: meat recovered, more shell escapes).
+        Shell pieces per ton scale the escape rate by ``n_shells`` over the
+        meat mass kept.  Meat rates are mass-weighted.
+    """
+    def pairs(rows: list[list[float]], w: bool) -> tuple[float, float, float, float]:
+        # ordered pairs of distinct looks at one fragment: both ejected, both passed, first passed then
+        # ejected; and the marginal rate of passing, weighted like the pairs
+        ee = pp = pe = tot = 0.0
+        for n, e, m, _ in rows:
+            wt = m if w else 1.0
+            p = n - e
+            ee += wt * e * (e - 1)
+            pp += wt * p * (p - 1)
+            pe += wt * p * e
+            tot += wt * n * (n - 1)
+        return ee / tot, pp / tot, pe / tot, tot
+
+    shells = [r for r in sprites.values() if r[3] and r[0] >= 2]
+    meats = [r for r in sprites.values() if not r[3] and r[0] >= 2]
+    out: dict[str, Any] = {
+        "method": "pairs of looks at the same physical fragment (the simulated feeder's sprite bank re-images each "
+                  "fragment with a new orientation, position, neighbours, light and noise); a real second pass "
+                  "would also see a new pose, so the correlated estimate is the relevant one",
+        "fragments_seen_twice": {"shell": len(shells), "meat": len(meats)},
+    }
+    if not shells or not meats:
+        out["note"] = "too few fragments seen twice for a cascade estimate"
+        return out
+    s_ee, s_pp, s_pe, s_tot = pairs(shells, False)          # shells: e = ejected (good), p = passed (escape)
+    m_ee, m_pp, m_pe, m_tot = pairs(meats, True)            # meat: e = ejected (lost), p = passed (kept)
+    esc = s_pp + s_pe                                       # P(shell escapes one pass)
+    loss = m_ee + m_pe                                      # P(meat lost in one pass), mass-weighted
+    esc_given_esc = s_pp / esc if esc > 0 else 0.0
+    esc_given_rej = s_pe / (1 - esc) if esc < 1 else 0.0
+    loss_given_loss = m_ee / loss if loss > 0 else 0.0
+    loss_given_kept = m_pe / (1 - loss) if loss < 1 else 0.0
+
+    def row(e: float, l: float) -> dict[str, Any]:
+        kept_t = meat_g * (1 - l) / 1e6
+        return {"shell_escape_rate": e, "meat_loss_mass_fraction": l,
+                "shell_pieces_per_ton_meat": e * n_shells / kept_t if kept_t > 0 else None}
+
+    out.update({
+        "pass1": {"shell_escape_rate": esc, "meat_loss_mass_fraction": loss},
+        "second_look": {"p_escape_given_escaped": esc_given_esc, "p_escape_given_rejected": esc_given_rej,
+                        "p_lost_given_lost": loss_given_loss, "p_lost_given_kept": loss_given_kept},
+        "correlated": esc_given_esc > esc * 1.5 or loss_given_loss > loss * 1.5,
+        "resort_accepts": {"independent": row(esc * esc, loss + (1 - loss) * loss),
+                           "measured": row(esc * esc_given_esc, loss + (1 - loss) * loss_given_kept)},
+        "resort_rejects": {"independent": row(esc + (1 - esc) * esc, loss * loss),
+                           "measured": row(esc + (1 - esc) * esc_given_rej, loss * loss_given_loss)},
+    })
+    return out

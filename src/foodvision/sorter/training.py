@@ -1,6 +1,7 @@
 """The sorter's default model: trained on a synthetic set imaged by the simulated line, cached.
 
-Without ``--model``, ``foodvision walnut sort`` needs a model.  A model trained
+Without ``--model``, ``foodvision walnut sort`` needs a model (1200 fragments, all five
+feature families offered to SVM-RFE, imaged at the line's own 200 fragments/s).  A model trained
 on still images of the walnut generator would see slightly different images
 from those of the line (the line adds motion blur, belt grain and a flat-field
 correction), so the default training set is made the way a plant would make
@@ -33,11 +34,16 @@ import numpy as np
 __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
            "DEFAULT_CANDIDATE_FAMILIES"]
 
-#: Fragments in the default training set (about half shell, half meat).
-DEFAULT_TRAIN_FRAGMENTS = 320
+#: Fragments in the default training set (about half shell, half meat).  1200: with 320 the
+#: out-of-fold ROC had ~160 shells, too few to place a 99.9 % recall operating point, and
+#: the selection was unstable; 1200 costs ~12 s of CPU once (imaging ~50 %, the 56 features
+#: ~6 %, SVM-RFE with nested out-of-fold scores ~44 %; 20-40 s wall on the loaded 2-core
+#: development machine) and is cached.
+DEFAULT_TRAIN_FRAGMENTS = 1200
 
-#: Feature families SVM-RFE may choose from for the default model (see :func:`train_default_model`).
-DEFAULT_CANDIDATE_FAMILIES: tuple[str, ...] = ("lbp_var", "wavelet", "cs_glcm", "histogram")
+#: Feature families SVM-RFE may choose from for the default model (see :func:`train_default_model`):
+#: all five; SVM-RFE picks 6 features, and only those are computed on the line.
+DEFAULT_CANDIDATE_FAMILIES: tuple[str, ...] = ("lbp_var", "gabor", "wavelet", "cs_glcm", "histogram")
 
 
 def cache_dir() -> Path:
@@ -45,8 +51,15 @@ def cache_dir() -> Path:
     return Path(os.environ.get("FOODVISION_CACHE", Path.home() / ".cache" / "foodvision"))
 
 
+#: Feeder rate of the training run, fragments/s: the sorter's default line rate, so that the
+#: flat field is estimated from as much bare belt as in production (a sparse 40/s run gave a
+#: model whose meat loss on the 200/s line was several times its out-of-fold estimate).
+DEFAULT_TRAIN_RATE_HZ = 200.0
+
+
 def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line_config: Any = None,
-                 progress: Callable[[int], None] | None = None) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
+                 progress: Callable[[int], None] | None = None,
+                 arrival_rate_hz: float = DEFAULT_TRAIN_RATE_HZ) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
     """Image ``n_fragments`` isolated fragments on the simulated line and segment them.
 
     Parameters
@@ -56,7 +69,10 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     seed : int
     line_config : LineConfig, optional
         Optics of the line (the defaults of :class:`LineConfig`); the feeder
-        is overridden: sparse (40 /s), no touching, no chips, no faults.
+        is overridden: ``arrival_rate_hz``, no touching, no chips, no faults,
+        half shells.  Only segments holding exactly one fragment are kept.
+    arrival_rate_hz : float
+        Feeder rate, fragments/s.
     progress : callable, optional
         Called with the number of new segments after each block.
 
@@ -73,7 +89,7 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     if int(n_fragments) < 20:
         raise ValueError(f"n_fragments must be >= 20 to train a model, got {n_fragments!r}")
     base = line_config or LineConfig()
-    cfg = replace(base, arrival_rate_hz=40.0, touching_fraction=0.0, chip_fraction=0.0, bad_block_rate=0.0,
+    cfg = replace(base, arrival_rate_hz=float(arrival_rate_hz), touching_fraction=0.0, chip_fraction=0.0, bad_block_rate=0.0,
                   shell_fraction=0.5, sprite_bank=0)
     line = SimulatedLine(cfg, seed=seed)
     seg = StreamSegmenter(cfg.width_px, reference_level=cfg.camera.background_dn, threshold=0.9, min_area=12)
@@ -81,7 +97,7 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     truth: list = []
     from scipy import ndimage as ndi
 
-    # the feeder places ~40 fragments a second; image until enough isolated segments are found
+    # image until enough isolated segments are found
     while True:
         block = line.next_block()
         if block is not None:
@@ -131,7 +147,7 @@ def _key(n_fragments: int, seed: int, n_features: int) -> str:
     from foodvision.sim.walnut_line import LINE_VERSION, LineConfig
 
     desc = {"generator": GENERATOR_VERSION, "line": LINE_VERSION, "n_fragments": int(n_fragments),
-            "seed": int(seed), "n_features": int(n_features), "optics": LineConfig().to_dict(), "recipe": 1,
+            "seed": int(seed), "n_features": int(n_features), "optics": LineConfig().to_dict(), "recipe": 2,
             "families": list(DEFAULT_CANDIDATE_FAMILIES), "code": _code_fingerprint()}
     return hashlib.sha256(json.dumps(desc, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -141,12 +157,12 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
                         candidate_families: tuple[str, ...] = DEFAULT_CANDIDATE_FAMILIES) -> Any:
     """Train the default model (see the module docstring); not cached.
 
-    SVM-RFE chooses among the features of ``candidate_families`` only.  The
-    default leaves out the Gabor family: filtering at four scales costs about
-    three times as much as all the other families together (measured in
-    ``benchmarks/bench_sorter.py``), and each of the other families is nearly
-    as accurate alone (table 5.4), so a real-time default spends its budget
-    elsewhere.  A user model (``--model``) may use any features.
+    SVM-RFE chooses among the features of ``candidate_families`` (default:
+    all five families; Gabor is the best family alone in the walnut
+    protocol).  Only the 6 selected features are computed on the line
+    (``benchmarks/bench_sorter.py`` prints their cost per fragment).  The
+    model's ``metadata["training_cost"]`` records the wall and CPU seconds of
+    imaging, features and fitting.
 
     Returns
     -------
@@ -158,9 +174,19 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
 
     from foodvision.texture import FEATURE_FAMILIES
 
+    import time
+
+    unknown = [f for f in candidate_families if f not in FEATURE_FAMILIES]
+    if unknown:
+        raise ValueError(f"candidate_families: unknown families {unknown}; expected some of {list(FEATURE_FAMILIES)}")
     names = [n for fam in candidate_families for n in FEATURE_FAMILIES[fam]]
+    cost: dict[str, float] = {}
+    w, c = time.perf_counter(), time.process_time()
     images, masks, labels = training_set(n_fragments, seed, progress=progress)
+    cost["imaging_wall_s"], cost["imaging_cpu_s"] = time.perf_counter() - w, time.process_time() - c
+    w, c = time.perf_counter(), time.process_time()
     F = extract_batch(images, masks, features=names, errors="nan")
+    cost["features_wall_s"], cost["features_cpu_s"] = time.perf_counter() - w, time.process_time() - c
     ok = np.isfinite(F).all(axis=1)
     F, labels = F[ok], [lab for lab, k in zip(labels, ok) if k]
     from foodvision.sim.walnut_line import LineConfig
@@ -168,8 +194,12 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
     meta = {"trained_by": "foodvision.sorter.training", "n_fragments": int(n_fragments), "seed": int(seed),
             "source": "simulated line (foodvision.sim.walnut_line), isolated fragments",
             "candidate_families": list(candidate_families),
-            "reference_level": float(LineConfig().camera.background_dn)}
-    return train_model(F, labels, n_features=n_features, seed=seed, feature_names=names, metadata=meta)
+            "reference_level": float(LineConfig().camera.background_dn), "training_cost": cost}
+    w, c = time.perf_counter(), time.process_time()
+    model = train_model(F, labels, n_features=n_features, seed=seed, feature_names=names, metadata=meta)
+    cost["fit_wall_s"], cost["fit_cpu_s"] = time.perf_counter() - w, time.process_time() - c
+    model.metadata["training_cost"] = {k: round(v, 2) for k, v in cost.items()}
+    return model
 
 
 def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_features: int = 6, *,

@@ -6,7 +6,7 @@ foreground mask of the same shape.  :func:`core_features` computes every
 non-Gabor family in one call (one histogram pass, one LBP/VAR pass, one
 co-occurrence pass, one pass per wavelet level) and writes them straight into
 the 56-vector, so a fragment costs one dispatch from Python; the Gabor family
-uses :func:`fill_centered32`, :func:`ccs_product` and :func:`abs_moments` around
+uses :func:`fill_centered32`, :func:`spectrum_product` and :func:`abs_moments` around
 OpenCV's DFTs (``gabor.py``).
 """
 
@@ -16,8 +16,8 @@ import numpy as np
 from numba import njit
 
 __all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
-           "lbp_var_pass", "select_ranks", "glcm_counts", "glcm_props", "level16_moments", "hist_stats",
-           "haar_band_energies", "core_features", "fill_centered32", "ccs_product", "abs_moments"]
+           "lbp_var_pass", "glcm_counts", "glcm_props", "level16_moments", "hist_stats",
+           "haar_band_energies", "core_features", "fill_centered32", "spectrum_product", "abs_moments"]
 
 #: Offsets of the families in the 56-vector (FEATURE_NAMES order).
 O_LBP, O_VAR, O_GABOR, O_WAVELET, O_GLCM, O_HIST = 0, 10, 21, 29, 33, 43
@@ -124,116 +124,112 @@ def hist_mean(hist256):
     return n, s / n
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
-def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
-    """One pass over the interior pixels: riu2 LBP histogram and VAR numerators.
+@njit(cache=True, nogil=True)
+def _row_codes(p, q, s, code, n2):
+    """LBP codes of the pixels q[1 .. n2] of a row (p above, s below); bit k = neighbour k >= centre,
+    neighbours in circular order (-1,-1) (-1,0) (-1,1) (0,1) (1,1) (1,0) (1,-1) (0,-1)."""
+    for c in range(n2):
+        gc = q[c + 1]
+        code[c] = ((p[c] >= gc) * np.uint8(1) + (p[c + 1] >= gc) * np.uint8(2)
+                   + (p[c + 2] >= gc) * np.uint8(4) + (q[c + 2] >= gc) * np.uint8(8)
+                   + (s[c + 2] >= gc) * np.uint8(16) + (s[c + 1] >= gc) * np.uint8(32)
+                   + (s[c] >= gc) * np.uint8(64) + (q[c] >= gc) * np.uint8(128))
 
-    A pixel is interior when it is not on the image border and (with a mask) its
-    whole 3 x 3 neighbourhood is foreground.  Returns ``(lbp_counts[10], var_num[n],
-    n)`` where ``var_num = 8 * sum(g^2) - (sum g)^2`` (VAR = var_num / 64) for the
-    ``n`` interior pixels in raster order.  Each row is done in branch-free
-    vectorised loops (codes; numerators in float32, exact because every partial
-    sum is an integer below 2^24; interior flags) over row slices indexed from 0,
-    then one loop that histograms the labels (4 interleaved sub-histograms, so
-    that runs of one label do not serialise) and compacts the numerators.
-    """
-    h, w = img.shape
-    sub = np.zeros((4, 10), dtype=np.int64)
-    n2 = max(w - 2, 0)
-    cap = (h - 2) * n2 if (do_var and h > 2) else 0
-    var_num = np.empty(cap + 1, dtype=np.int64)
-    code = np.empty(n2, dtype=np.uint8)
-    vn = np.zeros(n2, dtype=np.float32)
-    inter = np.ones(n2, dtype=np.uint8)
-    m8 = mask.view(np.uint8)
-    n = 0
-    for r in range(1, h - 1):
-        p0 = img[r - 1, 0:]
-        p1 = img[r - 1, 1:]
-        p2 = img[r - 1, 2:]
-        q0 = img[r, 0:]
-        q1 = img[r, 1:]
-        q2 = img[r, 2:]
-        s0 = img[r + 1, 0:]
-        s1 = img[r + 1, 1:]
-        s2 = img[r + 1, 2:]
-        if do_lbp:
-            # neighbours in circular order: (-1,-1) (-1,0) (-1,1) (0,1) (1,1) (1,0) (1,-1) (0,-1)
-            for c in range(n2):
-                gc = q1[c]
-                code[c] = ((p0[c] >= gc) * np.uint8(1) + (p1[c] >= gc) * np.uint8(2)
-                           + (p2[c] >= gc) * np.uint8(4) + (q2[c] >= gc) * np.uint8(8)
-                           + (s2[c] >= gc) * np.uint8(16) + (s1[c] >= gc) * np.uint8(32)
-                           + (s0[c] >= gc) * np.uint8(64) + (q0[c] >= gc) * np.uint8(128))
-        if do_var:
-            for c in range(n2):
-                a0 = np.float32(p0[c])
-                a1 = np.float32(p1[c])
-                a2 = np.float32(p2[c])
-                a3 = np.float32(q2[c])
-                a4 = np.float32(s2[c])
-                a5 = np.float32(s1[c])
-                a6 = np.float32(s0[c])
-                a7 = np.float32(q0[c])
-                t1 = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
-                t2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6 + a7 * a7
-                vn[c] = np.float32(8.0) * t2 - t1 * t1          # <= 1 040 400, exact
-        if use_mask:
-            mp0 = m8[r - 1, 0:]
-            mp1 = m8[r - 1, 1:]
-            mp2 = m8[r - 1, 2:]
-            mq0 = m8[r, 0:]
-            mq1 = m8[r, 1:]
-            mq2 = m8[r, 2:]
-            ms0 = m8[r + 1, 0:]
-            ms1 = m8[r + 1, 1:]
-            ms2 = m8[r + 1, 2:]
-            for c in range(n2):
-                inter[c] = mp0[c] & mp1[c] & mp2[c] & mq0[c] & mq1[c] & mq2[c] & ms0[c] & ms1[c] & ms2[c]
-        if do_lbp:
-            for c in range(n2):
-                sub[c & 3, table[code[c]]] += inter[c]
-        if do_var:
-            for c in range(n2):
-                var_num[n] = np.int64(vn[c])
-                n += inter[c]
-        else:
-            for c in range(n2):
-                n += inter[c]
-    counts = np.zeros(10, dtype=np.int64)
-    for k in range(4):
-        for j in range(10):
-            counts[j] += sub[k, j]
-    return counts, var_num[:n] if do_var else var_num[:0], n
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _row_var(p, q, s, vn, n2):
+    """VAR numerators 8 sum(g^2) - (sum g)^2 of the 8 neighbours, in float32: exact, as every
+    partial sum is an integer below 2^24 (at most 8 * 255^2 * 8 = 4 161 600)."""
+    for c in range(n2):
+        a0 = np.float32(p[c])
+        a1 = np.float32(p[c + 1])
+        a2 = np.float32(p[c + 2])
+        a3 = np.float32(q[c + 2])
+        a4 = np.float32(s[c + 2])
+        a5 = np.float32(s[c + 1])
+        a6 = np.float32(s[c])
+        a7 = np.float32(q[c])
+        t1 = a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
+        t2 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3 + a4 * a4 + a5 * a5 + a6 * a6 + a7 * a7
+        vn[c] = np.float32(8.0) * t2 - t1 * t1
 
 
 @njit(cache=True, nogil=True)
-def select_ranks(values, ranks):
-    """``np.sort(values)[ranks]`` for non-negative int64 ``values`` and sorted ``ranks``, in O(n).
+def _row_interior(mp, mq, ms, inter, n2):
+    """1 where the whole 3 x 3 neighbourhood of mq[1 .. n2] is foreground (uint8 masks)."""
+    for c in range(n2):
+        inter[c] = (mp[c] & mp[c + 1] & mp[c + 2] & mq[c] & mq[c + 1] & mq[c + 2]
+                    & ms[c] & ms[c + 1] & ms[c + 2])
 
-    A 4096-bucket histogram of the high bits locates each rank's bucket; only
-    the values of those buckets are gathered and sorted.
+
+@njit(cache=True, nogil=True)
+def lbp_var_pass(img, mask, use_mask, table, do_lbp, do_var):
+    """One pass over the interior pixels: riu2 LBP histogram and the 11 VAR centiles.
+
+    A pixel is interior when it is not on the image border and (with a mask) its
+    whole 3 x 3 neighbourhood is foreground.  Returns ``(lbp_counts[10],
+    centile_num[11], n)``: ``centile_num[k-1]`` is the value of rank
+    ``ceil(k n / 12) - 1`` among the ``n`` interior VAR numerators
+    ``8 sum(g^2) - (sum g)^2`` (VAR = numerator / 64), found by exact two-level
+    counting (:func:`_select_counting`).  Each row is done by small branch-free
+    loops that vectorise (codes, numerators, interior flags), then one loop that
+    histograms the 256 codes (4 interleaved sub-histograms, so that runs of one
+    code do not serialise); the codes' counts are mapped to riu2 labels at the end.
     """
-    n = values.shape[0]
+    h, w = img.shape
+    sub = np.zeros((4, 256), dtype=np.int32)
+    n2 = max(w - 2, 0)
+    rows = max(h - 2, 0)
+    code = np.zeros(n2, dtype=np.uint8)
+    vall = np.zeros(rows * n2 if do_var else 1, dtype=np.float32)
+    iall = np.ones(rows * n2, dtype=np.uint8)
+    m8 = mask.view(np.uint8)
+    n = 0
+    for r in range(1, h - 1):
+        inter = iall[(r - 1) * n2:r * n2]
+        if do_lbp:
+            _row_codes(img[r - 1], img[r], img[r + 1], code, n2)
+        if do_var:
+            _row_var(img[r - 1], img[r], img[r + 1], vall[(r - 1) * n2:r * n2], n2)
+        if use_mask:
+            _row_interior(m8[r - 1], m8[r], m8[r + 1], inter, n2)
+        if do_lbp:
+            for c in range(n2):
+                sub[c & 3, code[c]] += inter[c]
+        for c in range(n2):
+            n += inter[c]
+    counts = np.zeros(10, dtype=np.int64)
+    for k in range(4):
+        for j in range(256):
+            counts[table[j]] += sub[k, j]
+    cent = np.zeros(11, dtype=np.int64)
+    if do_var and n > 0:
+        cent = _select_counting(vall, iall, (_K12 * n + 11) // 12 - 1)
+    return counts, cent, n
+
+
+@njit(cache=True, nogil=True)
+def _select_counting(vals, flags, ranks):
+    """Values of ascending ``ranks`` among the ``vals[i]`` with ``flags[i] = 1``, exactly, in O(n).
+
+    ``vals`` hold non-negative integers below 2^20 (as float32, exact).  Level 1
+    counts the flagged values by their high bits (v >> 8, 4096 buckets) and
+    locates each rank's bucket; level 2 counts the low 8 bits of the values in
+    those buckets (the others go to a spare row), so every rank is resolved by
+    counting alone: no sort, no branch on the data.
+    """
+    nb = 4096
+    h1 = np.zeros(nb + 1, dtype=np.int32)
+    m = vals.shape[0]
+    for i in range(m):
+        h1[np.int32(vals[i]) >> 8] += flags[i]
     k = ranks.shape[0]
-    out = np.empty(k, dtype=np.int64)
-    vmax = 0
-    for i in range(n):
-        if values[i] > vmax:
-            vmax = values[i]
-    shift = 0
-    while (vmax >> shift) >= 4096:
-        shift += 1
-    hist = np.zeros(4097, dtype=np.int64)
-    for i in range(n):
-        hist[values[i] >> shift] += 1
-    # bucket of each rank and the rank inside its bucket
-    bucket = np.empty(k, dtype=np.int64)
-    inner = np.empty(k, dtype=np.int64)
+    bucket = np.zeros(k, dtype=np.int32)
+    inner = np.zeros(k, dtype=np.int32)
     j = 0
     cum = 0
-    for b in range(4097):
-        nxt = cum + hist[b]
+    for b in range(nb + 1):
+        nxt = cum + h1[b]
         while j < k and ranks[j] < nxt:
             bucket[j] = b
             inner[j] = ranks[j] - cum
@@ -241,27 +237,23 @@ def select_ranks(values, ranks):
         cum = nxt
         if j == k:
             break
-    # gather the needed buckets (distinct, ascending) into one buffer
-    slot = np.full(4097, -1, dtype=np.int64)
-    start = np.zeros(k + 1, dtype=np.int64)
-    m = 0
+    slot = np.full(nb + 1, k, dtype=np.int32)    # k = spare row for the buckets not needed
     for j in range(k):
-        b = bucket[j]
-        if slot[b] < 0:
-            slot[b] = m
-            start[m + 1] = start[m] + hist[b]
-            m += 1
-    buf = np.empty(start[m], dtype=np.int64)
-    fill = start[:m].copy()
-    for i in range(n):
-        sb = slot[values[i] >> shift]
-        if sb >= 0:
-            buf[fill[sb]] = values[i]
-            fill[sb] += 1
-    for s in range(m):
-        buf[start[s]:start[s + 1]] = np.sort(buf[start[s]:start[s + 1]])
+        slot[bucket[j]] = j                       # equal buckets share one row
+    h2 = np.zeros((k + 1) * 256, dtype=np.int32)
+    for i in range(m):
+        v = np.int32(vals[i])
+        h2[slot[v >> 8] * 256 + (v & 255)] += flags[i]
+    out = np.zeros(k, dtype=np.int64)
     for j in range(k):
-        out[j] = buf[start[slot[bucket[j]]] + inner[j]]
+        row = slot[bucket[j]] * 256
+        c = 0
+        t = inner[j]
+        for low in range(256):
+            c += h2[row + low]
+            if c > t:
+                out[j] = (np.int64(bucket[j]) << 8) + low
+                break
     return out
 
 
@@ -273,8 +265,10 @@ def glcm_counts(img, mask, use_mask, do_r1, do_r2):
     which background and outside pixels get the extra level 16, so the inner
     loop needs no bounds or mask tests; row/column 16 of the 17 x 17 counts are
     then dropped.  Only one offset of each opposite pair is visited (4 for
-    r = 1, 8 for r = 2; each into its own int32 table, so that the increments
-    of one pixel are independent); the caller adds the transpose.  Returns two
+    r = 1, 8 for r = 2; each into its own int32 table, and even and odd columns
+    into separate tables, so that the increments of one pixel and of
+    neighbouring pixels with equal levels do not wait on each other); the
+    caller adds the transpose.  Returns two
     (16, 16) int64 arrays (zeros for a radius not asked for).
     """
     h, w = img.shape
@@ -292,42 +286,45 @@ def glcm_counts(img, mask, use_mask, do_r1, do_r2):
             for c in range(w):
                 q[base + c] = g[c] >> 4
     T = 17 * 17
-    acc1 = np.zeros(4 * T if do_r1 else 1, dtype=np.int32)
-    acc2 = np.zeros(8 * T if do_r2 else 1, dtype=np.int32)
+    acc1 = np.zeros(8 * T if do_r1 else 1, dtype=np.int32)
+    acc2 = np.zeros(16 * T if do_r2 else 1, dtype=np.int32)
     for r in range(2, h + 2):
-        row = r * W
-        for c in range(2, w + 2):
-            i = row + c
-            a = q[i]
+        # row slices indexed from 0 (numba then needs no negative-index handling)
+        q0 = q[r * W + 2:]
+        qa = q[(r + 1) * W:]             # qa[c + 2 + d] = q[r + 1, c + 2 + d]
+        qb = q[(r + 2) * W:]
+        for c in range(w):
+            a = q0[c]
             if a == 16:
                 continue
-            b = np.int64(a) * 17
+            b = np.int64(a) * 17 + (c & 1) * (4 * T)     # even and odd columns: separate tables
             if do_r1:
-                acc1[b + q[i + 1]] += 1
-                acc1[T + b + q[i + W - 1]] += 1
-                acc1[2 * T + b + q[i + W]] += 1
-                acc1[3 * T + b + q[i + W + 1]] += 1
+                acc1[b + q0[c + 1]] += 1
+                acc1[T + b + qa[c + 1]] += 1
+                acc1[2 * T + b + qa[c + 2]] += 1
+                acc1[3 * T + b + qa[c + 3]] += 1
             if do_r2:
-                acc2[b + q[i + 2]] += 1
-                acc2[T + b + q[i + W - 2]] += 1
-                acc2[2 * T + b + q[i + W + 2]] += 1
-                acc2[3 * T + b + q[i + 2 * W - 2]] += 1
-                acc2[4 * T + b + q[i + 2 * W - 1]] += 1
-                acc2[5 * T + b + q[i + 2 * W]] += 1
-                acc2[6 * T + b + q[i + 2 * W + 1]] += 1
-                acc2[7 * T + b + q[i + 2 * W + 2]] += 1
+                b += (c & 1) * (4 * T)
+                acc2[b + q0[c + 2]] += 1
+                acc2[T + b + qa[c]] += 1
+                acc2[2 * T + b + qa[c + 4]] += 1
+                acc2[3 * T + b + qb[c]] += 1
+                acc2[4 * T + b + qb[c + 1]] += 1
+                acc2[5 * T + b + qb[c + 2]] += 1
+                acc2[6 * T + b + qb[c + 3]] += 1
+                acc2[7 * T + b + qb[c + 4]] += 1
     c1 = np.zeros((16, 16), dtype=np.int64)
     c2 = np.zeros((16, 16), dtype=np.int64)
     for i in range(16):
         for j in range(16):
             if do_r1:
                 s1 = 0
-                for k in range(4):
+                for k in range(8):
                     s1 += acc1[k * T + i * 17 + j]
                 c1[i, j] = s1
             if do_r2:
                 s2 = 0
-                for k in range(8):
+                for k in range(16):
                     s2 += acc2[k * T + i * 17 + j]
                 c2[i, j] = s2
     return c1, c2
@@ -515,13 +512,11 @@ def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_
     hist = fg_histogram(img, mask, use_mask)
     n, mean = hist_mean(hist)
     if do_lbp or do_var:
-        counts, var_num, n_in = lbp_var_pass(img, mask, use_mask, RIU2_TABLE, do_lbp, do_var)
+        counts, cent, n_in = lbp_var_pass(img, mask, use_mask, RIU2_TABLE, do_lbp, do_var)
         if do_lbp:
             for k in range(10):
                 out[O_LBP + k] = counts[k] / n_in
-        if do_var:
-            idx = (_K12 * n_in + 11) // 12 - 1      # ceil(k n / 12) - 1 (exact integer arithmetic)
-            cent = select_ranks(var_num, idx)
+        if do_var:                                   # ranks ceil(k n / 12) - 1, exact integer arithmetic
             for k in range(11):
                 out[O_VAR + k] = cent[k] / 64.0
     if do_wav:
@@ -549,9 +544,10 @@ def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_
 
 @njit(cache=True, nogil=True)
 def fill_centered32(img, mask, use_mask, mean, out):
-    """``out`` (P x Q float32 DFT grid) = img - mean on the foreground (top-left h x w block), 0 elsewhere."""
+    """``out`` (P x 2Q float32 view of a complex DFT grid) = img - mean on the foreground (top-left
+    h x w block, real parts), 0 elsewhere (all imaginary parts)."""
     h, w = img.shape
-    P, Q = out.shape
+    P = out.shape[0]
     m8 = mask.view(np.uint8)
     m32 = np.float32(mean)
     for r in range(h):
@@ -560,76 +556,46 @@ def fill_centered32(img, mask, use_mask, mean, out):
         if use_mask:
             mk = m8[r]
             for c in range(w):
-                o[c] = (np.float32(g[c]) - m32) * np.float32(mk[c])
+                o[2 * c] = (np.float32(g[c]) - m32) * np.float32(mk[c])
+                o[2 * c + 1] = 0.0
         else:
             for c in range(w):
-                o[c] = np.float32(g[c]) - m32
-        for c in range(w, Q):
-            o[c] = 0.0
+                o[2 * c] = np.float32(g[c]) - m32
+                o[2 * c + 1] = 0.0
+        o2 = out[r, 2 * w:]
+        for c in range(o2.shape[0]):
+            o2[c] = 0.0
     for r in range(h, P):
         o = out[r]
-        for c in range(Q):
+        for c in range(o.shape[0]):
             o[c] = 0.0
 
 
 @njit(cache=True, nogil=True, fastmath={"nsz", "contract"})
-def ccs_product(ccs, qa, qb, zf):
-    """Z = X H on the full (P, Q) grid, from OpenCV's packed ("CCS") real DFT X of a real image.
+def spectrum_product(xf, qa, qb, zf):
+    """Z = X H for a (P, Q) complex64 spectrum X and a filter spectrum H = A + jB stored by half.
 
-    ``ccs`` is the (P, Q) float32 output of ``cv2.dft`` (P, Q even): row k,
-    columns 1 .. Q-2 hold X[k, l] (re, im) for l = 1 .. Q/2 - 1; columns 0 and
-    Q - 1 hold the 1-D packed spectra of X[:, 0] and X[:, Q/2]; the other half
-    follows from Hermitian symmetry X[-k, -l] = conj(X[k, l]).  The filter
-    spectrum H = A + jB has A, B real and even in k and in l (the sampled
-    kernel's real and imaginary parts are even in x and in y), so only its
-    quarter ``qa = A[:P/2+1, :Q/2+1]``, ``qb = B[...]`` is stored and read.
-    ``zf`` is the (P, 2 Q) float32 view of the complex64 product.
+    ``xf``, ``zf``: (P, 2 Q) float32 views (re, im interleaved).  A and B are real
+    and even in the row index (the sampled kernel's real and imaginary parts are
+    even in y), so only rows 0 .. P/2 are stored: ``qa[k'] = A[k']``,
+    ``qb[k'] = B[k']`` (P/2 + 1, Q) float32, row k reads row min(k, P - k).
     """
-    P, Q = ccs.shape
-    hq = Q // 2
+    P = xf.shape[0]
+    Q = qa.shape[1]
     hp = P // 2
     for k in range(P):
-        kk = (P - k) % P
         kq = k if k <= hp else P - k
-        cr = ccs[k]
-        cm = ccs[kk]
+        xr_ = xf[k]
         ar = qa[kq]
         br = qb[kq]
         zr = zf[k]
-        for l in range(1, hq):
-            xr = cr[2 * l - 1]
-            xi = cr[2 * l]
+        for l in range(Q):
+            xr = xr_[2 * l]
+            xi = xr_[2 * l + 1]
             a = ar[l]
             b = br[l]
             zr[2 * l] = xr * a - xi * b
             zr[2 * l + 1] = xr * b + xi * a
-        for l in range(hq + 1, Q):
-            j = 2 * (Q - l)
-            xr = cm[j - 1]
-            xi = -cm[j]
-            a = ar[Q - l]
-            b = br[Q - l]
-            zr[2 * l] = xr * a - xi * b
-            zr[2 * l + 1] = xr * b + xi * a
-    for cc, l in ((0, 0), (Q - 1, hq)):
-        for k in range(P):
-            kq = k if k <= hp else P - k
-            if k == 0:
-                xr = ccs[0, cc]
-                xi = np.float32(0.0)
-            elif k == hp:
-                xr = ccs[P - 1, cc]
-                xi = np.float32(0.0)
-            elif k < hp:
-                xr = ccs[2 * k - 1, cc]
-                xi = ccs[2 * k, cc]
-            else:
-                xr = ccs[2 * (P - k) - 1, cc]
-                xi = -ccs[2 * (P - k), cc]
-            a = qa[kq, l]
-            b = qb[kq, l]
-            zf[k, 2 * l] = xr * a - xi * b
-            zf[k, 2 * l + 1] = xr * b + xi * a
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})

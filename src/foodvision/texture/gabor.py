@@ -95,37 +95,41 @@ def _spectrum(shape: tuple[int, int], label_index: int) -> np.ndarray:
     """
     k = gabor_kernel(GABOR_FREQUENCIES[label_index])
     r = (k.shape[0] - 1) // 2
+    # On a grid smaller than the kernel (P < 2R + 1) taps d and d - P would share a cell.  Only
+    # offsets |d| <= h - 1 <= P - R - 1 reach the h x w block (P >= h + R), and these are all
+    # <= (P - 1) // 2 then, so the taps beyond are dropped: the wrapped kernel stays even (its
+    # spectrum A + jB with A, B even, which the half storage relies on) and G is unchanged.
+    ry, rx = min(r, (shape[0] - 1) // 2), min(r, (shape[1] - 1) // 2)
     grid = np.zeros(shape, dtype=np.complex128)
-    grid[np.ix_(np.arange(-r, r + 1) % shape[0], np.arange(-r, r + 1) % shape[1])] = k
+    grid[np.ix_(np.arange(-ry, ry + 1) % shape[0], np.arange(-rx, rx + 1) % shape[1])] = \
+        k[r - ry:r + ry + 1, r - rx:r + rx + 1]
     return sfft.fft2(grid) / (shape[0] * shape[1])
 
 
 @lru_cache(maxsize=512)
-def _quarter_spectrum(shape: tuple[int, int], label_index: int) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of :func:`_spectrum` on the quarter ``[:P/2+1, :Q/2+1]``, float32 (the rest is its mirror).
-
-    At most 512 are cached (~40 kB each for a 144 x 144 grid).
-    """
+def _half_spectrum(shape: tuple[int, int], label_index: int) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) = real and imaginary part of :func:`_spectrum` on rows ``0 .. P/2``, float32 (the other
+    rows are their mirror).  At most 512 are cached (~85 kB each for a 144 x 144 grid)."""
     spec = _spectrum(shape, label_index)
-    p, q = shape[0] // 2 + 1, shape[1] // 2 + 1
-    qa = np.ascontiguousarray(spec.real[:p, :q], dtype=np.float32)
-    qb = np.ascontiguousarray(spec.imag[:p, :q], dtype=np.float32)
+    p = shape[0] // 2 + 1
+    qa = np.ascontiguousarray(spec.real[:p], dtype=np.float32)
+    qb = np.ascontiguousarray(spec.imag[:p], dtype=np.float32)
     qa.setflags(write=False)
     qb.setflags(write=False)
     return qa, qb
 
 
 #: DFT sizes of the grid and OpenCV's (IPP's) measured cost of a complex inverse 2-D DFT at that
-#: size, in ns per point (2-core Xeon, float32).  Only even sizes (the packed real spectrum is
-#: unpacked for even sizes).  A fragment's grid per axis is the smallest size >= its extent +
+#: size, in ns per point (2-core Xeon, float32).  Only even sizes (the filter spectra are stored
+#: by half, rows 0 .. P/2).  A fragment's grid per axis is the smallest size >= its extent +
 #: the kernel radius; beyond the table, the next even ``cv2.getOptimalDFTSize``.
 _COST: dict[int, float] = {16: 5.9, 24: 5.6, 32: 2.4, 40: 3.0, 48: 2.7, 56: 2.45, 64: 1.43, 72: 2.41, 80: 2.08,
                            96: 1.96, 104: 2.13, 112: 1.81, 128: 1.72, 144: 1.95, 160: 1.72, 176: 1.85,
                            192: 1.95, 224: 2.03, 240: 1.79, 256: 1.99, 288: 2.39, 320: 2.22}
 _LADDER: tuple[int, ...] = tuple(sorted(_COST))
-#: Fixed costs (ns) per forward DFT (fill, DFT call, unpacking) and per filter (product, inverse DFT,
-#: moments), and the forward real DFT's cost relative to a complex inverse of the same size.
-_FWD_FIXED, _INV_FIXED, _FWD_REL = 4000.0, 2500.0, 0.75
+#: Fixed costs (ns) per forward DFT (fill, DFT call) and per filter (product, inverse DFT, moments),
+#: and the forward DFT's cost relative to a complex inverse of the same size (measured).
+_FWD_FIXED, _INV_FIXED, _FWD_REL = 4000.0, 2500.0, 0.95
 
 
 def _fast_len(n: int) -> int:
@@ -184,17 +188,18 @@ def _grids(h: int, w: int, which: tuple[int, ...]) -> tuple[tuple[tuple[int, int
 class _Buffers:
     """Views, for one DFT grid shape, on a per-thread work area (no allocation per fragment)."""
 
-    __slots__ = ("x", "ccs", "prod_f", "prod_3", "resp", "resp_f")
+    __slots__ = ("x_f", "x_3", "spec_3", "spec_f", "prod_f", "prod_3", "resp", "resp_f")
 
     def __init__(self, mem: np.ndarray, shape: tuple[int, int]) -> None:
         p, q = shape
-        n = p * q
-        f = mem
-        self.x = f[:n].reshape(p, q)
-        self.ccs = f[n:2 * n].reshape(p, q)
-        self.prod_f = f[2 * n:4 * n].reshape(p, 2 * q)               # complex64 (P, Q) as float32 pairs
-        self.prod_3 = self.prod_f.reshape(p, q, 2)                   # OpenCV's 2-channel layout
-        self.resp = f[4 * n:6 * n].reshape(p, q, 2)
+        n = 2 * p * q
+        self.x_f = mem[:n].reshape(p, 2 * q)                      # complex (P, Q) as float32 pairs
+        self.x_3 = self.x_f.reshape(p, q, 2)                      # OpenCV's 2-channel layout
+        self.spec_3 = mem[n:2 * n].reshape(p, q, 2)
+        self.spec_f = self.spec_3.reshape(p, 2 * q)
+        self.prod_f = mem[2 * n:3 * n].reshape(p, 2 * q)
+        self.prod_3 = self.prod_f.reshape(p, q, 2)
+        self.resp = mem[3 * n:4 * n].reshape(p, q, 2)
         self.resp_f = self.resp.reshape(p, 2 * q)
 
 
@@ -203,10 +208,10 @@ _TLS = threading.local()
 
 def _buffers(shape: tuple[int, int]) -> _Buffers:
     """This thread's work arrays for ``shape`` (all shapes share one area, grown to the largest)."""
-    need = 6 * shape[0] * shape[1]
+    need = 8 * shape[0] * shape[1]
     mem = getattr(_TLS, "mem", None)
     if mem is None or mem.size < need:
-        mem = _TLS.mem = np.empty(max(need, 6 * 160 * 160), dtype=np.float32)
+        mem = _TLS.mem = np.empty(max(need, 8 * 160 * 160), dtype=np.float32)
         _TLS.views = {}
     views = _TLS.views
     b = views.get(shape)
@@ -227,19 +232,20 @@ def _into(image: np.ndarray, mask: np.ndarray, use_mask: bool, mean: float, n: i
     """Write mean and std of |G| of the frequencies ``which`` into ``out[offset + 2 i], out[offset + 2 i + 1]``.
 
     ``image``/``mask``: the cropped fragment; ``mean``, ``n``: its foreground mean
-    and pixel count.  Per DFT grid: one forward real DFT (OpenCV, packed output);
-    per frequency: the product of the packed spectrum with the cached quarter of
-    the filter spectrum, written out as the full complex spectrum, one complex inverse DFT (the real and imaginary parts of G =
-    I * h come out of one transform), then one pass for the moments of |G|.
+    and pixel count.  Per DFT grid: one forward DFT (OpenCV; a complex input with
+    zero imaginary part: IPP's complex transform is faster than its real one plus
+    unpacking); per frequency: the product with the cached half of the filter
+    spectrum, one complex inverse DFT (the real and imaginary parts of G = I * h
+    come out of one transform), then one pass for the moments of |G|.
     """
     h, w = image.shape
     for shape, idx in _grids(h, w, which):
         b = _buffers(shape)
-        _kernels.fill_centered32(image, mask, use_mask, mean, b.x)
-        cv2.dft(b.x, b.ccs)
+        _kernels.fill_centered32(image, mask, use_mask, mean, b.x_f)
+        cv2.dft(b.x_3, b.spec_3, flags=cv2.DFT_COMPLEX_OUTPUT)
         for i in idx:
-            qa, qb = _quarter_spectrum(shape, i)
-            _kernels.ccs_product(b.ccs, qa, qb, b.prod_f)
+            qa, qb = _half_spectrum(shape, i)
+            _kernels.spectrum_product(b.spec_f, qa, qb, b.prod_f)
             cv2.idft(b.prod_3, b.resp, flags=cv2.DFT_COMPLEX_OUTPUT)
             out[offset + 2 * i], out[offset + 2 * i + 1] = _kernels.abs_moments(b.resp_f, mask, use_mask, h, w, n)
 

@@ -145,11 +145,29 @@ class WalnutDataset:
         return read_image(self.root / self.paths[i])
 
     def images(self) -> list[np.ndarray]:
+        """All images, uint8 (H_i, W_i), in row order (read from disk each call)."""
         return [self.image(i) for i in range(len(self))]
 
     def masks(self, images: Sequence[np.ndarray] | None = None, *, progress: Callable[[int], None] | None = None
               ) -> list[np.ndarray]:
-        """Segmented foreground (largest fragment) of every image; cached."""
+        """Segmented foreground (largest fragment) of every image; cached.
+
+        Parameters
+        ----------
+        images : sequence of uint8 arrays, optional
+            The images if already read (default :meth:`images`).
+        progress : callable, optional
+            Called with 1 after each image.
+
+        Returns
+        -------
+        list of bool arrays (H_i, W_i)
+
+        Raises
+        ------
+        DatasetError
+            An image without a fragment (named with its labels.csv line).
+        """
         from foodvision.walnut.segmentation import segment_largest
 
         if self._masks is None:

@@ -8,12 +8,12 @@ with their labels, from which an operating point (a threshold for a target
 shell recall) is chosen without touching the training fit.
 
 Decision convention: the positive class is **shell** (what a sorter rejects).
-``decision_function_features`` returns the SVM decision value; ``> threshold``
-means shell (default threshold 0, the SVM's own boundary).  Integer labels are
+``decision_function_features`` returns the SVM decision value; a score
+``>= threshold`` means shell (default threshold 0, the SVM's own boundary).  Integer labels are
 1 = shell, 0 = meat.
 
 File format (``save``/``load``): one skops file (``.skops``), format
-``foodvision.walnut.model`` version 1, loaded with an explicit list of trusted
+``foodvision.walnut.model`` version 2, loaded with an explicit list of trusted
 types (:data:`TRUSTED_TYPES`); anything else in the file is refused before
 anything is built (skops never unpickles).  The file records the model's
 :attr:`~WalnutModel.sha256`, checked on loading: an edited or damaged file is
@@ -40,7 +40,8 @@ __all__ = ["WalnutModel", "train_model", "TRUSTED_TYPES", "MODEL_FORMAT", "MODEL
            "CLASS_NAMES", "label_to_int"]
 
 MODEL_FORMAT = "foodvision.walnut.model"
-MODEL_FORMAT_VERSION = 1
+#: 2: the file records its content hash (``sha256``), checked on loading (1 did not).
+MODEL_FORMAT_VERSION = 2
 
 #: Integer label -> class name (1 = shell is the positive, rejected class).
 CLASS_NAMES: tuple[str, str] = ("meat", "shell")
@@ -183,6 +184,7 @@ class WalnutModel:
     # ------------------------------------------------------------------ scoring
     @property
     def n_features(self) -> int:
+        """Number of features the SVM uses."""
         return len(self.feature_names)
 
     def decision_function_features(self, F: Any) -> np.ndarray:
@@ -226,7 +228,17 @@ class WalnutModel:
 
     def features(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
                  n_jobs: int = 1) -> np.ndarray:
-        """The selected features of fragments (only their work is done), shape (n, n_features)."""
+        """The selected features of fragments (only their work is done).
+
+        Parameters
+        ----------
+        images, masks, n_jobs
+            As in :meth:`score_fragments`.
+
+        Returns
+        -------
+        ndarray of float64, shape (n, n_features)
+        """
         from foodvision.texture import extract_batch
 
         return np.asarray(extract_batch(list(images), None if masks is None else list(masks),
@@ -255,8 +267,25 @@ class WalnutModel:
         return self.decision_function_features(self.features(images, masks, n_jobs))
 
     def predict_features(self, F: Any, threshold: float = 0.0) -> np.ndarray:
-        """Int labels (1 = shell) of raw feature rows at ``threshold``."""
-        return (self.decision_function_features(F) > threshold).astype(np.int64)
+        """Int labels (1 = shell) of raw feature rows: 1 where the score is >= ``threshold``.
+
+        Parameters
+        ----------
+        F : array-like, shape (n, n_features) or (n, 56)
+            As in :meth:`decision_function_features`.
+        threshold : float
+
+        Returns
+        -------
+        ndarray of int64, shape (n,)
+
+        Notes
+        -----
+        ``>=`` as in :meth:`roc`, :meth:`threshold_for_shell_recall` and
+        :meth:`operating_point`, so a threshold chosen for a target recall
+        keeps the shell whose score defines it.
+        """
+        return (self.decision_function_features(F) >= threshold).astype(np.int64)
 
     # ------------------------------------------------------------------ operating points
     def roc(self) -> dict[str, np.ndarray]:
@@ -296,7 +325,17 @@ class WalnutModel:
         return float(roc["threshold"][ok[0]])
 
     def operating_point(self, threshold: float) -> dict[str, float]:
-        """Out-of-fold shell recall and meat loss when rejecting at score >= ``threshold``."""
+        """Out-of-fold shell recall and meat loss when rejecting at score >= ``threshold``.
+
+        Parameters
+        ----------
+        threshold : float
+
+        Returns
+        -------
+        dict
+            ``threshold``, ``shell_recall`` and ``meat_loss`` (fractions).
+        """
         s, y = self.oof_scores, self.oof_labels
         if s is None:
             raise ValueError("this model has no out-of-fold scores")
@@ -341,7 +380,23 @@ class WalnutModel:
         return self._sha
 
     def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
-        """Write the model to a skops file atomically (error if it exists unless ``overwrite``)."""
+        """Write the model to a skops file atomically (error if it exists unless ``overwrite``).
+
+        Parameters
+        ----------
+        path : path-like
+        overwrite : bool
+
+        Returns
+        -------
+        Path
+            The written file.
+
+        Raises
+        ------
+        FileExistsError
+            ``path`` exists and ``overwrite`` is False.
+        """
         import skops.io as sio
 
         return atomic_write_bytes(path, sio.dumps(self._state()), overwrite=overwrite)

@@ -108,6 +108,15 @@ class ProtocolConfig:
     families: bool = True
 
     def validate(self, n_features: int, counts: np.ndarray) -> None:
+        """Check the settings against the data; raise ValueError naming the bad one.
+
+        Parameters
+        ----------
+        n_features : int
+            Columns of the feature matrix.
+        counts : ndarray of int, shape (2,)
+            Samples of meat (0) and shell (1).
+        """
         if int(self.n_trials) != self.n_trials or self.n_trials < 1:
             raise ValueError(f"n_trials must be an integer >= 1, got {self.n_trials!r}")
         if not 0.0 < self.test_size < 1.0:
@@ -225,19 +234,10 @@ def _fit_eval(Ztr: np.ndarray, ytr: np.ndarray, Zte: np.ndarray, yte: np.ndarray
 
 def run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, config: ProtocolConfig,
               feature_names: Sequence[str], families: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
-    """One split of the protocol (see :func:`_run_trial`); scikit-learn's per-call
-    validation is switched off inside (inputs are validated once by :func:`evaluate`)."""
-    import sklearn
-    from threadpoolctl import threadpool_limits
-
-    # one BLAS thread: the matrices are small and trials run in parallel processes
-    with threadpool_limits(1), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
-        return _run_trial(F, y, seed, config, feature_names, families)
-
-
-def _run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, config: ProtocolConfig,
-               feature_names: Sequence[str], families: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
     """One split of the protocol (see the module docstring).
+
+    scikit-learn's per-call validation is switched off inside (inputs are
+    validated once by :func:`evaluate`) and BLAS runs on one thread.
 
     Parameters
     ----------
@@ -261,6 +261,17 @@ def _run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int,
         (elimination order, first eliminated first), ``test_index``,
         ``scores_rfe``, ``scores_all`` (test decision values), ``leak``.
     """
+    import sklearn
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread: the matrices are small and trials run in parallel processes
+    with threadpool_limits(1), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
+        return _run_trial(F, y, seed, config, feature_names, families)
+
+
+def _run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, config: ProtocolConfig,
+               feature_names: Sequence[str], families: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
+    """The body of :func:`run_trial` (same parameters and result)."""
     from sklearn.svm import SVC
 
     from foodvision.selection import SVMRFE
@@ -355,7 +366,25 @@ def _recall_loss_curve(scores: np.ndarray, labels: np.ndarray, n_points: int = 1
 
 def summarise(trials: list[dict[str, Any]], y: np.ndarray, feature_names: Sequence[str], config: ProtocolConfig,
               families: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
-    """Aggregate trials into the tables (JSON-able dict; accuracies as fractions)."""
+    """Aggregate trials into the tables (JSON-able dict; accuracies as fractions).
+
+    Parameters
+    ----------
+    trials : list of dict
+        Results of :func:`run_trial`.
+    y : ndarray of int, shape (n,)
+        Labels (1 = shell) of all samples (the trials hold test indices).
+    feature_names : sequence of str
+    config : ProtocolConfig
+    families : dict, optional
+        Family -> names (default :data:`foodvision.texture.FEATURE_FAMILIES`).
+
+    Returns
+    -------
+    dict
+        The keys of :func:`evaluate`'s result except ``seed``, ``n_samples``,
+        ``n_shell``, ``n_meat`` and ``seconds``.
+    """
     if families is None:
         from foodvision.texture import FEATURE_FAMILIES as families
     fam_of = {n: f for f, names in families.items() for n in names}

@@ -45,7 +45,7 @@ def _table(console, s: dict) -> None:
 @click.option("--segment", default=None, help="Profiles segment to inspect (default: the first).")
 @click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
               help="Line speed (m/s) for the real-time factor.")
-@click.option("--false-alarm-rate", type=float, default=1e-3, show_default=True,
+@click.option("--false-alarm-rate", type=float, default=1e-2, show_default=True,
               help="Nominal rate of noise-only detections per product (sets the threshold).")
 @click.option("--min-size", "min_size", type=int, default=3, show_default=True, help="Smallest detection (pixels).")
 @click.option("--no-report", is_flag=True, help="Skip the HTML report.")

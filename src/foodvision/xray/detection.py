@@ -2,23 +2,23 @@
 
 Method
 ------
-1. The residual image ``r`` (extra attenuation: the compensated image, or the
-   X-ray image minus an X-ray-only background for the baseline) is smoothed
-   with a Gaussian matched to the smallest objects of interest (normalised
-   convolution over the valid pixels).
-2. Local noise: ``sigma(u, t)`` is predicted per pixel from the photon
-   statistics, ``sigma_q^2 / T`` (T the predicted transmission; Poisson noise
-   of ``-ln I`` has variance ``1 / (N0 T)``), plus a model-uncertainty term
-   ``(registration_px * |grad f_XL(D)|)^2`` that grows where the pseudo image
-   is steep (fillet rims, where a fraction of a pixel of range misregistration
-   changes the prediction).  ``sigma_q`` and the smoothing gain are then fixed
-   from the data: ``z = r_s / (c sigma)`` with ``c`` the robust (MAD) scale
-   of ``r_s / sigma`` over the product, so ``z`` is N(0, 1) on clean meat.
+1. Local noise: ``sigma(u, t)`` is predicted per pixel from the photon
+   statistics (Poisson noise of ``-ln I`` has variance ``1 / (N0 T)``, T the
+   predicted transmission), a T-independent floor (range noise through
+   f_XL) and a model-uncertainty term ``(registration_px * |grad f_XL(D)|)^2``
+   that grows where the pseudo image is steep (fillet rims); the coefficients
+   are fitted to the data (:func:`fit_noise_model`).
+2. Whitened matched filter (:func:`whitened_filter`): the generalised-least-
+   squares amplitude of a Gaussian blob of the fragment scale (sigma 1 px,
+   about the 2-3 mm fragment blurred by the detector; it integrates over the
+   several lines a fragment spans) divided by its standard error, summed over
+   the searched pixels only, so the statistic stays N(0, 1) up to the rim.
+   The result is re-scaled by its robust (MAD) scale over the product.
 3. Threshold for a chosen false-alarm rate: the expected Euler characteristic
-   of the excursion set of a smooth Gaussian field (random-field theory,
-   :func:`detection_threshold`) over the searched pixels, with the resel size
-   of the total smoothing (matched filter and detector blur); ``alpha`` is
-   the expected number of noise-only detections per product.
+   of the excursion set (random-field theory, :func:`euler_threshold`) over
+   the searched region (area and boundary), with the field's roughness
+   estimated from the data (:func:`estimate_smoothness`); ``alpha`` is the
+   expected number of noise-only detections per product.
 4. Seeds ``z > t`` grown into the connected region ``z > hysteresis * t``
    (8-connectivity); regions smaller than ``min_size_px`` are dropped.
 5. Every detection has its position (tick, detector pixel, and mm), size
@@ -27,7 +27,8 @@ Method
 
 References: Worsley et al. (1996), "A unified statistical approach for
 determining significant signals in images of cerebral activation"
-(Euler-characteristic thresholds), doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
+(Euler-characteristic thresholds), doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O;
+Kiebel et al. (1999), smoothness estimation, doi:10.1006/nimg.1999.0508.
 """
 
 from __future__ import annotations
@@ -41,8 +42,8 @@ from scipy.special import ndtri
 
 from foodvision._validation import check_positive
 
-__all__ = ["Detection", "detection_threshold", "noise_sigma", "fit_noise_model", "detect_contaminants",
-           "xray_background"]
+__all__ = ["Detection", "detection_threshold", "euler_threshold", "estimate_smoothness", "whitened_filter",
+           "noise_sigma", "fit_noise_model", "detect_contaminants", "xray_background"]
 
 
 @dataclass
@@ -131,20 +132,6 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     for _ in range(100):
         mid = 0.5 * (lo + hi)
         if ec(mid) > false_alarm_rate:
-            lo = mid
-        else:
-            hi = mid
-    return float(hi)
-
-
-def _ec_threshold(false_alarm_rate: float, resels: list[float]) -> float:
-    c = sum(resels) * 4.0 * math.log(2.0) * (2.0 * math.pi) ** -1.5
-    lo, hi = 1.0, 40.0
-    if c * lo * math.exp(-0.5) <= false_alarm_rate:
-        return float(ndtri(1.0 - false_alarm_rate))
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if c * mid * math.exp(-0.5 * mid * mid) > false_alarm_rate:
             lo = mid
         else:
             hi = mid
@@ -259,27 +246,168 @@ def xray_background(A, mask, size: int = 15) -> np.ndarray:
     return ndi.median_filter(b, size=(size, 1), mode="nearest")
 
 
+def estimate_smoothness(z, valid) -> tuple[float, float]:
+    """Roughness of a unit-variance random field from its first differences (along ticks, across pixels).
+
+    For a stationary Gaussian field of unit variance with Gaussian
+    autocorrelation, ``Var(z[i+1] - z[i]) = 2 (1 - rho)`` with
+    ``rho = exp(-lambda / 2)``, ``lambda = Var(dz/dx)`` (per pixel^2); so
+    ``lambda = -2 ln(1 - Var(diff) / 2)``, exact for Gaussian smoothing of
+    white noise (``lambda = 1 / (2 s^2)``) and the usual estimator otherwise
+    (Forman et al. 1995; Kiebel et al. 1999).  The variance is the robust
+    (1.4826 MAD)^2 of the differences between neighbouring valid pixels, so a
+    few contaminants do not bias it.
+
+    Parameters
+    ----------
+    z : ndarray, shape (T, U)
+        Normalised field (unit variance under the null).
+    valid : ndarray of bool, shape (T, U)
+
+    Returns
+    -------
+    lam_t, lam_u : float
+        ``Var(dz/dt)`` and ``Var(dz/du)`` (1 / pixel^2); NaN when fewer than
+        100 neighbouring pairs exist.
+
+    References
+    ----------
+    Kiebel, S. J. et al. (1999), "Robust smoothness estimation in statistical parametric maps
+    using standardized residuals from the general linear model", NeuroImage 10, 756-766,
+    doi:10.1006/nimg.1999.0508.
+    """
+    z = np.asarray(z, np.float64)
+    v = np.asarray(valid, bool)
+    out = []
+    for a, b, m in ((z[1:], z[:-1], v[1:] & v[:-1]), (z[:, 1:], z[:, :-1], v[:, 1:] & v[:, :-1])):
+        d = (a - b)[m]
+        if d.size < 100:
+            out.append(float("nan"))
+            continue
+        d = d[::max(1, d.size // 20000)]  # a regular subsample of ~20 000 differences is plenty (speed)
+        vd = (1.4826 * float(np.median(np.abs(d - np.median(d))))) ** 2
+        rho = min(max(1.0 - 0.5 * vd, 1e-3), 1.0 - 1e-9)
+        out.append(-2.0 * math.log(rho))
+    return out[0], out[1]
+
+
+def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float, lambdas) -> float:
+    """z threshold for ``false_alarm_rate`` expected noise-only excursions of a 2-D field with a boundary.
+
+    Expected Euler characteristic of the excursion set ``{z > t}`` of a unit
+    Gaussian field over a region of area ``n_pixels`` and perimeter
+    ``boundary_px`` (Worsley et al. 1996, eq. for D = 2 with the boundary
+    term), summed over the fields of a filter bank (a union bound):
+
+    ``sum_f [ n sqrt(lt lu) (2 pi)^(-3/2) t e^(-t^2/2) + (P / 2) sqrt((lt + lu) / 2) (2 pi)^(-1) e^(-t^2/2) ]``
+
+    with ``(lt, lu)`` the field's roughness (:func:`estimate_smoothness`).
+    At high ``t`` this is the probability that the field's maximum exceeds ``t``.
+
+    Parameters
+    ----------
+    false_alarm_rate : float
+        Expected noise-only detections per image, in (0, 1).
+    n_pixels : float
+        Searched area (pixels).
+    boundary_px : float
+        Perimeter of the searched region (pixels).
+    lambdas : sequence of (float, float)
+        ``(lam_t, lam_u)`` of each field in the bank (1 / pixel^2).
+
+    Returns
+    -------
+    float
+
+    References
+    ----------
+    Worsley, K. J. et al. (1996), Human Brain Mapping 4, 58-73,
+    doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
+    """
+    if not 0.0 < false_alarm_rate < 1.0:
+        raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
+    lambdas = [(float(a), float(b)) for a, b in lambdas]
+    if not lambdas or any(not (a > 0 and b > 0) for a, b in lambdas):
+        raise ValueError(f"lambdas must be a non-empty list of positive (lam_t, lam_u) pairs, got {lambdas}")
+    c2 = sum(n_pixels * math.sqrt(a * b) for a, b in lambdas) * (2.0 * math.pi) ** -1.5
+    c1 = sum(0.5 * boundary_px * math.sqrt(0.5 * (a + b)) for a, b in lambdas) / (2.0 * math.pi)
+
+    def ec(t):
+        return (c2 * t + c1) * math.exp(-0.5 * t * t)
+
+    lo, hi = 1.0, 40.0  # ec is decreasing for t >= 1
+    if ec(lo) <= false_alarm_rate:
+        return float(ndtri(1.0 - false_alarm_rate))
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        if ec(mid) > false_alarm_rate:
+            lo = mid
+        else:
+            hi = mid
+    return float(hi)
+
+
+def whitened_filter(residual, sigma, valid, kernel) -> np.ndarray:
+    """Matched-filter z of a heteroscedastic image: ``(k * (r / s^2)) / sqrt(k^2 * (1 / s^2))`` over valid pixels.
+
+    The generalised-least-squares amplitude of a blob of shape ``k`` in
+    independent noise of per-pixel standard deviation ``s`` (photon noise
+    depends on the local transmission), divided by its standard error, with
+    the sums taken over the valid pixels only: at the rim of the searched
+    region the statistic stays N(0, 1) under the null (it uses fewer pixels
+    instead of treating the missing ones as zeros), so the search can come
+    close to the edge without a separate rim rule.
+
+    Parameters
+    ----------
+    residual, sigma : ndarray, shape (T, U)
+        Extra attenuation and its predicted noise standard deviation.
+    valid : ndarray of bool, shape (T, U)
+    kernel : ndarray, shape (h, w)
+        Blob template (symmetric under 180-degree rotation).
+
+    Returns
+    -------
+    ndarray, shape (T, U)
+        z (0 outside ``valid``).
+    """
+    import cv2
+
+    v = np.asarray(valid, bool)
+    s = np.asarray(sigma, np.float64)
+    w = np.where(v & (s > 0), 1.0 / np.where(s > 0, s, 1.0) ** 2, 0.0)
+    x = np.where(v, np.nan_to_num(np.asarray(residual, np.float64)), 0.0)
+    k = np.asarray(kernel, np.float32)
+    num = cv2.filter2D((x * w).astype(np.float32), -1, k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
+    den = cv2.filter2D(w.astype(np.float32), -1, k * k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
+    ok = v & (den > 0)
+    return np.where(ok, num / np.sqrt(np.where(ok, den, 1.0)), 0.0)
+
+
 def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.01, smooth_sigma_px: float = 1.0,
                         blur_sigma_px: float = 0.6, min_size_px: int = 3, hysteresis: float = 0.6,
                         tick0: int = 0, u0: int = 0, pitch_mm: float = 0.4, pixel_mm: float = 0.368,
                         max_detections: int = 50, n_orientations: int = 0, along_px: float = 2.5,
-                        across_px: float = 0.7) -> tuple[list[Detection], dict]:
-    """Detect blobs of extra attenuation.
+                        across_px: float = 0.7, return_field: bool = False) -> tuple[list[Detection], dict]:
+    """Detect blobs of extra attenuation (whitened matched filter, random-field threshold).
 
     Parameters
     ----------
     residual : ndarray, shape (T, U)
         Extra attenuation image (ticks x detector pixels).
     sigma : ndarray, shape (T, U)
-        Relative local noise (:func:`noise_sigma`).
+        Predicted local noise standard deviation (:func:`fit_noise_model`);
+        only its shape matters, the scale is re-fixed from the data.
     valid : ndarray of bool, shape (T, U)
         Pixels to search (the product, with known range).
     false_alarm_rate : float
         Expected noise-only detections per image.
     smooth_sigma_px : float
-        Matched-filter Gaussian sigma (pixels).
+        Matched-filter Gaussian sigma (pixels): the 2-3 mm fragment scale
+        (blurred by the detector) is about 1 pixel.
     blur_sigma_px : float
-        Detector blur (pixels), enters the resolution-cell size.
+        Detector blur (pixels); sets the noise roughness only when it cannot
+        be estimated from the data (fewer than 100 neighbouring pixels).
     min_size_px : int
         Smallest region kept (pixels).
     hysteresis : float
@@ -288,19 +416,37 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
         Absolute tick and detector pixel of ``residual[0, 0]``.
     pitch_mm, pixel_mm : float
         mm per tick along the belt and per detector pixel across (at the belt).
+    max_detections : int
+        Most detections returned (highest scores).
     n_orientations : int
         Besides the isotropic filter, this many elongated Gaussian matched
         filters (sigma ``along_px`` x ``across_px``, orientations pi k / n)
-        for thin slivers (bone splinters); z is the maximum over the filters,
-        each normalised by its own robust scale, and the threshold accounts
-        for all of them (sum of their Euler characteristics).
+        for thin slivers; z is the maximum over the filters and the threshold
+        sums their Euler characteristics.
+    along_px, across_px : float
+        Sigmas of the elongated filters (pixels).
+    return_field : bool
+        Also return the z field (``info["z"]``, float32, shape (T, U)) for reports.
 
     Returns
     -------
     detections : list of Detection
     info : dict
         ``threshold`` (z), ``scale`` (the data-driven noise scale c),
-        ``n_pixels`` searched, ``z_max``.
+        ``n_pixels`` searched, ``z_max``, ``roughness`` ((lam_t, lam_u) of the isotropic field).
+
+    Notes
+    -----
+    1. ``z_f = whitened_filter(r, sigma, valid, k_f)`` for each filter ``k_f``
+       (photon noise whitened per pixel before filtering, normalised over the
+       valid support, see :func:`whitened_filter`).
+    2. Each ``z_f`` is re-centred and re-scaled by its robust median / MAD over
+       the searched pixels (absorbs an error in the noise model's scale).
+    3. The roughness of each field is estimated from the data
+       (:func:`estimate_smoothness`) and the threshold set by the expected Euler
+       characteristic (:func:`euler_threshold`) for ``false_alarm_rate``.
+    4. Seeds ``z > t`` are grown into ``z > hysteresis * t`` (8-connected);
+       regions below ``min_size_px`` are dropped.
     """
     r = np.asarray(residual, np.float64)
     s = np.asarray(sigma, np.float64)
@@ -311,40 +457,41 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
     check_positive(smooth_sigma_px, "smooth_sigma_px")
     if not 0 < hysteresis <= 1:
         raise ValueError(f"hysteresis must be in (0, 1], got {hysteresis}")
+    if not 0.0 < false_alarm_rate < 1.0:
+        raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
     n = int(v.sum())
-    info = {"threshold": float("nan"), "scale": float("nan"), "n_pixels": n, "z_max": float("nan")}
+    info = {"threshold": float("nan"), "scale": float("nan"), "n_pixels": n, "z_max": float("nan"),
+            "roughness": None}
     if n < 16:
         return [], info
-    import cv2
-
-    rv = np.where(v, np.nan_to_num(r), 0.0).astype(np.float32)
-    wv = v.astype(np.float32)
-    sinv = np.where(v & (s > 0), 1.0 / np.where(s > 0, s, 1.0), 0.0)
     z = np.full(r.shape, -np.inf)
-    resels = []
+    lambdas = []
     scale = float("nan")
     for k, (sa, sb) in _kernels(smooth_sigma_px, int(n_orientations), along_px, across_px):
-        num = cv2.filter2D(rv, -1, k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
-        den = cv2.filter2D(wv, -1, k, borderType=cv2.BORDER_CONSTANT).astype(np.float64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            rs = np.where(den > 0.3, num / np.maximum(den, 1e-6), 0.0)
-        zr = rs * sinv
-        vals = zr[v]
+        zf = whitened_filter(r, s, v, k)
+        vals = zf[v]
         med = float(np.median(vals))
         sc = 1.4826 * float(np.median(np.abs(vals - med)))
         if not sc > 0:
             continue
+        zf = np.where(v, (zf - med) / sc, 0.0)
+        lt, lu = estimate_smoothness(zf, v)
+        if not (lt > 0 and lu > 0):  # too few pixels: the roughness of white noise through k and the blur
+            lt = 1.0 / (2.0 * (sa * sa + blur_sigma_px ** 2))
+            lu = 1.0 / (2.0 * (sb * sb + blur_sigma_px ** 2))
         if not scale == scale:
-            scale = sc
-        z = np.maximum(z, np.where(v, (zr - med) / sc, 0.0))
-        fx = math.hypot(sa, blur_sigma_px)
-        fy = math.hypot(sb, blur_sigma_px)
-        resels.append(max(1.0, n / (8.0 * math.log(2.0) * fx * fy)))
-    if not resels:
+            scale = sc * float(np.median(s[v]))
+            info["roughness"] = (round(lt, 4), round(lu, 4))
+        lambdas.append((lt, lu))
+        z = np.maximum(z, zf)
+    if not lambdas:
         return [], info
     z = np.where(v, z, 0.0)
-    t = _ec_threshold(false_alarm_rate, resels)
+    boundary = int((v & ~ndi.binary_erosion(v, border_value=0)).sum())
+    t = euler_threshold(false_alarm_rate, n, boundary, lambdas)
     info.update(threshold=t, scale=scale, z_max=float(z.max()))
+    if return_field:
+        info["z"] = z.astype(np.float32)
     seeds = z > t
     if not seeds.any():
         return [], info

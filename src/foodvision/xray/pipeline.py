@@ -53,7 +53,8 @@ class InspectorConfig:
     ----------
     false_alarm_rate : float
         Nominal rate of noise-only detections per product (random-field
-        threshold, see :func:`~foodvision.xray.detection.detection_threshold`).
+        threshold, see :func:`~foodvision.xray.detection.euler_threshold`); the
+        default 1e-2 was chosen on the tuning pass (seed 100), see ``docs/inspection.md``.
         The observed rate of clean products rejected also counts range errors
         at rims and occlusion edges, which are not Gaussian noise
         (``docs/inspection.md``).
@@ -96,7 +97,7 @@ class InspectorConfig:
         Which product crops are written.
     """
 
-    false_alarm_rate: float = 1e-3
+    false_alarm_rate: float = 1e-2
     min_size_px: int = 3
     smooth_sigma_px: float = 1.0
     n_orientations: int = 0
@@ -175,7 +176,8 @@ class Inspector:
     audit : foodvision.io.audit.AuditLog, optional
         Every reject is appended.
     crops_dir : path-like, optional
-        Folder for product crops (``.npz``: A, D, residual, flags); None: none saved.
+        Folder for product crops (``.npz``: A, D, residual, baseline, flags, and the detector's z
+        field with its threshold); None: none saved.
 
     Examples
     --------
@@ -412,7 +414,7 @@ class Inspector:
         reasons = []
         if bad.any():
             reasons.append("incomplete: bad line(s) in the product")
-        dets, info, thr = [], {}, float("nan")
+        dets, info, thr, zfield = [], {}, float("nan"), None
         Dz = np.where(good, D, 0.0)
         Az = np.where(good, A, 0.0)
         resid = np.zeros_like(Az)
@@ -429,7 +431,9 @@ class Inspector:
                                              blur_sigma_px=self.psf_sigma_px or 0.0, min_size_px=cfg.min_size_px,
                                              hysteresis=cfg.hysteresis, tick0=int(ticks[0]), u0=u0,
                                              pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
-                                             n_orientations=cfg.n_orientations)
+                                             n_orientations=cfg.n_orientations,
+                                             return_field=self.crops_dir is not None)
+            zfield = info.pop("z", None)
             thr = info.get("threshold", float("nan"))
         else:
             reasons.append("no f_XL yet")
@@ -462,8 +466,9 @@ class Inspector:
         if want_crop:
             self.crops_dir.mkdir(parents=True, exist_ok=True)
             buf = io.BytesIO()
+            extra = {"z": zfield.astype(np.float16), "threshold": thr} if zfield is not None else {}
             np.savez_compressed(buf, A=A.astype(np.float32), D=D.astype(np.float32), residual=resid.astype(np.float32),
-                                baseline=rb.astype(np.float32), flag=F, tick0=int(ticks[0]), u0=u0)
+                                baseline=rb.astype(np.float32), flag=F, tick0=int(ticks[0]), u0=u0, **extra)
             name = f"product_{index:05d}.npz"
             atomic_write_bytes(self.crops_dir / name, buf.getvalue(), overwrite=True)
             res.crop = name

@@ -2,7 +2,8 @@
 
 Each case shows, on the detector grid (ticks down, detector pixels across):
 the X-ray attenuation, the fused range (path length D), the thickness-
-compensated image with the detections (red boxes) and, when truth is
+compensated image and the detector's z field (whitened matched filter, colour
+scale +-threshold) with the detections (cyan boxes) and, when truth is
 available, the true contaminants (green circles), and the baseline residual
 with its detections (blue).
 """
@@ -39,24 +40,31 @@ def case_figure(crop: dict, product: dict, truth_fillet: dict | None, first_tick
 
     A, D, R, B = crop["A"], crop["D"], crop["residual"], crop["baseline"]
     t0, u0 = int(crop["tick0"]), int(crop["u0"])
-    fig, axs = plt.subplots(1, 4, figsize=(13, 4.2), sharey=True)
+    Z = crop.get("z")
+    fig, axs = plt.subplots(1, 5 if Z is not None else 4, figsize=(16 if Z is not None else 13, 4.2), sharey=True)
     ext = [u0 - 0.5, u0 + A.shape[1] - 0.5, t0 + A.shape[0] - 0.5, t0 - 0.5]
     panels = [(A, "X-ray attenuation -ln(I/I0)", "gray_r", None), (D, "range: path length D (mm)", "viridis", None),
-              (R, "compensated A - f_XL(D)", "magma", (-0.03, 0.15)), (B, "baseline: A - X-ray background", "magma",
-                                                                        (-0.03, 0.15))]
+              (R, "compensated A - f_XL(D)", "magma", (-0.03, 0.15))]
+    thr = float(crop.get("threshold", np.nan)) if Z is not None else np.nan
+    if Z is not None:
+        panels.append((np.asarray(Z, np.float32), f"detector z (whitened matched filter), t = {thr:.2f}", "RdBu_r",
+                       (-(thr if thr == thr else 5.0), thr if thr == thr else 5.0)))
+    panels.append((B, "baseline: A - X-ray background", "magma", (-0.03, 0.15)))
     for ax, (img, ttl, cmap, lim) in zip(axs, panels):
         kw = {"vmin": lim[0], "vmax": lim[1]} if lim else {}
         ax.imshow(np.nan_to_num(img), cmap=cmap, extent=ext, aspect="auto", interpolation="nearest", **kw)
         ax.set_title(ttl, fontsize=9)
         ax.set_xlabel("detector pixel u'")
     axs[0].set_ylabel("encoder tick")
-    for key, ax, col in (("detections", axs[2], "red"), ("baseline_detections", axs[3], "deepskyblue")):
-        for d in product.get(key, []):
-            a0, a1, b0, b1 = d["bbox"]
-            ax.add_patch(Rectangle((b0 - 1.5, a0 - 1.5), b1 - b0 + 3, a1 - a0 + 3, fill=False, ec=col, lw=1.2))
+    det_axes = [axs[2], axs[3]] if Z is not None else [axs[2]]
+    boxes = [(d, ax, "cyan") for d in product.get("detections", []) for ax in det_axes]
+    boxes += [(d, axs[-1], "deepskyblue") for d in product.get("baseline_detections", [])]
+    for d, ax, col in boxes:
+        a0, a1, b0, b1 = d["bbox"]
+        ax.add_patch(Rectangle((b0 - 1.5, a0 - 1.5), b1 - b0 + 3, a1 - a0 + 3, fill=False, ec=col, lw=1.2))
     if truth_fillet:
         for c in truth_fillet["contaminants"]:
-            for ax in axs[:3]:
+            for ax in axs[:len(det_axes) + 2]:
                 ax.add_patch(Circle((c["u"], c["tick"] - first_tick), 6, fill=False, ec="lime", lw=1.0))
             axs[2].annotate(f"{c['category']} {c['size_mm']:.1f}", (c["u"] + 7, c["tick"] - first_tick), color="lime",
                             fontsize=7)
