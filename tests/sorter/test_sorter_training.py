@@ -5,7 +5,7 @@ import io
 from rich.console import Console
 
 from foodvision.sorter.dashboard import Dashboard, accounting_table
-from foodvision.sorter.training import DEFAULT_CANDIDATE_FAMILIES, default_model, training_set
+from foodvision.sorter.training import ALL_FAMILIES, DEFAULT_CANDIDATE_FAMILIES, default_model, training_set
 
 
 def test_training_set_is_labelled_from_isolated_segments():
@@ -24,7 +24,7 @@ def test_default_model_is_cached_and_a_broken_cache_is_retrained(tmp_path):
 
     allowed = {n for fam in DEFAULT_CANDIDATE_FAMILIES for n in FEATURE_FAMILIES[fam]}
     assert set(m1.feature_names) <= allowed and len(m1.feature_names) == 6
-    assert set(DEFAULT_CANDIDATE_FAMILIES) == set(FEATURE_FAMILIES)      # SVM-RFE chooses among all five
+    assert set(ALL_FAMILIES) == set(FEATURE_FAMILIES) and set(DEFAULT_CANDIDATE_FAMILIES) < set(ALL_FAMILIES)
     cost = m1.metadata["training_cost"]
     assert {"imaging_cpu_s", "features_cpu_s", "fit_cpu_s"} <= set(cost) and all(v >= 0 for v in cost.values())
     logs.clear()

@@ -547,6 +547,7 @@ class WalnutSorter:
             is after its open tick.
         """
         w0 = time.perf_counter()
+        self.last_decisions = []
         if not isinstance(block, LineBlock) or not isinstance(block.tick0, (int, np.integer)):
             # no encoder count: the block cannot be placed on the belt; the next good block's
             # tick gap covers its lines (whole bank fired over them)

@@ -491,13 +491,23 @@ def cascade_estimates(sprites: dict[str, list[float]], n_shells: int, meat_g: fl
         return {"shell_escape_rate": e, "meat_loss_mass_fraction": l,
                 "shell_pieces_per_ton_meat": e * n_shells / kept_t if kept_t > 0 else None}
 
+    # evidence behind the conditional escape rate: escaped looks, and a rough one-sided 95 % bound
+    # on P(escape | escaped) from the (escaped, other look) pairs (pairs of one fragment are not
+    # independent trials: a rough bound, not an exact one)
+    esc_looks = int(sum(n - e for n, e, _, _ in shells))
+    esc_other = int(sum((n - e) * (n - 1) for n, e, _, _ in shells))
+    esc_twice = int(sum((n - e) * (n - e - 1) for n, e, _, _ in shells))
+    eg_upper = min(1.0, _poisson_upper(esc_twice, esc_other) or 1.0) if esc_other else 1.0
     out.update({
+        "evidence": {"escaped_looks": esc_looks, "escaped_then_escaped_pairs": esc_twice,
+                     "escaped_then_any_pairs": esc_other, "p_escape_given_escaped_95_upper": eg_upper},
         "pass1": {"shell_escape_rate": esc, "meat_loss_mass_fraction": loss},
         "second_look": {"p_escape_given_escaped": esc_given_esc, "p_escape_given_rejected": esc_given_rej,
                         "p_lost_given_lost": loss_given_loss, "p_lost_given_kept": loss_given_kept},
         "correlated": esc_given_esc > esc * 1.5 or loss_given_loss > loss * 1.5,
         "resort_accepts": {"independent": row(esc * esc, loss + (1 - loss) * loss),
-                           "measured": row(esc * esc_given_esc, loss + (1 - loss) * loss_given_kept)},
+                           "measured": row(esc * esc_given_esc, loss + (1 - loss) * loss_given_kept),
+                           "measured_95_upper": row(esc * eg_upper, loss + (1 - loss) * loss_given_kept)},
         "resort_rejects": {"independent": row(esc + (1 - esc) * esc, loss * loss),
                            "measured": row(esc + (1 - esc) * esc_given_rej, loss * loss_given_loss)},
     })

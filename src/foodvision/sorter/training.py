@@ -1,7 +1,7 @@
 """The sorter's default model: trained on a synthetic set imaged by the simulated line, cached.
 
-Without ``--model``, ``foodvision walnut sort`` needs a model (1200 fragments, all five
-feature families offered to SVM-RFE, imaged at the line's own 200 fragments/s).  A model trained
+Without ``--model``, ``foodvision walnut sort`` needs a model (1200 fragments imaged at the
+line's own 200 fragments/s; SVM-RFE among :data:`DEFAULT_CANDIDATE_FAMILIES`).  A model trained
 on still images of the walnut generator would see slightly different images
 from those of the line (the line adds motion blur, belt grain and a flat-field
 correction), so the default training set is made the way a plant would make
@@ -32,7 +32,7 @@ from typing import Any, Callable
 import numpy as np
 
 __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
-           "DEFAULT_CANDIDATE_FAMILIES"]
+           "DEFAULT_CANDIDATE_FAMILIES", "ALL_FAMILIES", "DEFAULT_TRAIN_RATE_HZ"]
 
 #: Fragments in the default training set (about half shell, half meat).  1200: with 320 the
 #: out-of-fold ROC had ~160 shells, too few to place a 99.9 % recall operating point, and
@@ -41,9 +41,16 @@ __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", 
 #: development machine) and is cached.
 DEFAULT_TRAIN_FRAGMENTS = 1200
 
-#: Feature families SVM-RFE may choose from for the default model (see :func:`train_default_model`):
-#: all five; SVM-RFE picks 6 features, and only those are computed on the line.
-DEFAULT_CANDIDATE_FAMILIES: tuple[str, ...] = ("lbp_var", "gabor", "wavelet", "cs_glcm", "histogram")
+#: Feature families SVM-RFE may choose from for the default model (see :func:`train_default_model`).
+#: Gabor is left out *after measuring it* (docs/sorter.md, "Default model"): offered all five,
+#: SVM-RFE picks two Gabor features, which cost ~0.2 ms per fragment of the 0.34 ms the whole
+#: classification takes and bring the sorter below 25x the plain composition, while on the
+#: line (validation seeds 11, 12 and test seeds 0-3) its sorting is not better than that of
+#: the model chosen among the other four families.  ``ALL_FAMILIES`` offers all five.
+DEFAULT_CANDIDATE_FAMILIES: tuple[str, ...] = ("lbp_var", "wavelet", "cs_glcm", "histogram")
+
+#: All five families of section 5.3 (pass as ``candidate_families`` to let SVM-RFE pick Gabor too).
+ALL_FAMILIES: tuple[str, ...] = ("lbp_var", "gabor", "wavelet", "cs_glcm", "histogram")
 
 
 def cache_dir() -> Path:
@@ -158,8 +165,9 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
     """Train the default model (see the module docstring); not cached.
 
     SVM-RFE chooses among the features of ``candidate_families`` (default:
-    all five families; Gabor is the best family alone in the walnut
-    protocol).  Only the 6 selected features are computed on the line
+    :data:`DEFAULT_CANDIDATE_FAMILIES`, the four families other than Gabor,
+    left out after measurement; :data:`ALL_FAMILIES` offers Gabor too).
+    Only the 6 selected features are computed on the line
     (``benchmarks/bench_sorter.py`` prints their cost per fragment).  The
     model's ``metadata["training_cost"]`` records the wall and CPU seconds of
     imaging, features and fitting.

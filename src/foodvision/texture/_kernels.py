@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
-           "lbp_var_pass", "glcm_counts", "glcm_props", "level16_moments", "hist_stats",
+           "lbp_var_pass", "glcm_counts", "glcm_counts_hist", "glcm_props", "level16_moments", "hist_stats",
            "haar_band_energies", "core_features", "fill_centered32", "spectrum_product", "abs_moments"]
 
 #: Offsets of the families in the 56-vector (FEATURE_NAMES order).
@@ -259,6 +259,13 @@ def _select_counting(vals, flags, ranks):
 
 @njit(cache=True, nogil=True)
 def glcm_counts(img, mask, use_mask, do_r1, do_r2):
+    """:func:`glcm_counts_hist` without the histogram."""
+    c1, c2, _ = glcm_counts_hist(img, mask, use_mask, do_r1, do_r2)
+    return c1, c2
+
+
+@njit(cache=True, nogil=True)
+def glcm_counts_hist(img, mask, use_mask, do_r1, do_r2):
     """Ordered foreground pairs at chessboard distance 1 and 2, counted over half rings.
 
     The image is quantised (grey >> 4) into a uint8 copy padded by 2 pixels in
@@ -269,22 +276,30 @@ def glcm_counts(img, mask, use_mask, do_r1, do_r2):
     into separate tables, so that the increments of one pixel and of
     neighbouring pixels with equal levels do not wait on each other); the
     caller adds the transpose.  Returns two
-    (16, 16) int64 arrays (zeros for a radius not asked for).
+    (16, 16) int64 arrays (zeros for a radius not asked for) and the 256-bin
+    foreground histogram (counted in the quantisation pass).
     """
     h, w = img.shape
     W = w + 4
     q = np.full((h + 4) * W, 16, dtype=np.uint8)
     m8 = mask.view(np.uint8)
+    sub = np.zeros((4, 256), dtype=np.int32)     # the foreground histogram, in the same pass
     for r in range(h):
         g = img[r]
-        base = (r + 2) * W + 2
+        qr = q[(r + 2) * W + 2:]
         if use_mask:
             mk = m8[r]
             for c in range(w):
-                q[base + c] = (g[c] >> 4) if mk[c] else 16
+                qr[c] = (g[c] >> 4) if mk[c] else 16
+                sub[c & 3, g[c]] += mk[c]
         else:
             for c in range(w):
-                q[base + c] = g[c] >> 4
+                qr[c] = g[c] >> 4
+                sub[c & 3, g[c]] += 1
+    hist = np.zeros(256, dtype=np.int64)
+    for k in range(4):
+        for j in range(256):
+            hist[j] += sub[k, j]
     T = 17 * 17
     acc1 = np.zeros(8 * T if do_r1 else 1, dtype=np.int32)
     acc2 = np.zeros(16 * T if do_r2 else 1, dtype=np.int32)
@@ -327,7 +342,7 @@ def glcm_counts(img, mask, use_mask, do_r1, do_r2):
                 for k in range(16):
                     s2 += acc2[k * T + i * 17 + j]
                 c2[i, j] = s2
-    return c1, c2
+    return c1, c2, hist
 
 
 @njit(cache=True, nogil=True)
@@ -444,6 +459,22 @@ def _ll_level(x, y, s, lo, r1, c1):
 
 
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _ll_energy(x, s, lo, r1, c1):
+    """:func:`_ll_level` without storing the low-pass (the last level needs only its energy)."""
+    e = 0.0
+    n = c1 - lo
+    for r in range(lo, r1):
+        a0 = x[r, lo:]
+        a1 = x[r, lo + s:]
+        b0 = x[r + s, lo:]
+        b1 = x[r + s, lo + s:]
+        for c in range(n):
+            v = 0.5 * ((a0[c] + a1[c]) + (b0[c] + b1[c]))
+            e += v * v
+    return e
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
 def haar_band_energies(img, mask, use_mask, mean, levels):
     """Band energies of the 2-D Haar DWT averaged over every placement of the dyadic grid.
 
@@ -489,7 +520,9 @@ def haar_band_energies(img, mask, use_mask, mean, levels):
     for lev in range(levels):
         scale *= 0.25
         lo -= s                              # block positions touching the support start s earlier
-        if lev % 2 == 0:
+        if lev == levels - 1:
+            e = _ll_energy(a if lev % 2 == 0 else b, s, lo, pad + h, pad + w)   # last level: energy only
+        elif lev % 2 == 0:
             e = _ll_level(a, b, s, lo, pad + h, pad + w)
         else:
             e = _ll_level(b, a, s, lo, pad + h, pad + w)
@@ -509,7 +542,11 @@ def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_
     the number of foreground pixels and their mean grey value (for the Gabor
     family's background treatment).
     """
-    hist = fg_histogram(img, mask, use_mask)
+    do_glcm = do_g1 or do_g2
+    if do_glcm:                  # the co-occurrence pass also counts the grey histogram
+        c1, c2, hist = glcm_counts_hist(img, mask, use_mask, do_g1, do_g2)
+    else:
+        hist = fg_histogram(img, mask, use_mask)
     n, mean = hist_mean(hist)
     if do_lbp or do_var:
         counts, cent, n_in = lbp_var_pass(img, mask, use_mask, RIU2_TABLE, do_lbp, do_var)
@@ -524,9 +561,8 @@ def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_
         total = e[0] + e[1] + e[2] + e[3]
         for k in range(4):
             out[O_WAVELET + k] = e[k] / total if total > 0.0 else 0.0
-    if do_g1 or do_g2:
+    if do_glcm:
         mu, sigma = level16_moments(hist)
-        c1, c2 = glcm_counts(img, mask, use_mask, do_g1, do_g2)
         if do_g1:
             p = glcm_props(c1, mu, sigma)
             for k in range(5):

@@ -97,7 +97,9 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     ``R (4 ln 2) (2 pi)^(-3/2) t exp(-t^2 / 2)`` (Worsley et al. 1996; the
     boundary terms are negligible at high ``t``).  Solved for ``t`` by
     bisection.  (Bonferroni over resels would underestimate the rate several
-    times at these thresholds.)
+    times at these thresholds.)  The resel form for a known smoothing;
+    :func:`detect_contaminants` uses :func:`euler_threshold` with the
+    roughness estimated from the data and the boundary term.
 
     Parameters
     ----------
