@@ -39,6 +39,8 @@ def test_accounting_is_consistent(model):
                for a, b in zip(rows, rows[1:]))
     assert s["shell_escape_rate_95_upper"] >= s["shell_escape_rate"]
     assert "resort_accepts" in s["cascade"] or "note" in s["cascade"]
+    # every meat piece lost has one cause
+    assert sum(v["pieces"] for v in s["meat_lost_by_cause"].values()) == s["meat_lost"]
 
 
 def _sprites(outcomes, shell):

@@ -133,3 +133,21 @@ def test_family_functions_are_the_slices_of_extract():
     # the display helper gives the same |G| statistics (float64 vs float32 DFT)
     mag = gabor_magnitude(img, mask, GABOR_FREQUENCIES[1])[mask]
     np.testing.assert_allclose([mag.mean(), mag.std()], full[[23, 24]], rtol=TOL["texture_gabor_reference_rtol"])
+
+
+def test_gabor_grids_never_wrap_into_the_fragment():
+    """Every frequency gets a DFT grid of at least (h + R, w + R) (so the circular convolution is
+    the linear one on the fragment), with even sizes (the half-stored filter spectra need them),
+    and every requested frequency exactly once."""
+    from foodvision.texture import gabor
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        h, w = (int(v) for v in rng.integers(3, 400, 2))
+        which = tuple(sorted(rng.choice(4, size=int(rng.integers(1, 5)), replace=False).tolist()))
+        plan = gabor._grids(h, w, which)
+        assert sorted(i for _, idx in plan for i in idx) == list(which)
+        for (p, q), idx in plan:
+            assert p % 2 == 0 and q % 2 == 0
+            r = max(gabor._RADII[i] for i in idx)
+            assert p >= h + r and q >= w + r

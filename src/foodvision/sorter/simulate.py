@@ -19,6 +19,10 @@ which sees only line blocks) -> fire commands -> the line's simulated valves
 * ``shell_pieces_per_ton_meat``: shell escapes per tonne of meat kept (the
   meat that passes), the buyers' figure.
 
+* ``meat_lost_by_cause``: each ejected meat fragment by the jet that took it:
+  its own object's (``classifier``: scored shell; ``fail_safe_<reason>``),
+  a neighbouring object's (``neighbour_jet``), or a bad block's
+  (``region_reject``);
 * ``operating_points``: the same run re-thresholded: each fragment is matched
   with the sorter's decision on the object covering its centroid; a fragment
   whose decision was made by the score (``shell``/``meat``, not late) is
@@ -81,6 +85,8 @@ class Accountant:
         self.mass = {"meat_kept_g": 0.0, "meat_lost_g": 0.0}
         self.escaped: list[dict[str, Any]] = []   # the last few escapes (bounded)
         self.thr_in_use: float | None = None       # the sorter's threshold (set by simulate_sort)
+        #: meat ejected, by cause: {cause: [pieces, grams]} (see :meth:`_lost_cause`)
+        self.meat_lost_by_cause: dict[str, list[float]] = {}
 
     def add_truth(self, truth: list[FragmentTruth]) -> None:
         self._truth.extend(truth)
@@ -90,14 +96,17 @@ class Accountant:
         for d in decisions:
             scored = d.reason in ("shell", "meat") and d.decision != "unejectable" and not d.late
             sc = d.score if d.score is not None else float("nan")
-            self._decs.append((d.tick0, d.tick1, d.col0, d.col1, float(sc), bool(scored and math.isfinite(sc))))
+            self._decs.append((d.tick0, d.tick1, d.col0, d.col1, float(sc), bool(scored and math.isfinite(sc)),
+                               int(d.fragment_id)))
 
-    def _match(self, rc: np.ndarray, cc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Score and 'decided by the score' of the decision whose box holds each centroid (NaN, False if none)."""
+    def _match(self, rc: np.ndarray, cc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Score, 'decided by the score' and id of the decision whose box holds each centroid
+        (NaN, False, -1 if none)."""
         score = np.full(rc.size, np.nan)
         scored = np.zeros(rc.size, bool)
+        fid = np.full(rc.size, -1, np.int64)
         if not self._decs or rc.size == 0:
-            return score, scored
+            return score, scored, fid
         D = np.array([d[:4] for d in self._decs], np.float64)
         inside = ((D[:, 0][None] <= rc[:, None]) & (rc[:, None] <= D[:, 1][None]) &
                   (D[:, 2][None] <= cc[:, None]) & (cc[:, None] <= D[:, 3][None]))
@@ -105,9 +114,11 @@ class Accountant:
         j = inside.argmax(axis=1)
         sv = np.array([d[4] for d in self._decs])
         ok = np.array([d[5] for d in self._decs])
+        ids = np.array([d[6] for d in self._decs], np.int64)
         score[has] = sv[j[has]]
         scored[has] = ok[j[has]]
-        return score, scored
+        fid[has] = ids[j[has]]
+        return score, scored, fid
 
     def add_jets(self, jets: list[Jet]) -> None:
         for j in jets:
@@ -157,11 +168,14 @@ class Accountant:
         if truth_done:
             rc = np.array([t.centroid[0] for t in truth_done])
             cc = np.array([t.centroid[1] for t in truth_done])
-            hit = self._covers(self._jets, rc, cc, D).any(axis=0)
-            score, scored = self._match(rc, cc)
-            for t, h, sc, ok in zip(truth_done, hit, score, scored):
+            cov = self._covers(self._jets, rc, cc, D)
+            hit = cov.any(axis=0)
+            score, scored, fid = self._match(rc, cc)
+            for k, (t, h, sc, ok) in enumerate(zip(truth_done, hit, score, scored)):
                 self._account(t, bool(h), float(sc), bool(ok))
                 self._accounted.add(t.id)
+                if h and t.label == "meat":
+                    self._lost_cause([self._jets[i] for i in np.flatnonzero(cov[:, k])], int(fid[k]), t.mass_g)
         if jets_done:
             rc = np.array([t.centroid[0] for t in self._truth]) if self._truth else np.zeros(0)
             cc = np.array([t.centroid[1] for t in self._truth]) if self._truth else np.zeros(0)
@@ -185,6 +199,21 @@ class Accountant:
             self._truth = [t for t in self._truth if t.centroid[0] >= horizon - self.keep_ticks]
         if self._decs and self._decs[0][1] < horizon - self.keep_ticks:
             self._decs = [d for d in self._decs if d[1] >= horizon - self.keep_ticks]
+
+    def _lost_cause(self, jets: list[Jet], fid: int, mass_g: float) -> None:
+        """Why a meat fragment was ejected: its own object's jet (by the reason of the decision:
+        ``shell`` = the classifier, else the fail-safe reason), a neighbour's jet, or a region reject."""
+        own = [j for j in jets if j.command.fragment_id == fid and fid >= 0]
+        if own:
+            why = own[0].command.reason.split(":")[0].split(" (")[0]
+            key = "classifier" if why == "shell" else f"fail_safe_{why}"
+        elif any(j.command.fragment_id >= 0 for j in jets):
+            key = "neighbour_jet"
+        else:
+            key = "region_reject"
+        r = self.meat_lost_by_cause.setdefault(key, [0, 0.0])
+        r[0] += 1
+        r[1] += mass_g
 
     def _account(self, t: FragmentTruth, ejected: bool, score: float = float("nan"), scored: bool = False) -> None:
         if self.thresholds.size:
@@ -359,6 +388,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "shell_escape_rate_95_upper": _poisson_upper(c["shell_escapes"], c["shells"]),
         "shell_pieces_per_ton_meat_95_upper": (_poisson_upper(c["shell_escapes"], c["shells"]) * c["shells"] / kept_t
                                                if kept_t > 0 and c["shells"] else None),
+        "meat_lost_by_cause": {k: {"pieces": int(v[0]), "grams": v[1],
+                                   "mass_fraction": v[1] / max(acc.mass["meat_lost_g"] + acc.mass["meat_kept_g"], 1e-12)}
+                               for k, v in sorted(acc.meat_lost_by_cause.items())},
         "operating_points": _operating_points(acc, model, targets, sorter.threshold_),
         "cascade": cascade_estimates(acc.sprites, c["shells"], acc.mass["meat_kept_g"] + acc.mass["meat_lost_g"]),
         "escapes": acc.escaped[:20],

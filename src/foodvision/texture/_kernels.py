@@ -291,10 +291,12 @@ def glcm_counts_hist(img, mask, use_mask, do_r1, do_r2):
             mk = m8[r]
             for c in range(w):
                 qr[c] = (g[c] >> 4) if mk[c] else 16
+            for c in range(w):
                 sub[c & 3, g[c]] += mk[c]
         else:
             for c in range(w):
                 qr[c] = g[c] >> 4
+            for c in range(w):
                 sub[c & 3, g[c]] += 1
     hist = np.zeros(256, dtype=np.int64)
     for k in range(4):
