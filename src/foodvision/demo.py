@@ -17,7 +17,7 @@ from pathlib import Path
 import click
 from rich.console import Console
 
-from foodvision.io.atomic import atomic_write_json
+from foodvision.io.atomic import atomic_write_json, new_run_dir
 
 # (key, title, module): module.run(console=..., out=..., seed=..., quick=...)
 SECTIONS: list[tuple[str, str, str]] = [
@@ -27,16 +27,6 @@ SECTIONS: list[tuple[str, str, str]] = [
     ("walnut", "Backlit walnut: texture features, SVM-RFE and the protocol of section 5.5", "foodvision.walnut._demo"),
     ("sorter", "Real-time walnut sorter on the simulated line", "foodvision.sorter._demo"),
 ]
-
-
-def _next_run_dir(base: Path) -> Path:
-    base.mkdir(parents=True, exist_ok=True)
-    n = 1
-    while (base / f"run-{n:03d}").exists():
-        n += 1
-    run = base / f"run-{n:03d}"
-    run.mkdir()
-    return run
 
 
 @click.command("demo")
@@ -49,7 +39,7 @@ def _next_run_dir(base: Path) -> Path:
 def demo(out_base: str, seed: int, only: tuple[str, ...], full: bool) -> None:
     """Run the end-to-end demo on the embedded simulators and print its tables."""
     console = Console()
-    run_dir = _next_run_dir(Path(out_base))
+    run_dir = new_run_dir(Path(out_base))
     console.rule("[bold]foodvision demo")
     console.print(f"output folder: {run_dir}")
     summary: dict[str, object] = {"seed": seed, "sections": {}}

@@ -64,3 +64,12 @@ def test_atomic_write_refuses_overwrite(tmp_path):
     atomic_write_json(p, {"a": 2}, overwrite=True)
     assert json.loads(p.read_text()) == {"a": 2}
     assert [f.name for f in tmp_path.iterdir()] == ["x.json"]  # no temporary left behind
+
+
+def test_new_run_dir_never_reuses(tmp_path):
+    from foodvision.io.atomic import new_run_dir
+
+    a, b = new_run_dir(tmp_path / "runs"), new_run_dir(tmp_path / "runs")
+    assert (a.name, b.name) == ("run-001", "run-002")
+    a.rmdir()  # a gap is reused only when free
+    assert new_run_dir(tmp_path / "runs").name == "run-001"

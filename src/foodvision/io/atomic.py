@@ -18,7 +18,7 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default", "new_run_dir"]
 
 
 def _check_destination(path: Path, overwrite: bool) -> None:
@@ -102,3 +102,23 @@ def atomic_write_json(path: str | os.PathLike, obj: Any, *, overwrite: bool = Fa
     """Serialise ``obj`` (numpy-aware) and write it to ``path`` atomically."""
     text = json.dumps(obj, indent=indent, default=json_default, allow_nan=False)
     return atomic_write_text(path, text + "\n", overwrite=overwrite)
+
+
+def new_run_dir(base: str | os.PathLike, prefix: str = "run-") -> Path:
+    """Create and return a new numbered folder ``base/run-NNN`` (the first free number).
+
+    Used by commands that write a set of results per run (``foodvision demo``,
+    ``foodvision walnut sort``), so that a second run never overwrites the first.
+    The folder is created with ``mkdir(exist_ok=False)``, so two concurrent runs
+    cannot get the same folder.
+    """
+    base = Path(base)
+    base.mkdir(parents=True, exist_ok=True)
+    n = 1
+    while True:
+        run = base / f"{prefix}{n:03d}"
+        try:
+            run.mkdir()
+            return run
+        except FileExistsError:
+            n += 1

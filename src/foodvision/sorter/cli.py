@@ -8,17 +8,9 @@ from pathlib import Path
 
 import click
 
+from foodvision.io.atomic import new_run_dir
+
 __all__ = ["sort"]
-
-
-def _next_run_dir(base: Path) -> Path:
-    base.mkdir(parents=True, exist_ok=True)
-    n = 1
-    while (base / f"run-{n:03d}").exists():
-        n += 1
-    run = base / f"run-{n:03d}"
-    run.mkdir()
-    return run
 
 
 @click.command("sort")
@@ -88,7 +80,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             ap.unlink()
         if not ap.parent.exists():
             raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
-    run_dir = _next_run_dir(Path(out_base))
+    run_dir = new_run_dir(Path(out_base))
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
 
     if model_path is not None:
