@@ -28,8 +28,8 @@ Definitions (SPEC-NOTES "Texture features"):
 Computation (float32, OpenCV/IPP DFTs): each frequency needs a DFT grid of at
 least (h + R) x (w + R) so that nothing wraps into the h x w fragment; the four
 frequencies are grouped onto one or two grids (the cheapest grouping by a
-measured cost model, e.g. 112 x 112 for F = sqrt(2)/4, /8 and 144 x 144 for
-sqrt(2)/16, /32 on a 100 x 100 fragment).  Per grid one forward DFT; per frequency the
+measured cost model, e.g. 128 x 128 for F = sqrt(2)/4, /8, /16 and 144 x 144 for
+sqrt(2)/32 on a 100 x 100 fragment).  Per grid one forward DFT; per frequency the
 product with the cached filter spectrum (stored by half: its real and imaginary
 parts are even), one complex inverse DFT and one pass for the two moments
 (float64 sums of the float32 |G|).  Relative error ~1e-7 against a float64
@@ -132,11 +132,12 @@ def _half_spectrum(shape: tuple[int, int], label_index: int) -> tuple[np.ndarray
 
 
 #: DFT sizes of the grid and OpenCV's (IPP's) measured cost of a complex inverse 2-D DFT at that
-#: size, in ns per point (2-core Xeon, float32).  Only even sizes (the filter spectra are stored
+#: size, in ns per point (2-core Xeon, float32; for 112 = 16 x 7 the value measured inside ``extract``,
+#: where it is slower than alone and 128 wins).  Only even sizes (the filter spectra are stored
 #: by half, rows 0 .. P/2).  A fragment's grid per axis is the smallest size >= its extent +
 #: the kernel radius; beyond the table, the next even ``cv2.getOptimalDFTSize``.
 _COST: dict[int, float] = {16: 5.9, 24: 5.6, 32: 2.4, 40: 3.0, 48: 2.7, 56: 2.45, 64: 1.43, 72: 2.41, 80: 2.08,
-                           96: 1.96, 104: 2.13, 112: 1.81, 128: 1.72, 144: 1.95, 160: 1.72, 176: 1.85,
+                           96: 1.96, 104: 2.13, 112: 2.2, 128: 1.72, 144: 1.95, 160: 1.72, 176: 1.85,
                            192: 1.95, 224: 2.03, 240: 1.79, 256: 1.99, 288: 2.39, 320: 2.22}
 _LADDER: tuple[int, ...] = tuple(sorted(_COST))
 #: Fixed costs (ns) per forward DFT (fill, DFT call) and per filter (product, inverse DFT, moments),
