@@ -119,25 +119,12 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     Worsley, K. J. et al. (1996), Human Brain Mapping 4, 58-73,
     doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
     """
-    if not 0.0 < false_alarm_rate < 1.0:
-        raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
     s = max(float(smooth_sigma_px), 0.5)
-    resels = max(1.0, n_pixels / (8.0 * math.log(2.0) * s * s))
-    c = resels * 4.0 * math.log(2.0) * (2.0 * math.pi) ** -1.5
-
-    def ec(t):
-        return c * t * math.exp(-0.5 * t * t)
-
-    lo, hi = 1.0, 40.0  # ec is decreasing for t > 1
-    if ec(lo) <= false_alarm_rate:
-        return float(ndtri(1.0 - false_alarm_rate))
-    for _ in range(100):
-        mid = 0.5 * (lo + hi)
-        if ec(mid) > false_alarm_rate:
-            lo = mid
-        else:
-            hi = mid
-    return float(hi)
+    # The resel form is the isotropic, boundary-free case of euler_threshold:
+    # Gaussian smoothing of white noise with sigma s gives lambda = 1 / (2 s^2).
+    lam = 1.0 / (2.0 * s * s)
+    n_eff = max(float(n_pixels), 8.0 * math.log(2.0) * s * s)  # at least one resel
+    return euler_threshold(false_alarm_rate, n_eff, 0.0, [(lam, lam)])
 
 
 def _kernels(smooth_sigma_px: float, n_orientations: int, along_px: float, across_px: float):
