@@ -151,3 +151,19 @@ def test_gabor_grids_never_wrap_into_the_fragment():
             assert p % 2 == 0 and q % 2 == 0
             r = max(gabor._RADII[i] for i in idx)
             assert p >= h + r and q >= w + r
+
+
+def test_feature_plan_cache_keeps_errors_and_results():
+    """The resolved-feature cache must neither swallow a bad request nor change a good one."""
+    img = np.random.default_rng(3).integers(0, 256, (40, 40), dtype=np.uint8)
+    for _ in range(2):  # a bad request raises every time, not only the first
+        with pytest.raises(ValueError, match="not_a_feature"):
+            extract(img, features=["lbp_0", "not_a_feature"])
+    subset = ["hist_mean", "lbp_3", "gabor_std_f8"]
+    first, second = extract(img, features=subset), extract(img, features=list(subset))
+    np.testing.assert_array_equal(first, second)
+    want = extract(img)[[FEATURE_NAMES.index(n) for n in subset]]
+    np.testing.assert_array_equal(first[:2], want[:2])
+    # the lone Gabor frequency may get a smaller FFT grid: equal up to float32 rounding
+    np.testing.assert_allclose(first[2], want[2], rtol=TOL["texture_gabor_dihedral_rtol"],
+                               atol=TOL["texture_gabor_dihedral_atol"])

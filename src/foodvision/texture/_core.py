@@ -33,6 +33,8 @@ class _Request:
         self.do_core = any(self.core_flags)
         self.gabor = gabor._plan(want)
         self.order = None if names == FEATURE_NAMES else np.array([_INDEX[n] for n in names], dtype=np.intp)
+        if self.order is not None:
+            self.order.setflags(write=False)     # requests are cached and shared (resolve_features)
 
 
 _ALL = _Request(FEATURE_NAMES)
@@ -48,15 +50,39 @@ def resolve_features(features: Any) -> _Request:
     if features is None:
         return _ALL
     if isinstance(features, str):
-        features = [features]
+        features = (features,)
     try:
-        items = list(features)
+        items = tuple(features)
     except TypeError:
         raise TypeError(f"features must be None or a sequence of feature names, got {type(features).__name__}") \
             from None
+    try:                                   # a request seen before: its checked plan (no re-validation)
+        hit = _REQUESTS.get(items)
+    except TypeError:                      # unhashable items: the checks below raise the clear error
+        hit = None
+    if hit is not None:
+        return hit
+    request = _resolve(items)
+    if len(_REQUESTS) >= 1024:             # bound the cache (callers normally use a handful of subsets)
+        _REQUESTS.clear()
+    _REQUESTS[items] = request
+    return request
+
+
+#: Checked requests by the caller's tuple of items (only valid ones are stored).
+_REQUESTS: dict[tuple, _Request] = {}
+
+
+def _resolve(items: tuple) -> _Request:
     names: list[str] = []
     for item in items:
-        if item in _INDEX:
+        try:
+            known = item in _INDEX
+        except TypeError:                  # unhashable (e.g. a nested list)
+            raise TypeError(f"features: {item!r} ({type(item).__name__}) is not a feature name; expected "
+                            "names (str) from foodvision.texture.FEATURE_NAMES or families from "
+                            "FEATURE_FAMILIES") from None
+        if known:
             names.append(item)
         elif item in FEATURE_FAMILIES:
             names.extend(FEATURE_FAMILIES[item])
