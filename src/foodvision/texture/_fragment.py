@@ -31,6 +31,18 @@ class Fragment:
         self._mean: float | None = None
         self._n: int = 0
 
+    def core_slice(self, start: int, length: int, *, lbp: bool = False, var: bool = False,
+                   wavelet: bool = False, glcm_r1: bool = False, glcm_r2: bool = False) -> np.ndarray:
+        """Run the fused non-Gabor kernel for the families asked for; return ``out[start:start + length]``.
+
+        Entries of the 56-vector that were not asked for stay 0.  This is the
+        path of the per-family public functions; :func:`foodvision.texture.extract`
+        calls ``_kernels.core_features`` once for all families instead.
+        """
+        out = np.zeros(56)
+        _kernels.core_features(self.image, self.mask, self.use_mask, lbp, var, wavelet, glcm_r1, glcm_r2, False, out)
+        return out[start:start + length]
+
     @property
     def hist256(self) -> np.ndarray:
         """256-bin histogram (counts) of the foreground grey values."""

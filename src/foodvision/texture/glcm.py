@@ -63,9 +63,7 @@ def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
     """The 10 values (a radius not asked for by ``plan`` gives 0s); the kernel :func:`extract` runs."""
     do1, do2 = plan
-    out = np.zeros(56)
-    _kernels.core_features(frag.image, frag.mask, frag.use_mask, False, False, False, do1, do2, False, out)
-    return out[_kernels.O_GLCM:_kernels.O_GLCM + 10]
+    return frag.core_slice(_kernels.O_GLCM, 10, glcm_r1=do1, glcm_r2=do2)
 
 
 def cs_glcm(image, mask=None, r: int = 1) -> np.ndarray:

@@ -47,9 +47,7 @@ def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
     """The 21 values (entries not asked for by ``plan`` are 0); the kernel :func:`extract` runs."""
     do_lbp, do_var = plan
-    out = np.zeros(56)
-    _kernels.core_features(frag.image, frag.mask, frag.use_mask, do_lbp, do_var, False, False, False, False, out)
-    return out[_kernels.O_LBP:_kernels.O_LBP + 21]
+    return frag.core_slice(_kernels.O_LBP, 21, lbp=do_lbp, var=do_var)
 
 
 def lbp_var_features(image, mask=None) -> np.ndarray:

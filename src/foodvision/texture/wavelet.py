@@ -58,9 +58,7 @@ def _plan(want: frozenset[str]) -> bool | None:
 
 def _values(frag: Fragment, plan: bool = True) -> np.ndarray:
     """The 4 values; the kernel :func:`extract` runs (``_kernels.haar_band_energies``)."""
-    out = np.zeros(56)
-    _kernels.core_features(frag.image, frag.mask, frag.use_mask, False, False, True, False, False, False, out)
-    return out[_kernels.O_WAVELET:_kernels.O_WAVELET + 4]
+    return frag.core_slice(_kernels.O_WAVELET, 4, wavelet=True)
 
 
 def wavelet_features(image, mask=None) -> np.ndarray:
