@@ -416,13 +416,8 @@ class FilletLayout:
         meat = np.zeros((M, N))
         other: dict[str, np.ndarray] = {}
         for f in self.fillets:
-            x0, x1, z0, z1 = f.bbox_xz()
-            sel = (zs >= z0 - 1) & (zs <= z1 + 1)
-            if not sel.any():
+            if not _accumulate_meat_paths(meat, f, zs, src, dirs):
                 continue
-            zz = np.ascontiguousarray(zs[sel])
-            meat[sel] = np.maximum(meat[sel], _meat_paths(f.grid, f.params(), zz, *_slice_extents(f, zz),
-                                                          src[0], src[1], dirs))
             for c in f.contaminants:
                 ext = c.half_extent()
                 csel = np.abs(zs - c.center[2]) <= ext[2]
@@ -543,6 +538,23 @@ def _meat_paths(grid, p, zs, hmax_t, xlo_t, xhi_t, sx, sy, dirs):
                 g_prev = g
             out[t, j] = acc
     return out
+
+
+def _accumulate_meat_paths(meat: np.ndarray, f: "Fillet", zs: np.ndarray, src: np.ndarray,
+                           dirs: np.ndarray) -> bool:
+    """``meat[t] = max(meat[t], path through fillet f)`` for the slices ``zs`` (mm) that ``f`` spans.
+
+    ``meat`` is ``(len(zs), len(dirs))`` mm, updated in place; returns False (and
+    leaves it alone) when ``f`` spans none of the slices.
+    """
+    _, _, z0, z1 = f.bbox_xz()
+    sel = (zs >= z0 - 1) & (zs <= z1 + 1)
+    if not sel.any():
+        return False
+    zz = np.ascontiguousarray(zs[sel])
+    meat[sel] = np.maximum(meat[sel], _meat_paths(f.grid, f.params(), zz, *_slice_extents(f, zz),
+                                                  src[0], src[1], dirs))
+    return True
 
 
 def _slice_extents(f: "Fillet", zs: np.ndarray, margin: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -803,13 +815,8 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
     # per-material extra attenuation: sum over sub-rays of exp
     extra = []  # list of (chord_total (nt, ss*ss, n), mu (nE,)) replacing meat
     for f in layout.fillets:
-        x0, x1, z0, z1 = f.bbox_xz()
-        sel = (zs >= z0 - 1) & (zs <= z1 + 1)
-        if not sel.any():
+        if not _accumulate_meat_paths(meat, f, zs, src, dirs):
             continue
-        zz = np.ascontiguousarray(zs[sel])
-        meat[sel] = np.maximum(meat[sel], _meat_paths(f.grid, f.params(), zz, *_slice_extents(f, zz),
-                                                      src[0], src[1], dirs))
         for c in f.contaminants:
             ext = c.half_extent()
             csel = np.abs(zs - c.center[2]) <= ext[2] + layout.pitch_mm
