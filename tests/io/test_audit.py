@@ -73,3 +73,17 @@ def test_new_run_dir_never_reuses(tmp_path):
     assert (a.name, b.name) == ("run-001", "run-002")
     a.rmdir()  # a gap is reused only when free
     assert new_run_dir(tmp_path / "runs").name == "run-001"
+
+
+def test_atomic_write_npz_round_trip_and_refusal(tmp_path):
+    import numpy as np
+
+    from foodvision.io.atomic import atomic_write_npz
+
+    p = tmp_path / "t.npz"
+    arrays = {"path": np.arange(3.0), "overwrite": np.ones(2)}  # keys that look like parameters
+    atomic_write_npz(p, arrays)
+    with np.load(p) as z:
+        assert sorted(z.files) == ["overwrite", "path"] and z["path"].tolist() == [0.0, 1.0, 2.0]
+    with pytest.raises(FileExistsError):
+        atomic_write_npz(p, arrays)

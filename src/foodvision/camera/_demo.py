@@ -19,6 +19,7 @@ import numpy as np
 from foodvision.camera import (LineScanCamera, SensorConstants, TsaiCamera, build_ccd_xray_luts, calibrate_linescan,
                                calibrate_tsai, error_statistics)
 from foodvision.camera.cli import errors_table
+from foodvision.io.atomic import atomic_write_npz
 
 __all__ = ["run", "demo_ccd", "demo_xray", "dot_grid", "pin_grid"]
 
@@ -159,7 +160,7 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     _report(Path(out), cal, xcal, comb, px, pins, u)
     f1 = save_calibration(Path(out) / "ccd_A1.json", cal, name="A1")
     f2 = save_calibration(Path(out) / "xray.json", xcal, name="xray")
-    np.savez_compressed(Path(out) / "luts.npz", **luts.to_arrays())
+    atomic_write_npz(Path(out) / "luts.npz", luts.to_arrays())
     console.print(f"wrote {f1.name}, {f2.name}, luts.npz, report/index.html")
     return {
         "ccd": {"errors": cal.errors, "deviation_sigmas": dev_ccd, "Tz_over_f": float(cal.camera.T[2] / cal.camera.f),

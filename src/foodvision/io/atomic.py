@@ -9,6 +9,7 @@ and Windows).  By default an existing destination is an error: pass
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 import tempfile
@@ -18,7 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default", "new_run_dir"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default", "new_run_dir",
+           "atomic_write_npz"]
 
 
 def _check_destination(path: Path, overwrite: bool) -> None:
@@ -86,6 +88,12 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, overwrite: bool = F
         fh.write(text)
     return Path(path)
 
+
+def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, Any], *, overwrite: bool = False) -> Path:
+    """``np.savez_compressed`` of ``arrays`` (name -> array) to ``path``, written atomically; return the path."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite)
 
 def json_default(obj: Any) -> Any:
     """``json.dumps`` fallback for numpy scalars, arrays and paths."""

@@ -33,7 +33,6 @@ have the schema of ``truth.json`` written by the twin.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import time
@@ -48,7 +47,7 @@ from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCa
                                TsaiCalibration, TsaiCamera, build_ccd_xray_luts, calibrate_linescan, calibrate_tsai,
                                error_statistics)
 from foodvision.camera.stats import find_outliers
-from foodvision.io.atomic import atomic_write_bytes, atomic_write_json
+from foodvision.io.atomic import atomic_write_json, atomic_write_npz
 from foodvision.rig.dots import GridMatch, detect_dots, match_grid
 from foodvision.rig.xray_features import FaceTicks, PinShadows, find_faces, find_pin_shadows, select_frames
 
@@ -225,9 +224,7 @@ class RigCalibration:
                     arrays[f"{n}_{k}"] = v
                 z = plane["offset_mm"] + a * L.x_w.astype(np.float64) - b * L.height.astype(np.float64)
                 arrays[f"{n}_tick_offset"] = (-z / pitch).astype(np.float32)
-            buf = io.BytesIO()
-            np.savez_compressed(buf, **arrays)
-            atomic_write_bytes(lut_path, buf.getvalue(), overwrite=overwrite)
+            atomic_write_npz(lut_path, arrays, overwrite=overwrite)
             d["luts"] = lut_path.name
         return atomic_write_json(path, d, overwrite=overwrite)
 

@@ -27,7 +27,6 @@ scores its output against truth afterwards.
 
 from __future__ import annotations
 
-import io
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -36,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from foodvision.io.atomic import atomic_write_bytes
+from foodvision.io.atomic import atomic_write_npz
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate
 from foodvision.xray.detection import detect_contaminants, fit_noise_model, xray_background
 from foodvision.xray.range import UNKNOWN, RangeMapper
@@ -465,12 +464,12 @@ class Inspector:
                                                     or (cfg.save_crops == "rejects" and decision == "reject"))
         if want_crop:
             self.crops_dir.mkdir(parents=True, exist_ok=True)
-            buf = io.BytesIO()
             extra = {"z": zfield.astype(np.float16), "threshold": thr} if zfield is not None else {}
-            np.savez_compressed(buf, A=A.astype(np.float32), D=D.astype(np.float32), residual=resid.astype(np.float32),
-                                baseline=rb.astype(np.float32), flag=F, tick0=int(ticks[0]), u0=u0, **extra)
             name = f"product_{index:05d}.npz"
-            atomic_write_bytes(self.crops_dir / name, buf.getvalue(), overwrite=True)
+            atomic_write_npz(self.crops_dir / name, dict(A=A.astype(np.float32), D=D.astype(np.float32),
+                                                         residual=resid.astype(np.float32),
+                                                         baseline=rb.astype(np.float32), flag=F,
+                                                         tick0=int(ticks[0]), u0=u0, **extra), overwrite=True)
             res.crop = name
         if self.audit is not None and decision == "reject":
             self.audit.append({"event": "reject", "product": index, "tick": res.ticks,
