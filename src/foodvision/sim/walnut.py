@@ -82,6 +82,7 @@ import cv2
 import numpy as np
 
 from foodvision._validation import check_positive
+from foodvision.walnut.labels import LABEL_OF_SUBTYPE, SUBTYPES  # the dataset format's types (re-exported)
 
 __all__ = [
     "SUBTYPES", "LABEL_OF_SUBTYPE", "DEFAULT_COUNTS", "GENERATOR_VERSION", "SUBTYPE_PARAMS",
@@ -92,13 +93,6 @@ __all__ = [
 #: Version of the generator; stored in every dataset's JSON sidecar.
 GENERATOR_VERSION = "1.1"
 
-#: The four sample types of table 5.1 / fig. 5.1.
-SUBTYPES: tuple[str, ...] = ("light_meat", "dark_meat", "shell_inner", "shell_outer")
-
-#: Class label of each subtype.
-LABEL_OF_SUBTYPE: dict[str, str] = {
-    "light_meat": "meat", "dark_meat": "meat", "shell_inner": "shell", "shell_outer": "shell",
-}
 
 #: Default composition, table 5.1 / section 5.5: 213 + 217 meat, 212 + 209 shells.
 DEFAULT_COUNTS: dict[str, int] = {"light_meat": 213, "dark_meat": 217, "shell_inner": 212, "shell_outer": 209}

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from foodvision.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from foodvision.walnut.labels import LABEL_OF_SUBTYPE, LABELS as _LABELS
 
 __all__ = ["WalnutDataset", "load_dataset", "write_dataset", "synthesize", "read_image",
            "DATASET_FORMAT", "DATASET_FORMAT_VERSION", "LABELS_FILE", "SIDECAR_FILE", "DatasetError"]
@@ -54,17 +55,12 @@ DATASET_FORMAT = "foodvision.walnut.dataset"
 DATASET_FORMAT_VERSION = 1
 LABELS_FILE = "labels.csv"
 SIDECAR_FILE = "dataset.json"
-_LABELS = ("meat", "shell")
 
 
 class DatasetError(ValueError):
     """A dataset folder that does not follow the format (the message names the file, row and column)."""
 
 
-def _subtypes() -> dict[str, str]:
-    from foodvision.sim.walnut import LABEL_OF_SUBTYPE  # constants only: no simulator truth is read
-
-    return LABEL_OF_SUBTYPE
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -233,7 +229,7 @@ class WalnutDataset:
         if not len(images) == len(labels) == len(subtypes):
             raise ValueError(f"images ({len(images)}), labels ({len(labels)}) and subtypes ({len(subtypes)}) "
                              "must have the same length")
-        sub2lab = _subtypes()
+        sub2lab = LABEL_OF_SUBTYPE
         for i, (lab, sub) in enumerate(zip(labels, subtypes)):
             _check_row_label(lab, sub, sub2lab, f"labels[{i}]")
         return cls(None, [f"<memory>/{i:04d}" for i in range(len(images))], labels, subtypes, float(mm_per_px),
@@ -305,7 +301,7 @@ def load_dataset(folder: str | os.PathLike, *, check_images: bool = True) -> Wal
     if missing:
         raise DatasetError(f"'{lab_file}': missing column(s) {missing}; the header must contain path,label,subtype "
                            f"(found {cols})")
-    sub2lab = _subtypes()
+    sub2lab = LABEL_OF_SUBTYPE
     paths, labels, subtypes, extra = [], [], [], []
     seen: dict[str, int] = {}
     root_res = root.resolve()
@@ -364,7 +360,7 @@ def synthesize(seed: int, config: Any = None, *, progress: Callable[[int], None]
 
     config = config or GeneratorConfig()
     imgs, labels, subs = [], [], []
-    sub2lab = _subtypes()
+    sub2lab = LABEL_OF_SUBTYPE
     for _, sub, img, _mask, _info in generate_fragments(seed, config):
         imgs.append(img)
         labels.append(sub2lab[sub])
@@ -416,7 +412,7 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
         raise FileExistsError(f"'{out}' exists and is not empty: choose another folder or pass overwrite=True "
                               "(--force)")
     (out / "images").mkdir(parents=True, exist_ok=True)
-    sub2lab = _subtypes()
+    sub2lab = LABEL_OF_SUBTYPE
     rows = []
     for i, sub, img, _mask, _info in generate_fragments(seed, config):
         rel = f"images/{i:04d}_{sub}.png"
