@@ -12,8 +12,18 @@ Simulates a fillet pass with the twin (in memory), then times, in the same run:
 and prints both times per tick, the ratio, and the real-time factor
 ``(n_ticks * pitch / belt_speed) / wall``.  Run: ``python benchmarks/bench_inspect.py [n_fillets]``.
 
-``python benchmarks/bench_inspect.py --eval N [--seed S]`` (S = 100 tuning, 0 held-out) instead measures detection statistics (recall by
-category and size, false-positive fillets, with 95 % Wilson intervals) on a long bone-heavy pass.
+``python benchmarks/bench_inspect.py --eval N [--seed S]`` (S = 100, 200, 300 tuning; 0, 1 held-out) instead measures
+detection statistics (recall by category and size, false-positive fillets, with 95 % Wilson intervals) on a long
+bone-heavy pass.
+
+Detector development on the tuning passes without re-simulating (docs/inspection.md, "Detector revision 2"):
+
+* ``--capture N --seed S --out DIR``: simulate the evaluation pass once and store every product's lines;
+* ``--compare DIR [DIR ...] [--only 0,3]``: replay the captured products through each configuration of
+  :data:`COMPARE_CONFIGS` (the real ``Inspector`` per-product code) and print its ROC point, pooled
+  over the passes;
+* ``--oracle DIR``: the upper bound on bone recall from the ideal matched filter with each bone's true,
+  noise-free projected signal (uses simulator truth: analysis only).
 """
 
 from __future__ import annotations
@@ -121,22 +131,16 @@ def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) ->
     Not a timing: the detection performance on ``n_fillets`` fillets (60 % contaminated, bone 70 %
     of the contaminants), true calibration, 95 % Wilson intervals; one simulated stream feeds one
     inspector per nominal false-alarm rate (the operating points of the detector).  The layout is
-    drawn from ``seed`` and the noise from ``seed + 1``: seed 100 is the tuning pass the detector's
-    settings were chosen on, seed 0 the held-out pass its figures are reported on (docs/inspection.md).
+    drawn from ``seed`` and the noise from ``seed + 1``: seeds 100, 200 and 300 are the tuning passes the
+    detector's settings were chosen on, seeds 0 and 1 the held-out passes its figures are reported on
+    (docs/inspection.md).
     """
-    from foodvision.sim.poultry import iter_fillet_pass, make_layout
-    from foodvision.sim.rig import default_rig
+    from foodvision.sim.poultry import iter_fillet_pass
     from foodvision.xray.evaluate import evaluate
     from foodvision.xray.pipeline import Inspector, InspectorConfig
-    from foodvision.xray.range import RangeMapper, load_rig_luts
     from foodvision.xray.source import IterSource
 
-    rig = default_rig()
-    luts, info = load_rig_luts(rig.truth())
-    mapper = RangeMapper(luts, info["n_pixels"])
-    w = {"bone": 0.7, "metal": 0.075, "glass": 0.075, "stone": 0.075, "plastic": 0.075}
-    lay = make_layout(np.random.default_rng(seed), n_fillets, belt_x_range=tuple(rig.belt_x_range),
-                      contaminated_fraction=0.6, category_weights=w)
+    rig, mapper, lay = _eval_layout(n_fillets, seed)
     src = IterSource(iter_fillet_pass(lay, rig, seed=seed + 1, block=256), lay.n_ticks)
     insps = {a: Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900,
                           config=InspectorConfig(false_alarm_rate=a)) for a in alphas}
@@ -164,9 +168,262 @@ def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) ->
                 print(f"  {cat:8s} {bins}; >= 2 mm {k2}/{n2} (95 % CI {lo2:.3f}-{hi2:.3f})")
 
 
+def _eval_layout(n_fillets: int, seed: int):
+    """The bone-heavy evaluation pass of :func:`evaluate_many` (layout from ``seed``; noise from ``seed + 1``)."""
+    from foodvision.sim.poultry import make_layout
+    from foodvision.sim.rig import default_rig
+    from foodvision.xray.range import RangeMapper, load_rig_luts
+
+    rig = default_rig()
+    luts, info = load_rig_luts(rig.truth())
+    mapper = RangeMapper(luts, info["n_pixels"])
+    w = {"bone": 0.7, "metal": 0.075, "glass": 0.075, "stone": 0.075, "plastic": 0.075}
+    lay = make_layout(np.random.default_rng(seed), n_fillets, belt_x_range=tuple(rig.belt_x_range),
+                      contaminated_fraction=0.6, category_weights=w)
+    return rig, mapper, lay
+
+
+def capture(n_fillets: int, seed: int, out: str) -> None:
+    """Simulate the evaluation pass once and store every product's lines (A, D, flags) for :func:`compare`.
+
+    Each product the default inspector cuts out of the stream is written as ``product_NNNNN.npz``
+    (its buffered lines, float32, full detector width); ``meta.json`` holds the truth, the
+    references and the default inspector's results.  Replaying the products in order through
+    ``Inspector._finish_product`` of any configuration reproduces that configuration's
+    per-product inspection exactly (the f_XL accumulator and the blur estimate see the same
+    data in the same order); only the product segmentation is the default one.
+    """
+    import json
+    from pathlib import Path
+
+    from foodvision.io.atomic import atomic_write_npz, atomic_write_text
+    from foodvision.sim.poultry import iter_fillet_pass
+    from foodvision.xray.pipeline import Inspector
+    from foodvision.xray.source import IterSource
+
+    rig, mapper, lay = _eval_layout(n_fillets, seed)
+    outp = Path(out)
+    outp.mkdir(parents=True, exist_ok=False)
+    src = IterSource(iter_fillet_pass(lay, rig, seed=seed + 1, block=256), lay.n_ticks)
+    dark, bright = src.xray_references()
+
+    class _Capturing(Inspector):
+        def _finish_product(self):
+            rows = list(self._pre) + self._buf
+            res = super()._finish_product()
+            atomic_write_npz(outp / f"product_{res.index:05d}.npz",
+                             {"ticks": np.array([r[0] for r in rows]),
+                              "A": np.stack([r[1] for r in rows]).astype(np.float32),
+                              "D": np.stack([r[2] for r in rows]).astype(np.float32),
+                              "F": np.stack([r[3] for r in rows]), "bad": np.array([r[4] for r in rows])})
+            return res
+
+    insp = _Capturing(mapper, dark, bright, pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900)
+    t0 = time.perf_counter()
+    res = [r.to_dict() for r in insp.run(src)]
+    meta = {"n_fillets": n_fillets, "seed": seed, "n_ticks": lay.n_ticks, "pitch_mm": rig.pitch_mm,
+            "truth": lay.truth(rig.xray), "dark": np.asarray(dark).tolist(), "bright": np.asarray(bright).tolist(),
+            "default_results": res, "n_pixels": int(mapper.n_pixels)}
+    atomic_write_text(outp / "meta.json", json.dumps(meta))
+    print(f"captured {len(res)} products of {n_fillets} fillets (seed {seed}) in {time.perf_counter() - t0:.0f} s "
+          f"to {out}")
+
+
+def replay(capture_dir: str, config, pixel_mm: float = 700 / 1900) -> list[dict]:
+    """Inspect the captured products of :func:`capture` with ``config``; the ``ProductResult`` dicts."""
+    return list(replay_iter(capture_dir, config, pixel_mm))
+
+
+def replay_iter(capture_dir: str, config, pixel_mm: float = 700 / 1900):
+    """:func:`replay`, one product at a time."""
+    import json
+    from pathlib import Path
+
+    from foodvision.sim.rig import default_rig
+    from foodvision.xray.pipeline import Inspector
+    from foodvision.xray.range import RangeMapper, load_rig_luts
+
+    cap = Path(capture_dir)
+    meta = json.loads((cap / "meta.json").read_text())
+    rig = default_rig()
+    luts, info = load_rig_luts(rig.truth())
+    mapper = RangeMapper(luts, info["n_pixels"])
+    insp = Inspector(mapper, np.array(meta["dark"]), np.array(meta["bright"]), pitch_mm=meta["pitch_mm"],
+                     pixel_mm=pixel_mm, config=config)
+    for f in sorted(cap.glob("product_*.npz")):
+        z = np.load(f)
+        A, D = z["A"].astype(np.float64), z["D"].astype(np.float64)
+        insp._pre.clear()
+        insp._buf = [(int(t), A[i], D[i], z["F"][i], bool(z["bad"][i])) for i, t in enumerate(z["ticks"])]
+        yield insp._finish_product().to_dict()
+
+
+def roc_line(truth: dict, res: list[dict], label: str, key: str = "detections", dk: str = "decision") -> str:
+    """One ROC point: false-positive fillets and bone >= 2 mm recall (k/n, 95 % Wilson CI)."""
+    from foodvision.xray.evaluate import evaluate
+
+    ev = evaluate(truth, res, key=key, decision_key=dk)
+    nfp = len(ev["false_positive_indices"])
+    ge2 = [(b["detected"], b["n"]) for b in ev["detection"]["bone"]["by_size_mm"] if b["min"] >= 2.0]
+    k2, n2 = sum(x for x, _ in ge2), sum(y for _, y in ge2)
+    lo, hi = wilson(k2, n2)
+    b12 = ev["detection"]["bone"]["by_size_mm"][0]
+    return (f"{label:42s} FP {nfp:2d}/{ev['clean_fillets']}  bone>=2mm {k2}/{n2} = {k2 / max(n2, 1):.3f} "
+            f"(CI {lo:.3f}-{hi:.3f})  bone 1-2 {b12['detected']}/{b12['n']}")
+
+
+def oracle_bound(capture_dir: str, max_size_mm: float = 3.5) -> None:
+    """Upper bound on bone recall: the matched filter with each bone's TRUE projected signal (analysis only).
+
+    For every bone of 2 to ``max_size_mm`` mm in the captured pass the simulator renders the noise-free
+    extra attenuation ``s`` the bone adds to its fillet (blurred like the detector), and with the
+    detector's own noise model ``sigma`` and search mask the expected z of the ideal matched filter is
+    ``SNR = sqrt(sum s^2 / sigma^2)``: no linear detector, not even one that knows the bone's shape, does
+    better on average.  A detector that searches the product still needs at least the threshold ``t``
+    of one field over the product (the EC threshold of the default detector at alpha 1e-2 and 3e-2), so
+    the expected number of misses of any such detector is at least ``sum Phi(t - SNR)``.  Bones above
+    ``max_size_mm`` are counted as detected (SNR > 10 there).  Prints the per-bone table and the bound.
+    Uses simulator truth: a benchmark analysis, never part of the pipeline.
+    """
+    import copy
+    import json
+    import math
+    from pathlib import Path
+
+    from scipy import ndimage as ndi
+    from scipy.ndimage import gaussian_filter1d
+    from scipy.stats import norm
+
+    import foodvision.xray.pipeline as pipeline
+    from foodvision.sim.poultry import render_xray_lines
+    from foodvision.xray.detection import _kernels, estimate_smoothness, euler_threshold, whitened_filter
+    from foodvision.xray.pipeline import InspectorConfig
+
+    meta = json.loads((Path(capture_dir) / "meta.json").read_text())
+    rig, _, lay = _eval_layout(meta["n_fillets"], meta["seed"])
+    seen = []
+    orig = pipeline.detect_contaminants
+
+    def spy(residual, sigma, valid, **kw):
+        out = orig(residual, sigma, valid, **kw)
+        seen.append((residual, sigma, valid))
+        return out
+
+    pipeline.detect_contaminants = spy
+    try:
+        rows = []
+        cfg = InspectorConfig()
+        results = replay_iter(capture_dir, cfg)
+        k_iso = _kernels(cfg.smooth_sigma_px, 0, 1.0, 1.0)[0][0]
+        n_ge2 = 0
+        for res in results:
+            comp = seen[0] if len(seen) == 2 else None  # compensated call first, baseline second
+            seen.clear()
+            t0, u0 = res["ticks"][0], res["u_range"][0]
+            fs = [f for f in meta["truth"]["fillets"]
+                  if min(f["ticks"][1], res["ticks"][1]) - max(f["ticks"][0], res["ticks"][0]) > 0]
+            bones = [(f, i, c) for f in fs for i, c in enumerate(f["contaminants"])
+                     if c["category"] == "bone" and c["size_mm"] >= 2.0]
+            n_ge2 += len(bones)
+            bones = [b for b in bones if b[2]["size_mm"] < max_size_mm]
+            if not bones or comp is None:
+                continue
+            r, sig, v = comp
+            zf = whitened_filter(r, sig, v, k_iso)
+            vals = zf[v]
+            med = float(np.median(vals))
+            z = np.where(v, (zf - med) / (1.4826 * float(np.median(np.abs(vals - med)))), 0.0)
+            lt, lu = estimate_smoothness(z, v)
+            nb = int((v & ~ndi.binary_erosion(v, border_value=0)).sum())
+            ts = [euler_threshold(a, int(v.sum()), nb, [(lt, lu)]) for a in (1e-2, 3e-2)]
+            for f, ci, c in bones:
+                one = copy.deepcopy(lay)
+                one.fillets = [one.fillets[f["index"]]]
+                without = copy.deepcopy(one)
+                without.fillets[0].contaminants = [x for j, x in enumerate(without.fillets[0].contaminants) if j != ci]
+                tt = [gaussian_filter1d(render_xray_lines(L, rig.xray, t0, t0 + r.shape[0], np.random.default_rng(0))
+                                        ["transmission"], rig.xray.blur_sigma_px, axis=1, mode="nearest")
+                      for L in (one, without)]
+                sfull = (np.log(tt[1]) - np.log(tt[0]))[:, u0:u0 + r.shape[1]]
+                w = np.where(v, 1.0 / sig ** 2, 0.0)
+                snr = math.sqrt(float(np.sum(sfull * sfull * w)))
+                ti, ui = int(round(c["tick"] - t0)), int(round(c["u"] - u0))
+                zl = z[max(ti - 3, 0):ti + 4, max(ui - 3, 0):ui + 4]
+                rows.append((c["size_mm"], c["kind"], c["fraction"], snr, float(zl.max()) if zl.size else -9.0, *ts))
+    finally:
+        pipeline.detect_contaminants = orig
+    rows.sort(key=lambda x: x[3])
+    print(f"seed {meta['seed']}: {n_ge2} bones >= 2 mm, {len(rows)} of 2-{max_size_mm:g} mm analysed")
+    print("size_mm kind            calcified  SNR_ideal  z_default_at_bone  t(1e-2)")
+    for x in rows:
+        flag = "  MISSED" if x[4] <= x[5] else ""
+        print(f"{x[0]:7.2f} {x[1]:15s} {x[2]:9.2f} {x[3]:10.2f} {x[4]:18.2f} {x[5]:8.2f}{flag}")
+    R = np.array([x[3:] for x in rows]).reshape(-1, 4)
+    for j, a in ((2, "1e-2"), (3, "3e-2")):
+        m = float(np.sum(norm.sf(R[:, 0] - R[:, j])))
+        print(f"alpha {a}: expected misses of the ideal-template scan >= {m:.2f} -> recall of bone >= 2 mm "
+              f"<= {1 - m / max(n_ge2, 1):.3f}")
+    print(f"default detector: {int(np.sum(R[:, 1] <= R[:, 2]))} of these below t(1e-2) at the bone")
+
+
+#: Detector configurations compared by ``--compare`` (name -> InspectorConfig keyword arguments).
+COMPARE_CONFIGS = {
+    "isotropic sigma 1 (default), alpha 1e-2": {},
+    "isotropic sigma 1, alpha 2e-2": {"false_alarm_rate": 2e-2},
+    "isotropic sigma 1, alpha 3e-2": {"false_alarm_rate": 3e-2},
+    "iso + 6 orient. 1.4x0.9, rotation EC, 1e-2": {"n_orientations": 6},
+    "iso + 6 orient. 1.4x0.9, rotation EC, 3e-2": {"n_orientations": 6, "false_alarm_rate": 3e-2},
+}
+
+COMPARE_CONFIGS_KEYS = list(COMPARE_CONFIGS)
+
+
+def compare(capture_dirs, names=None) -> None:
+    """ROC points (FP fillets, bone >= 2 mm) of :data:`COMPARE_CONFIGS` replayed on captured tuning passes."""
+    import json
+    from pathlib import Path
+
+    from foodvision.xray.pipeline import InspectorConfig
+
+    names = names or list(COMPARE_CONFIGS)
+    for name in names:
+        truths, results = [], []
+        for d in capture_dirs:
+            truths.append(json.loads((Path(d) / "meta.json").read_text())["truth"])
+            results.append(replay(d, InspectorConfig(**COMPARE_CONFIGS[name])))
+        # pool the passes: one truth with the fillets of all (indices made unique, ticks offset)
+        pooled, res = {"fillets": []}, []
+        off, base = 0, 0
+        for tr, rs in zip(truths, results):
+            for f in tr["fillets"]:
+                g = dict(f, index=f["index"] + base, ticks=[f["ticks"][0] + off, f["ticks"][1] + off])
+                g["contaminants"] = [dict(c, tick=c["tick"] + off) for c in f["contaminants"]]
+                pooled["fillets"].append(g)
+            for r in rs:
+                res.append(dict(r, ticks=[r["ticks"][0] + off, r["ticks"][1] + off],
+                                detections=[dict(d, bbox=[d["bbox"][0] + off, d["bbox"][1] + off, *d["bbox"][2:]])
+                                            for d in r["detections"]]))
+            off += tr["n_ticks"] + 10
+            base += len(tr["fillets"])
+        print(roc_line(pooled, res, name), flush=True)
+
+
 if __name__ == "__main__":
     with threadpool_limits(1):
-        if len(sys.argv) > 2 and sys.argv[1] == "--eval":
+        if len(sys.argv) > 2 and sys.argv[1] == "--compare":
+            args = sys.argv[2:]
+            only = None
+            if "--only" in args:
+                i = args.index("--only")
+                only = [COMPARE_CONFIGS_KEYS[int(j)] for j in args[i + 1].split(",")]
+                args = args[:i] + args[i + 2:]
+            compare(args, only)
+        elif len(sys.argv) > 2 and sys.argv[1] == "--oracle":
+            oracle_bound(sys.argv[2])
+        elif len(sys.argv) > 2 and sys.argv[1] == "--capture":
+            seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else 100
+            capture(int(sys.argv[2]), seed, sys.argv[sys.argv.index("--out") + 1])
+        elif len(sys.argv) > 2 and sys.argv[1] == "--eval":
             seed = int(sys.argv[sys.argv.index("--seed") + 1]) if "--seed" in sys.argv else 100
             evaluate_many(int(sys.argv[2]), seed=seed)
         else:

@@ -106,6 +106,22 @@ TOL: dict[str, float] = {
     # roughness estimate of Gaussian-smoothed white noise (s = 1-1.6 px, 256 x 256): relative error of
     # lambda = 1 / (2 s^2) (MAD of a ~20 000-difference subsample; the Gaussian-autocorrelation formula is exact)
     "xray_smoothness_rel": 0.08,
+    # orientation roughness of the sampled elongated kernels vs the continuous Gaussian's closed form
+    # (sigmas >= 0.8 px: sampling and 3-sigma truncation, measured <= 0.5 %)
+    "xray_orientation_roughness_rel": 0.02,
+    # observed / nominal false-alarm rate of the EC threshold on 300 white heteroscedastic noise fields at
+    # alpha 0.2 (~12 expected hits per 0.2 x 300 -> binomial sd ~15 %): the continuous-field EC is
+    # conservative on the pixel lattice (measured 0.51 isotropic, 0.39 rotation bank; 0.55 at alpha 0.05 over
+    # 2000 fields), so the band is wide below and allows only sampling error above 1
+    "xray_false_alarm_ratio_low": 0.2,
+    "xray_false_alarm_ratio_high": 1.3,
+    # variance of a clean fillet's compensated residual over the photon-noise prediction 1/(N0 T) (interior
+    # pixels; the 32-line flat-field reference adds T/32 ~ 2 %, range noise < 1 %, sampling ~1 %)
+    "xray_residual_photon_var_rel": 0.08,
+    # lag-1 autocorrelation of that residual along ticks and across pixels (measured 0.018 and 0.003:
+    # the twin blurs the expected signal before the photon noise, and the flat-field reference's noise is
+    # shared by all ticks of a column)
+    "xray_residual_lag1_abs": 0.05,
     # --- texture features ------------------------------------------------------------
     # float64 features vs the independent reference (tests/texture/_texture_reference.py): same
     # formulas, different summation order -> a few ulps; 1e-9 leaves room for the ratios

@@ -42,7 +42,8 @@ from scipy.special import ndtri
 
 from foodvision._validation import check_positive
 
-__all__ = ["Detection", "detection_threshold", "euler_threshold", "estimate_smoothness", "whitened_filter",
+__all__ = ["Detection", "detection_threshold", "euler_threshold", "estimate_smoothness", "orientation_roughness",
+           "whitened_filter",
            "noise_sigma", "fit_noise_model", "detect_contaminants", "xray_background"]
 
 
@@ -127,18 +128,20 @@ def detection_threshold(false_alarm_rate: float, n_pixels: int, smooth_sigma_px:
     return euler_threshold(false_alarm_rate, n_eff, 0.0, [(lam, lam)])
 
 
+def _gauss_kernel(sa: float, sb: float, th: float, dtype=np.float32) -> np.ndarray:
+    """Gaussian blob of sigmas ``(sa, sb)`` with its ``sa`` axis at angle ``th`` (rad) from the u axis, sum 1."""
+    half = int(math.ceil(3.0 * max(sa, sb)))
+    y, x = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
+    a = x * math.cos(th) + y * math.sin(th)
+    b = -x * math.sin(th) + y * math.cos(th)
+    k = np.exp(-0.5 * (a / sa) ** 2 - 0.5 * (b / sb) ** 2)
+    return (k / k.sum()).astype(dtype)
+
+
 def _kernels(smooth_sigma_px: float, n_orientations: int, along_px: float, across_px: float):
     """The isotropic matched filter and ``n_orientations`` elongated ones (for slivers), float32, sum 1."""
-    out = []
-    for sa, sb, th in [(smooth_sigma_px, smooth_sigma_px, 0.0)] + [
-            (along_px, across_px, math.pi * i / n_orientations) for i in range(n_orientations)]:
-        half = int(math.ceil(3.0 * max(sa, sb)))
-        y, x = np.mgrid[-half:half + 1, -half:half + 1].astype(np.float64)
-        a = x * math.cos(th) + y * math.sin(th)
-        b = -x * math.sin(th) + y * math.cos(th)
-        k = np.exp(-0.5 * (a / sa) ** 2 - 0.5 * (b / sb) ** 2)
-        out.append(((k / k.sum()).astype(np.float32), (sa, sb)))
-    return out
+    return [(_gauss_kernel(sa, sb, th), (sa, sb)) for sa, sb, th in [(smooth_sigma_px, smooth_sigma_px, 0.0)] + [
+            (along_px, across_px, math.pi * i / n_orientations) for i in range(n_orientations)]]
 
 
 def noise_sigma(transmission, pseudo=None, registration_px: float = 0.5) -> np.ndarray:
@@ -280,7 +283,51 @@ def estimate_smoothness(z, valid) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float, lambdas) -> float:
+def orientation_roughness(along_px: float, across_px: float, n_angles: int = 8) -> float:
+    """Roughness in orientation ``Var(dz/dtheta)`` (1 / rad^2) of an elongated Gaussian matched filter.
+
+    For white noise (the photon noise of the line is white: ``docs/inspection.md``)
+    filtered by the unit-energy kernel ``k_theta / ||k_theta||``,
+    ``Var(dz/dtheta) = ||dk/dtheta||^2 / ||k||^2``; for a continuous Gaussian of
+    sigmas ``(sa, sb)`` that is ``(sa^2 - sb^2)^2 / (4 sa^2 sb^2)``.  Computed on
+    the pixel grid from the sampled kernels (central difference of 1e-3 rad,
+    mean over ``n_angles`` orientations), so truncation and sampling are
+    included.  (It could also be estimated from the data like the spatial
+    roughness, but with a bank's coarse orientation step the difference
+    estimator is biased; the kernel formula is exact for white noise.)
+
+    Parameters
+    ----------
+    along_px, across_px : float
+        Sigmas of the filter along and across its long axis (pixels), > 0.
+    n_angles : int
+        Orientations averaged over [0, pi).
+
+    Returns
+    -------
+    float
+
+    References
+    ----------
+    Shafie, Kh. et al. (2003), Annals of Statistics 31, 1732-1771, doi:10.1214/aos/1074290326.
+    """
+    check_positive(along_px, "along_px")
+    check_positive(across_px, "across_px")
+    if int(n_angles) < 1:
+        raise ValueError(f"n_angles must be >= 1 (orientations averaged over), got {n_angles!r}")
+    eps = 1e-3
+    vals = []
+    for i in range(int(n_angles)):
+        th = math.pi * i / int(n_angles)
+        kp = _gauss_kernel(along_px, across_px, th + eps, dtype=np.float64)
+        km = _gauss_kernel(along_px, across_px, th - eps, dtype=np.float64)
+        k0 = _gauss_kernel(along_px, across_px, th, dtype=np.float64)
+        vals.append(float(np.sum((kp - km) ** 2)) / (2.0 * eps) ** 2 / float(np.sum(k0 * k0)))
+    return float(np.mean(vals))
+
+
+def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float, lambdas,
+                    rotations=()) -> float:
     """z threshold for ``false_alarm_rate`` expected noise-only excursions of a 2-D field with a boundary.
 
     Expected Euler characteristic of the excursion set ``{z > t}`` of a unit
@@ -293,6 +340,23 @@ def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float
     with ``(lt, lu)`` the field's roughness (:func:`estimate_smoothness`).
     At high ``t`` this is the probability that the field's maximum exceeds ``t``.
 
+    A family of one elongated filter at ``K`` orientations (``rotations``) is
+    a rotation-space random field ``z(t, u, theta)`` (Shafie et al. 2003) over
+    the region times the circle of orientations (period pi).  Its EC over
+    that 3-D parameter set, with the circle's length ``pi sqrt(lam_theta)``
+    in units of the field's roughness in theta (the circle's own EC is 0),
+    is
+
+    ``pi sqrt(lam_theta) [ n sqrt(lt lu) rho_3(t) + (P / 2) sqrt((lt + lu) / 2) rho_2(t) + rho_1(t) ]``
+
+    with the EC densities ``rho_3 = (2 pi)^-2 (t^2 - 1) e^(-t^2/2)``,
+    ``rho_2 = (2 pi)^(-3/2) t e^(-t^2/2)``, ``rho_1 = (2 pi)^-1 e^(-t^2/2)``
+    (spatial and orientation derivatives of a symmetric kernel's field are
+    uncorrelated, so the metric is block-diagonal).  The maximum over ``K``
+    discrete orientations is at most the supremum over the circle, so this
+    over-counts slightly for a sparse bank; each family contributes the
+    smaller of this and the union bound over its ``K`` fields.
+
     Parameters
     ----------
     false_alarm_rate : float
@@ -302,7 +366,14 @@ def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float
     boundary_px : float
         Perimeter of the searched region (pixels).
     lambdas : sequence of (float, float)
-        ``(lam_t, lam_u)`` of each field in the bank (1 / pixel^2).
+        ``(lam_t, lam_u)`` of each separate field in the bank (1 / pixel^2);
+        may be empty when ``rotations`` is not.
+    rotations : sequence of (float, float, float, int)
+        ``(lam_t, lam_u, lam_theta, K)`` of each rotation family: the spatial
+        roughness of its axis-aligned member (a rotated member has the
+        rotated metric: same determinant and trace), its roughness in
+        orientation (1 / rad^2, :func:`orientation_roughness`) and its number
+        of orientations.
 
     Returns
     -------
@@ -312,17 +383,39 @@ def euler_threshold(false_alarm_rate: float, n_pixels: float, boundary_px: float
     ----------
     Worsley, K. J. et al. (1996), Human Brain Mapping 4, 58-73,
     doi:10.1002/(SICI)1097-0193(1996)4:1<58::AID-HBM4>3.0.CO;2-O.
+    Shafie, Kh., Sigal, B., Siegmund, D. O. and Worsley, K. J. (2003), "Rotation space random fields
+    with an application to fMRI data", Annals of Statistics 31, 1732-1771, doi:10.1214/aos/1074290326.
     """
     if not 0.0 < false_alarm_rate < 1.0:
         raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
     lambdas = [(float(a), float(b)) for a, b in lambdas]
-    if not lambdas or any(not (a > 0 and b > 0) for a, b in lambdas):
-        raise ValueError(f"lambdas must be a non-empty list of positive (lam_t, lam_u) pairs, got {lambdas}")
+    try:
+        rotations = [(float(a), float(b), float(c), int(k)) for a, b, c, k in rotations]
+    except (TypeError, ValueError):
+        raise ValueError(f"rotations must be a list of (lam_t, lam_u, lam_theta, n_orientations), "
+                         f"got {rotations!r}") from None
+    if (not lambdas and not rotations) or any(not (a > 0 and b > 0) for a, b in lambdas):
+        raise ValueError(f"lambdas must be a list of positive (lam_t, lam_u) pairs (non-empty unless rotations "
+                         f"are given), got {lambdas}")
+    if any(not (a > 0 and b > 0 and c > 0 and k >= 1) for a, b, c, k in rotations):
+        raise ValueError(f"rotations must hold positive (lam_t, lam_u, lam_theta) and n_orientations >= 1, "
+                         f"got {rotations}")
     c2 = sum(n_pixels * math.sqrt(a * b) for a, b in lambdas) * (2.0 * math.pi) ** -1.5
     c1 = sum(0.5 * boundary_px * math.sqrt(0.5 * (a + b)) for a, b in lambdas) / (2.0 * math.pi)
 
+    def ec_rot(t):
+        e = math.exp(-0.5 * t * t)
+        out = 0.0
+        for a, b, c, k in rotations:
+            l2, l1 = n_pixels * math.sqrt(a * b), 0.5 * boundary_px * math.sqrt(0.5 * (a + b))
+            union = k * (l2 * (2.0 * math.pi) ** -1.5 * t + l1 / (2.0 * math.pi)) * e
+            rot = math.pi * math.sqrt(c) * (l2 * (2.0 * math.pi) ** -2 * (t * t - 1.0)
+                                            + l1 * (2.0 * math.pi) ** -1.5 * t + (2.0 * math.pi) ** -1) * e
+            out += min(union, rot)
+        return out
+
     def ec(t):
-        return (c2 * t + c1) * math.exp(-0.5 * t * t)
+        return (c2 * t + c1) * math.exp(-0.5 * t * t) + (ec_rot(t) if rotations else 0.0)
 
     lo, hi = 1.0, 40.0  # ec is decreasing for t >= 1
     if ec(lo) <= false_alarm_rate:
@@ -376,8 +469,8 @@ def whitened_filter(residual, sigma, valid, kernel) -> np.ndarray:
 def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.01, smooth_sigma_px: float = 1.0,
                         blur_sigma_px: float = 0.6, min_size_px: int = 3, hysteresis: float = 0.6,
                         tick0: int = 0, u0: int = 0, pitch_mm: float = 0.4, pixel_mm: float = 0.368,
-                        max_detections: int = 50, n_orientations: int = 0, along_px: float = 2.5,
-                        across_px: float = 0.7, return_field: bool = False) -> tuple[list[Detection], dict]:
+                        max_detections: int = 50, n_orientations: int = 0, along_px: float = 1.4,
+                        across_px: float = 0.9, return_field: bool = False) -> tuple[list[Detection], dict]:
     """Detect blobs of extra attenuation (whitened matched filter, random-field threshold).
 
     Parameters
@@ -411,9 +504,12 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
         Besides the isotropic filter, this many elongated Gaussian matched
         filters (sigma ``along_px`` x ``across_px``, orientations pi k / n)
         for thin slivers; z is the maximum over the filters and the threshold
-        sums their Euler characteristics.
+        adds the rotation-space Euler characteristic of the family
+        (:func:`euler_threshold` with ``rotations``) to the isotropic field's.
+        Measured on the tuning passes it does not raise bone recall at equal
+        false-positive rate (``docs/inspection.md``); default 0.
     along_px, across_px : float
-        Sigmas of the elongated filters (pixels).
+        Sigmas of the elongated filters along and across their long axis (pixels), > 0.
     return_field : bool
         Also return the z field (``info["z"]``, float32, shape (T, U)) for reports.
 
@@ -432,7 +528,9 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
     2. Each ``z_f`` is re-centred and re-scaled by its robust median / MAD over
        the searched pixels (absorbs an error in the noise model's scale).
     3. The roughness of each field is estimated from the data
-       (:func:`estimate_smoothness`) and the threshold set by the expected Euler
+       (:func:`estimate_smoothness`; for the elongated family that of its
+       theta = 0 member, with its roughness in orientation from
+       :func:`orientation_roughness`) and the threshold set by the expected Euler
        characteristic (:func:`euler_threshold`) for ``false_alarm_rate``.
     4. Seeds ``z > t`` are grown into ``z > hysteresis * t`` (8-connected);
        regions below ``min_size_px`` are dropped.
@@ -448,15 +546,20 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
         raise ValueError(f"hysteresis must be in (0, 1], got {hysteresis}")
     if not 0.0 < false_alarm_rate < 1.0:
         raise ValueError(f"false_alarm_rate must be in (0, 1), got {false_alarm_rate}")
+    if isinstance(n_orientations, bool) or int(n_orientations) != n_orientations or n_orientations < 0:
+        raise ValueError(f"n_orientations must be an integer >= 0 (0: isotropic filter only), got {n_orientations!r}")
+    if int(n_orientations) > 0:
+        check_positive(along_px, "along_px")
+        check_positive(across_px, "across_px")
     n = int(v.sum())
     info = {"threshold": float("nan"), "scale": float("nan"), "n_pixels": n, "z_max": float("nan"),
             "roughness": None}
     if n < 16:
         return [], info
     z = np.full(r.shape, -np.inf)
-    lambdas = []
+    lambdas, rot = [], []
     scale = float("nan")
-    for k, (sa, sb) in _kernels(smooth_sigma_px, int(n_orientations), along_px, across_px):
+    for i, (k, (sa, sb)) in enumerate(_kernels(smooth_sigma_px, int(n_orientations), along_px, across_px)):
         zf = whitened_filter(r, s, v, k)
         vals = zf[v]
         med = float(np.median(vals))
@@ -464,20 +567,28 @@ def detect_contaminants(residual, sigma, valid, *, false_alarm_rate: float = 0.0
         if not sc > 0:
             continue
         zf = np.where(v, (zf - med) / sc, 0.0)
-        lt, lu = estimate_smoothness(zf, v)
-        if not (lt > 0 and lu > 0):  # too few pixels: the roughness of white noise through k and the blur
-            lt = 1.0 / (2.0 * (sa * sa + blur_sigma_px ** 2))
-            lu = 1.0 / (2.0 * (sb * sb + blur_sigma_px ** 2))
-        if not scale == scale:
-            scale = sc * float(np.median(s[v]))
-            info["roughness"] = (round(lt, 4), round(lu, 4))
-        lambdas.append((lt, lu))
+        if i == 0 or not rot:  # the isotropic field, and the rotation family's first (axis-aligned) member
+            lt, lu = estimate_smoothness(zf, v)
+            if not (lt > 0 and lu > 0):  # too few pixels: the roughness of white noise through k and the blur
+                # (at theta = 0 the kernel's first sigma lies along u, its second along t)
+                lt = 1.0 / (2.0 * (sb * sb + blur_sigma_px ** 2))
+                lu = 1.0 / (2.0 * (sa * sa + blur_sigma_px ** 2))
+            if i == 0:
+                scale = sc * float(np.median(s[v]))
+                info["roughness"] = (round(lt, 4), round(lu, 4))
+                lambdas.append((lt, lu))
+            else:
+                # the spatial metric of a rotated member is the rotated metric of this one (same
+                # determinant and trace); its roughness in orientation from the kernel (white noise)
+                rot.append([lt, lu, orientation_roughness(along_px, across_px), 0])
+        if i >= 1 and rot:
+            rot[0][3] += 1
         z = np.maximum(z, zf)
-    if not lambdas:
+    if not lambdas and not rot:
         return [], info
     z = np.where(v, z, 0.0)
     boundary = int((v & ~ndi.binary_erosion(v, border_value=0)).sum())
-    t = euler_threshold(false_alarm_rate, n, boundary, lambdas)
+    t = euler_threshold(false_alarm_rate, n, boundary, lambdas, rotations=rot)
     info.update(threshold=t, scale=scale, z_max=float(z.max()))
     if return_field:
         info["z"] = z.astype(np.float32)

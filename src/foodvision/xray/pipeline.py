@@ -62,7 +62,11 @@ class InspectorConfig:
     smooth_sigma_px : float
         Matched-filter sigma (pixels).
     n_orientations : int
-        Elongated matched filters for slivers (0: isotropic only).
+        Elongated matched filters for slivers besides the isotropic one (0: isotropic only, the
+        default; the bank did not raise bone recall at equal false-positive rate on the tuning passes,
+        ``docs/inspection.md``).
+    along_px, across_px : float
+        Sigmas (pixels) of the elongated filters along and across their long axis.
     hysteresis : float
         Region-growing fraction of the seed threshold.
     registration_px : float
@@ -100,6 +104,8 @@ class InspectorConfig:
     min_size_px: int = 3
     smooth_sigma_px: float = 1.0
     n_orientations: int = 0
+    along_px: float = 1.4
+    across_px: float = 0.9
     hysteresis: float = 0.6
     registration_px: float = 0.5
     psf_sigma_px: float | None = None
@@ -124,6 +130,14 @@ class InspectorConfig:
             raise ValueError(f"stripe_method must be one of {sorted(METHODS)}, got {self.stripe_method!r}")
         if self.save_crops not in ("rejects", "all", "none"):
             raise ValueError(f"save_crops must be 'rejects', 'all' or 'none', got {self.save_crops!r}")
+        if isinstance(self.n_orientations, bool) or int(self.n_orientations) != self.n_orientations \
+                or self.n_orientations < 0:
+            raise ValueError(f"n_orientations must be an integer >= 0 (0: isotropic filter only), "
+                             f"got {self.n_orientations!r}")
+        for name in ("along_px", "across_px"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0 pixels (sigma of the elongated filters), "
+                                 f"got {getattr(self, name)!r}")
         if int(self.max_object_ticks) < 16:
             raise ValueError(f"max_object_ticks must be >= 16, got {self.max_object_ticks}")
 
@@ -430,8 +444,8 @@ class Inspector:
                                              blur_sigma_px=self.psf_sigma_px or 0.0, min_size_px=cfg.min_size_px,
                                              hysteresis=cfg.hysteresis, tick0=int(ticks[0]), u0=u0,
                                              pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
-                                             n_orientations=cfg.n_orientations,
-                                             return_field=self.crops_dir is not None)
+                                             n_orientations=cfg.n_orientations, along_px=cfg.along_px,
+                                             across_px=cfg.across_px, return_field=self.crops_dir is not None)
             zfield = info.pop("z", None)
             thr = info.get("threshold", float("nan"))
         else:
@@ -449,7 +463,8 @@ class Inspector:
                                         smooth_sigma_px=cfg.smooth_sigma_px, blur_sigma_px=self.psf_sigma_px or 0.0,
                                         min_size_px=cfg.min_size_px, hysteresis=cfg.hysteresis,
                                         tick0=int(ticks[0]), u0=u0, pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
-                                        n_orientations=cfg.n_orientations)
+                                        n_orientations=cfg.n_orientations, along_px=cfg.along_px,
+                                        across_px=cfg.across_px)
         decision = "reject" if (dets or bad.any() or self.mapping is None) else "accept"
         decision_b = "reject" if (dets_b or bad.any()) else "accept"
         prod = (D > cfg.object_mm) & (F != UNKNOWN)
