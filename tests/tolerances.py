@@ -93,6 +93,24 @@ TOL: dict[str, float] = {
     "xray_range_median_abs_mm": 0.35,
     # fraction of measured meat pixels whose range error exceeds 1 mm (rim pixels, occlusion edges)
     "xray_range_frac_gt_1mm": 0.05,
+    # laser-sheet registration delay: a surface linear in belt time through linear LUTs is resampled
+    # exactly up to float rounding of the interpolation weights (~1e-14 mm seen)
+    "xray_sheet_exact": 1e-9,
+    # sheet 1.5 mm / 3 mrad / -2 mrad, three clean fillets: rim (|dD/dtick| > 0.5 mm) RMS residual without
+    # the delay / aligned rig (seen 4.9x pooled, 3.5-4.7x per product); the 3.75-tick misregistration must show
+    "xray_sheet_nodelay_rim_factor": 2.0,
+    # ... with the delay / aligned rig (seen 1.00-1.06: same physics, the range interpolated between frames)
+    "xray_sheet_delay_rim_factor": 1.25,
+    # median |range error| without / with the delay on the same pass (seen ~10-25x)
+    "xray_sheet_nodelay_range_factor": 3.0,
+    # rendered stripe rows back-projected onto the true sheet: |height - surface height there| (mm),
+    # median (seen 0.002: the renderer's 1 mm samples interpolated per column) and 95th percentile (0.007)
+    "xray_sheet_render_median_mm": 0.02,
+    "xray_sheet_render_p95_mm": 0.05,
+    # full-frame live twin vs the profile renderer on the same misaligned sheet: median |row difference|
+    # over meat columns (px; seen 0.05: two renderers of one geometry, the frame's stripe detected with
+    # speckle and blur; the beam-plane rendering is 5 px away)
+    "xray_sheet_live_vs_profile_px": 0.2,
     # f_XL recovery from 5000 noisy samples with 3 % outliers: coefficients within 3 sigma-ish
     "xray_fxl_a1_abs": 5e-4,
     "xray_fxl_a2_abs": 2e-5,

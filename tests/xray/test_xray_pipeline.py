@@ -130,6 +130,9 @@ def test_rig_inspect_cli_json(rig, tmp_path):
         assert {"min", "max", "n", "detected"} <= set(out["detection"][cat]["by_size_mm"][0])
     assert set(out["baseline_uncompensated"]) >= {"detection", "false_positive_fillets"}
     assert out["fillets"] == 2 and out["audit"]["ok"]
+    # the twin's default sheet is the beam plane: no registration delay
+    assert out["sheet_delay"] == {"applied": False, "tick_offset_range": [0.0, 0.0], "lead_ticks": 0,
+                                  "back_ticks": 0, "tick_offset_sd_max": None}
     assert out["bad_ticks"] >= 1
     # results are not overwritten silently
     res2 = CliRunner().invoke(inspect, [str(rec), "--rig", str(rigfile), "--json", "--out", str(tmp_path / "o")])

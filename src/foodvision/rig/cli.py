@@ -2,7 +2,9 @@
 
 ``simulate --out REC --seed N --fillets K [--json]`` runs the twin's
 calibration pass (and K fillets, issue 4) into a recording folder and writes
-``truth.json`` beside it.  ``calibrate REC --out RIG.json [--json]`` finds the
+``truth.json`` beside it (``--laser-sheet OFFSET_MM TILT_X TILT_Y`` misaligns
+the twin's laser sheet from the beam plane, for the calibration pass and the
+fillets alike).  ``calibrate REC --out RIG.json [--json]`` finds the
 frames, extracts every feature from the images, calibrates the four CCDs and
 the X-ray camera, writes ``RIG.json`` (+ ``RIG.luts.npz``) and the HTML report
 (next to RIG.json in ``<stem>_report/`` or in ``--report DIR``).
@@ -38,11 +40,18 @@ def _progress(enabled: bool, description: str):
               help="Rig description JSON (default: the built-in rig; see docs/rig.md).")
 @click.option("--write-rig-description", "write_rig", type=click.Path(dir_okay=False), default=None,
               help="Write the rig description used to this file (a template to edit).")
+@click.option("--laser-sheet", "laser_sheet", type=float, nargs=3, default=None,
+              metavar="OFFSET_MM TILT_X TILT_Y",
+              help="Misalign the twin's laser sheet: Z_w = OFFSET_MM + tan(TILT_Y) X_w + tan(TILT_X) Y_w "
+                   "(mm, radians; overrides the rig description's 'laser'; default: the description's, "
+                   "the beam plane for the built-in rig).")
 @click.option("--force", is_flag=True, help="Replace an existing recording.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON summary; no progress bar.")
-def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig: str | None, force: bool,
-             as_json: bool) -> None:
+def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig: str | None,
+             laser_sheet: tuple[float, float, float] | None, force: bool, as_json: bool) -> None:
     """Simulate the calibration pass (and K fillets) of the X-ray + laser rig into a recording."""
+    import dataclasses
+    import math
     import time
 
     from foodvision.sim.rig import default_rig, load_rig_description
@@ -50,6 +59,15 @@ def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig:
 
     try:
         rig = load_rig_description(rig_path) if rig_path else default_rig()
+        if laser_sheet:
+            off, tx, ty = (float(v) for v in laser_sheet)
+            if not all(math.isfinite(v) for v in (off, tx, ty)):
+                raise ValueError(f"--laser-sheet values must be finite, got {laser_sheet}")
+            if abs(tx) > 0.1 or abs(ty) > 0.1 or abs(off) > 20.0:
+                raise ValueError(f"--laser-sheet expects a misalignment (|OFFSET_MM| <= 20 mm, |TILT| <= 0.1 rad), "
+                                 f"got {off} mm, {tx} rad, {ty} rad: tilts are in radians")
+            rig = dataclasses.replace(rig, laser=dataclasses.replace(rig.laser, offset_mm=off, tilt_x=tx,
+                                                                     tilt_y=ty))
         if write_rig:
             rig.save(write_rig, overwrite=force)
     except (ValueError, KeyError, TypeError, FileExistsError, FileNotFoundError) as exc:

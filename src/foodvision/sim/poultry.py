@@ -41,9 +41,13 @@ then Poisson photon noise at ``xray.i0_photons``, scintillator blur, per-pixel
 gain and dark fixed pattern, 16-bit ADU, exactly as the rig description's
 :class:`~foodvision.sim.rig.XraySpec` says.
 
-Laser stripe: for every CCD the stripe point ``(X, -h(X), 0)`` is visible when
-the segment to the camera's optical centre stays above the surface (a camera
-does not see the far flank: occlusion).  Visible points are projected with the
+Laser stripe: for every CCD the stripe point ``(X, -h, Z_w)`` where the rig's
+laser sheet (``rig.laser``; ``Z_w = 0``, the beam plane, by default, or offset
+and tilted, ``docs/rig.md``) meets the surface is visible when the segment to
+the camera's optical centre stays above the surface (a camera does not see the
+far flank: occlusion).  With a misaligned sheet a belt point is on the stripe
+at another tick than in the X-ray beam: the registration delay the inspector
+must apply (``docs/inspection.md``).  Visible points are projected with the
 true Tsai camera; per CCD column the stripe row follows by interpolation.  A
 column is imaged as a Gaussian profile (wider on meat, which scatters light
 under its surface) with multiplicative speckle (log-normal with the mean and
@@ -891,15 +895,28 @@ class StripeOptics:
     sample_mm: float = 1.0
 
 
-class _CameraStripe:
-    """Per-camera cache: the belt-only stripe and the camera geometry."""
+def _sheet_z(laser, x, y) -> np.ndarray:
+    """World Z_w (mm) of the laser sheet over (X_w, Y_w); exactly 0 for a sheet in the beam plane."""
+    x = np.asarray(x, float)
+    if laser is None or _aligned(laser):
+        return np.zeros(np.broadcast_shapes(x.shape, np.shape(y)))
+    return np.asarray(laser.z_at(x, y), float) + np.zeros(np.broadcast_shapes(x.shape, np.shape(y)))
 
-    def __init__(self, spec, belt_x_range, sample_mm: float) -> None:
+
+def _aligned(laser) -> bool:
+    return laser is None or (laser.offset_mm == 0.0 and laser.tilt_x == 0.0 and laser.tilt_y == 0.0)
+
+
+class _CameraStripe:
+    """Per-camera cache: the belt-only stripe and the camera geometry (``laser``: the rig's sheet)."""
+
+    def __init__(self, spec, belt_x_range, sample_mm: float, laser=None) -> None:
         self.spec = spec
         self.cam = spec.camera()
         self.center = self.cam.center_world
+        self.laser = laser
         x = np.arange(belt_x_range[0] - 30.0, belt_x_range[1] + 30.0 + 1e-9, sample_mm)
-        P = np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+        P = np.column_stack([x, np.zeros_like(x), _sheet_z(laser, x, 0.0)])
         px = self.cam.project(P)
         out = np.full((1, spec.width), np.nan)
         cols = px[:, 0][None]
@@ -917,26 +934,44 @@ def render_stripe_rows(layout: FilletLayout, rig, k0: int, k1: int, optics: Stri
                        cams: dict | None = None) -> dict[str, dict[str, np.ndarray]]:
     """True stripe row (sub-pixel) per CCD column for ticks [k0, k1), with occlusion.
 
+    The stripe is where the rig's laser sheet (``rig.laser``: ``Z_w = offset_mm
+    + tan(tilt_y) X_w + tan(tilt_x) Y_w``) meets the surface, as in the twin's
+    full-frame renderer (:func:`foodvision.sim.ccd_render.stripe_points`): at
+    tick k the point at X_w has height h with ``h = h_scene(X_w, Z_w(X_w, -h)
+    - k pitch)`` (three fixed-point steps from the beam plane), is projected
+    from world (X_w, -h, Z_w) and is visible when its line of sight clears the
+    surface.  A sheet in the beam plane (the default) gives Z_w = 0.
+
     Returns ``{camera: {"row": (nt, width) float (NaN: no stripe seen),
     "on_meat": (nt, width) bool}}``.
     """
     optics = optics or StripeOptics()
-    cams = cams or {n: _CameraStripe(s, rig.belt_x_range, optics.sample_mm) for n, s in rig.ccds.items()}
+    laser = getattr(rig, "laser", None)
+    aligned = _aligned(laser)
+    cams = cams or {n: _CameraStripe(s, rig.belt_x_range, optics.sample_mm, laser) for n, s in rig.ccds.items()}
     nt = k1 - k0
     ticks = np.arange(k0, k1)
     zs = -ticks * layout.pitch_mm
     out = {name: {"row": np.repeat(cs.belt_rows[None], nt, axis=0), "on_meat": np.zeros((nt, cs.spec.width), bool)}
            for name, cs in cams.items()}
     reach = 50.0  # mm: horizontal reach of a sight line below the fillet's top (cameras ~41 deg off vertical)
+    if aligned:
+        z_lo = z_hi = 0.0
+    else:  # extent of the sheet along Z_w over the belt region (X_w in the belt, heights 0-60 mm)
+        cx = np.array(rig.belt_x_range, float)[[0, 1, 0, 1]]
+        cy = np.array([0.0, 0.0, -60.0, -60.0])
+        zc = _sheet_z(laser, cx, cy)
+        z_lo, z_hi = float(zc.min()), float(zc.max())
     for f in layout.fillets:
         x0, x1, z0, z1 = f.bbox_xz()
-        sel = np.nonzero((zs >= z0 - 1) & (zs <= z1 + 1))[0]
+        # slices whose sheet cut (scene z = zs + Z_w) can meet the fillet
+        sel = np.nonzero((zs >= z0 - 1 - z_hi) & (zs <= z1 + 1 - z_lo))[0]
         if len(sel) == 0:
             continue
         # extent of the fillet within +-reach along z of each slice, plus a lateral margin
         zz = zs[sel]
-        _, xlo, xhi = _slice_extents(f, zz, margin=0.0)
-        w = int(math.ceil(reach / layout.pitch_mm))
+        _, xlo, xhi = _slice_extents(f, zz if aligned else zz + 0.5 * (z_lo + z_hi), margin=0.0)
+        w = int(math.ceil((reach + 0.5 * (z_hi - z_lo)) / layout.pitch_mm))
         fin = np.isfinite(xlo)
         xlo_w = minimum_filter1d(np.where(fin, xlo, 1e9), 2 * w + 1, mode="constant", cval=1e9) - 15.0
         xhi_w = maximum_filter1d(np.where(fin, xhi, -1e9), 2 * w + 1, mode="constant", cval=-1e9) + 15.0
@@ -946,7 +981,16 @@ def render_stripe_rows(layout: FilletLayout, rig, k0: int, k1: int, optics: Stri
         Z = np.broadcast_to(zz[:, None], X.shape)
         active = (X >= xlo_w[:, None]) & (X <= xhi_w[:, None])
         h = np.zeros(X.shape)
-        h[active] = f.height(X[active], Z[active])
+        Zw = np.zeros(X.shape)  # world Z_w of the stripe point (the sheet); 0 in the beam plane
+        if aligned:
+            h[active] = f.height(X[active], Z[active])
+        else:
+            xa, za = X[active], Z[active]
+            ha = np.zeros(xa.shape)
+            for _ in range(3):  # fixed point: the sheet's Z_w depends on the height where it lands
+                ha = f.height(xa, za + _sheet_z(laser, xa, -ha))
+            h[active] = ha
+            Zw[active] = _sheet_z(laser, xa, -ha)
         for name, cs in cams.items():
             spec = cs.spec
             m = active & (X >= cs.x_lo) & (X <= cs.x_hi)
@@ -954,10 +998,10 @@ def render_stripe_rows(layout: FilletLayout, rig, k0: int, k1: int, optics: Stri
                 continue
             idx = np.nonzero(m)
             vis = np.zeros(X.shape, bool)
-            vis[idx] = _visible_world(f, cs.center, X[idx], h[idx], Z[idx])
+            vis[idx] = _visible_world(f, cs.center, X[idx], h[idx], Z[idx], None if aligned else Zw[idx])
             pc = np.full(X.shape, np.nan)
             pr = np.full(X.shape, np.nan)
-            px = cs.cam.project(np.column_stack([X[idx], -h[idx], np.zeros(len(idx[0]))]))
+            px = cs.cam.project(np.column_stack([X[idx], -h[idx], Zw[idx]]))
             pc[idx] = px[:, 0]
             pr[idx] = px[:, 1]
             inside = np.isfinite(pc) & (pr >= 0) & (pr <= spec.height - 1)
@@ -973,18 +1017,27 @@ def render_stripe_rows(layout: FilletLayout, rig, k0: int, k1: int, optics: Stri
     return out
 
 
-def _visible_world(f: Fillet, cw: np.ndarray, X: np.ndarray, h: np.ndarray, Z: np.ndarray) -> np.ndarray:
-    """Visibility of surface points (scene x, height h, scene z) from a camera at world ``cw``.
+def _visible_world(f: Fillet, cw: np.ndarray, X: np.ndarray, h: np.ndarray, Z: np.ndarray,
+                   Zw: np.ndarray | None = None) -> np.ndarray:
+    """Visibility of surface points (scene x, height h) from a camera at world ``cw``.
 
-    The camera is fixed in the world; in the scene frame of a slice ``z`` (world
-    Z = 0) it sits at scene z ``z + cw[2]``.
+    ``Z`` is the scene z of the beam plane at the point's tick and ``Zw`` the
+    point's world Z_w on the laser sheet (None: 0, the sheet in the beam
+    plane): the point is at scene z ``Z + Zw`` and the camera, fixed in the
+    world, at scene z ``Z + cw[2]``.
     """
     px = np.ascontiguousarray(X.ravel())
     py = np.ascontiguousarray(-h.ravel())
-    pz = np.ascontiguousarray(Z.ravel())
+    if Zw is None:
+        pz = np.ascontiguousarray(Z.ravel())
+        cz = np.full(px.shape[0], float(cw[2]))
+    else:
+        zw = np.asarray(Zw, float).ravel()
+        pz = np.ascontiguousarray(Z.ravel() + zw)
+        cz = np.ascontiguousarray(float(cw[2]) - zw)
     vis = np.empty(px.shape[0], bool)
-    # segment P -> C in the scene frame: C = (cw0, cw1, pz + cw2)
-    _visible_rel(f.grid, f.params(), f.thickness + 0.5, px, py, pz, cw[0], cw[1], cw[2], 1.5, vis)
+    # segment P -> C in the scene frame: C = P + (cw0 - px, cw1 - py, cz)
+    _visible_rel(f.grid, f.params(), f.thickness + 0.5, px, py, pz, cw[0], cw[1], cz, 1.5, vis)
     return vis.reshape(X.shape)
 
 
@@ -995,7 +1048,7 @@ def _visible_rel(grid, p, hmax, px, py, pz, cx, cy, cz, step, out):
         out[i] = True
         hx = cx - px[i]
         hy = cy - py[i]
-        hz = cz  # camera z relative to the point's slice
+        hz = cz[i]  # camera z relative to the point, along the belt
         if hy >= 0.0:
             continue
         horiz = math.sqrt(hx * hx + hz * hz)
@@ -1092,7 +1145,7 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
     gain, dark = _fixed_pattern(rig.xray, rng)
     d_ref, b_ref = _references(rig.xray, gain, dark, rng)
     yield {"k0": 0, "k1": 0, "dark": d_ref, "bright": b_ref}
-    cams = {n: _CameraStripe(s, rig.belt_x_range, optics.sample_mm) for n, s in rig.ccds.items()}
+    cams = {n: _CameraStripe(s, rig.belt_x_range, optics.sample_mm, rig.laser) for n, s in rig.ccds.items()}
     for k0 in range(0, layout.n_ticks, block):
         k1 = min(layout.n_ticks, k0 + block)
         xr = render_xray_lines(layout, rig.xray, k0, k1, rng, spectrum, gain, dark)
@@ -1187,7 +1240,7 @@ def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | No
     drop_l = set(int(t) for t in (drop_lines or []))
     drop_f = {c: set(int(t) for t in v) for c, v in (drop_frames or {}).items()}
     optics = optics or StripeOptics()
-    cams = {c: _CameraStripe(sp, rig.belt_x_range, optics.sample_mm) for c, sp in rig.ccds.items()}
+    cams = {c: _CameraStripe(sp, rig.belt_x_range, optics.sample_mm, rig.laser) for c, sp in rig.ccds.items()}
     ends = sorted(layout.tick_range(f, margin=0)[1] for f in layout.fillets)
     block = 512
     # the X-ray line and the four cameras of a block are rendered concurrently (numba kernels

@@ -9,7 +9,11 @@ Per block of ticks (constant memory whatever the pass length):
    camera's LUTs and fused into a range line D on the detector grid
    (:class:`foodvision.xray.range.RangeMapper`; occlusion gaps filled and
    flagged).  A camera frame that is missing only removes that camera's
-   samples.
+   samples.  With a laser sheet off the beam plane, each camera column's
+   samples are first resampled along the belt onto the X-ray line that sees
+   the same belt point (the registration delay ``tick_offset``,
+   :class:`foodvision.xray.range.SheetRegistration`; the X-ray lines wait the
+   few ticks the largest offset needs).
 3. Products are segmented along the belt: a product is a run of ticks with
    range (or attenuation) above the belt; its lines are buffered (at most
    ``max_object_ticks``) and, when it has passed, inspected as one image:
@@ -38,7 +42,7 @@ import numpy as np
 from foodvision.io.atomic import atomic_write_npz
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate
 from foodvision.xray.detection import detect_contaminants, fit_noise_model, xray_background
-from foodvision.xray.range import UNKNOWN, RangeMapper
+from foodvision.xray.range import UNKNOWN, RangeMapper, SheetRegistration
 from foodvision.xray.stripe import METHODS
 
 __all__ = ["InspectorConfig", "Inspector", "ProductResult"]
@@ -215,6 +219,10 @@ class Inspector:
         self._bands: dict = {}
         self._psf_scores = None
         self._psf_seen = 0
+        # laser sheet off the beam plane: range samples registered with the X-ray lines (delay queue)
+        self._reg = SheetRegistration(mapper) if mapper.tick_offsets else None
+        self._xq_A: list = []
+        self._xq_bad: list = []
 
     # ------------------------------------------------------------------ per block
     def _band(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -283,18 +291,65 @@ class Inspector:
         return A, bad
 
     def feed(self, block: dict) -> list[ProductResult]:
-        """Process one block; return the products that finished in it."""
+        """Process one block; return the products that finished in it.
+
+        With a misaligned laser sheet (``mapper.tick_offsets``) the range
+        samples are registered with the X-ray lines that see the same belt
+        points (:class:`~foodvision.xray.range.SheetRegistration`): the X-ray
+        lines then wait ``lead`` ticks for the CCD frames they need, so a
+        block's last ``lead`` ticks are processed with the next block (or by
+        :meth:`finish`).
+        """
         t0 = time.perf_counter()
         k0, k1 = int(block["k0"]), int(block["k1"])
         nt = k1 - k0
         if nt <= 0:
             return []
         A, bad = self._xray(block, nt)
-        try:
-            rows = self._rows(block)
-            D, flag = self.mapper.range_lines(rows) if rows else (None, None)
-        except (ValueError, KeyError):
-            D, flag = None, None
+        done: list[ProductResult] = []
+        if self._reg is None:
+            try:
+                rows = self._rows(block)
+                D, flag = self.mapper.range_lines(rows) if rows else (None, None)
+            except (ValueError, KeyError):
+                D, flag = None, None
+            done += self._segment(k0, A, bad, D, flag)
+        else:
+            if self._reg.expected_k0 is not None and self._reg.expected_k0 != k0:
+                done += self._flush_registration()  # a gap in the stream: finish the pending ticks first
+            try:
+                rows = self._rows(block)
+            except (ValueError, KeyError):
+                rows = {}
+            self._xq_A.append(A)
+            self._xq_bad.append(bad)
+            j0, D, flag = self._reg.push(k0, k1, rows)
+            done += self._segment(j0, *self._take_xray(D.shape[0]), D, flag)
+        self.ticks_seen += nt
+        self.seconds += time.perf_counter() - t0
+        return done
+
+    def _take_xray(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The first ``n`` delayed X-ray lines (attenuation, bad flags) of the registration queue."""
+        A = np.concatenate(self._xq_A) if len(self._xq_A) > 1 else self._xq_A[0]
+        bad = np.concatenate(self._xq_bad) if len(self._xq_bad) > 1 else self._xq_bad[0]
+        self._xq_A = [A[n:]]
+        self._xq_bad = [bad[n:]]
+        return A[:n], bad[:n]
+
+    def _flush_registration(self) -> list[ProductResult]:
+        if self._reg is None or self._reg.next_tick is None:
+            return []
+        j0, D, flag = self._reg.flush()
+        out = self._segment(j0, *self._take_xray(D.shape[0]), D, flag) if self._xq_A else []
+        self._xq_A, self._xq_bad = [], []
+        return out
+
+    def _segment(self, k0: int, A: np.ndarray, bad: np.ndarray, D, flag) -> list[ProductResult]:
+        """Product segmentation of registered lines of ticks ``k0 ..`` (attenuation, bad flags, range)."""
+        nt = A.shape[0]
+        if nt == 0:
+            return []
         if D is None:
             D = np.full((nt, self.n_pixels), np.nan)
             flag = np.full((nt, self.n_pixels), UNKNOWN, np.uint8)
@@ -322,15 +377,16 @@ class Inspector:
                     done.append(self._finish_product())
             else:
                 self._pre.append(row)
-        self.ticks_seen += nt
-        self.seconds += time.perf_counter() - t0
         return done
 
     def finish(self) -> list[ProductResult]:
-        """Inspect a product still in the buffer at the end of the stream."""
+        """Inspect the ticks still pending (registration delay) and a product still in the buffer."""
+        t0 = time.perf_counter()
+        done = self._flush_registration()
+        self.seconds += time.perf_counter() - t0
         if self._buf:
-            return [self._finish_product()]
-        return []
+            done.append(self._finish_product())
+        return done
 
     def run(self, source, progress=None, block: int = 256):
         """Inspect a whole source; yield each product's result as it leaves the beam.

@@ -11,7 +11,7 @@ from typing import Any
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.xray.pipeline import Inspector, InspectorConfig
-from foodvision.xray.range import RangeMapper, load_rig_luts
+from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts
 from foodvision.xray.source import open_fillet_pass
 
 __all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
@@ -28,6 +28,21 @@ def _finite(obj: Any) -> Any:
     return obj
 
 TICK_RATE_NOTE = "realtime_factor = (n_ticks * pitch / belt_speed) / wall seconds of the inspection loop"
+
+
+def _tick_offset_sd(rig: dict) -> float | None:
+    """Largest standard deviation (ticks) of the sheet's tick offset over the belt region, from the
+    calibration's plane standard errors (RIG.json ``coplanarity``: ``offset_mm_std``, ``tilt_x_std``,
+    ``tilt_y_std``, taken as independent); None when the rig file has none (e.g. truth.json)."""
+    cp = rig.get("coplanarity") or {}
+    try:
+        so, sx, sy = (float(cp[k]) for k in ("offset_mm_std", "tilt_x_std", "tilt_y_std"))
+    except (KeyError, TypeError, ValueError):
+        return None
+    x = max(abs(float(v)) for v in rig.get("belt_x_range", [-150.0, 150.0]))
+    y = float(rig.get("belt_height_range", 60.0))
+    pitch = float(rig.get("pitch_mm", 0.4))
+    return round(((so ** 2 + (x * sy) ** 2 + (y * sx) ** 2) ** 0.5) / pitch, 4)
 
 
 def belt_pixel_mm(xray: dict) -> float:
@@ -71,7 +86,8 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
-                      progress=None, report: bool = True, block: int = 256) -> dict[str, Any]:
+                      progress=None, report: bool = True, block: int = 256,
+                      sheet_delay: bool = True) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -88,6 +104,11 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     belt_speed_m_s : float
         Line speed for the real-time factor (0.42 m/s = 25 m/min).
     progress : callable(ticks_done, n_ticks), optional
+    sheet_delay : bool
+        Register the range with the X-ray lines through the laser sheet's tick
+        offsets when the rig's sheet is off the beam plane (default; see
+        :class:`foodvision.xray.range.SheetRegistration`).  False: frame k with
+        line k (the coplanar assumption), for comparison.
 
     Returns
     -------
@@ -108,9 +129,14 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         if not force:
             raise FileExistsError(f"audit log '{audit_path}' exists: pass --force to start a new one")
         audit_path.unlink()
-    luts, info = load_rig_luts(rig_json)
+    luts, info = load_rig_luts(rig_json, sheet_delay=sheet_delay)
     rig = json.loads(Path(rig_json).read_text()) if not isinstance(rig_json, dict) else rig_json
-    mapper = RangeMapper(luts, info["n_pixels"])
+    mapper = RangeMapper(luts, info["n_pixels"], tick_offsets=info["tick_offsets"])
+    lo, hi = mapper.tick_offset_range
+    reg = SheetRegistration(mapper) if mapper.tick_offsets else None
+    delay = {"applied": reg is not None, "tick_offset_range": [round(lo, 4), round(hi, 4)],
+             "lead_ticks": reg.lead if reg else 0, "back_ticks": reg.back if reg else 0,
+             "tick_offset_sd_max": _tick_offset_sd(rig) if reg else None}
     pitch = float(seg.rig.get("pitch_mm", rig.get("pitch_mm", 0.4)))
     pix = belt_pixel_mm(rig["xray"])
     dark, bright = seg.xray_references()
@@ -136,7 +162,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                                         "coef_std": [float(c) for c in insp.mapping.coef_std_],
                                         "scale": insp.mapping.scale_} if insp.mapping is not None else None,
                                "psf_sigma_px": insp.psf_sigma_px, "lut_cameras": info.get("ccd_source"),
-                               "laser_sheet": info.get("laser_sheet"),
+                               "laser_sheet": info.get("laser_sheet"), "sheet_delay": delay,
                                "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out)}
     truth = None
     try:
