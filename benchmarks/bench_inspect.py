@@ -166,6 +166,11 @@ def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) ->
                 k2, n2 = sum(x for x, _ in ge2), sum(y for _, y in ge2)
                 lo2, hi2 = wilson(k2, n2)
                 print(f"  {cat:8s} {bins}; >= 2 mm {k2}/{n2} (95 % CI {lo2:.3f}-{hi2:.3f})")
+                if len(d.get("by_kind", {})) > 1:
+                    for kind, kd in d["by_kind"].items():
+                        lo3, hi3 = wilson(kd["detected_ge_2mm"], kd["n_ge_2mm"])
+                        print(f"    {kind:15s} all sizes {kd['detected']}/{kd['n']}; >= 2 mm "
+                              f"{kd['detected_ge_2mm']}/{kd['n_ge_2mm']} (95 % CI {lo3:.3f}-{hi3:.3f})")
 
 
 def _eval_layout(n_fillets: int, seed: int):

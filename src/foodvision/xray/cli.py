@@ -27,7 +27,10 @@ def _table(console, s: dict) -> None:
             console.print(t)
         for cat, d in s["detection"].items():
             if d["recall_ge_2mm"] is not None:
-                console.print(f"{cat}: recall >= 2 mm {d['recall_ge_2mm']:.3f}")
+                kinds = d.get("by_kind", {})
+                extra = "; ".join(f"{k} {v['detected_ge_2mm']}/{v['n_ge_2mm']}" for k, v in kinds.items()
+                                  if len(kinds) > 1 and v["n_ge_2mm"])
+                console.print(f"{cat}: recall >= 2 mm {d['recall_ge_2mm']:.3f}" + (f" ({extra})" if extra else ""))
     console.print(f"fillets {s['fillets']}, products {s['products']}, rejected {s['rejected']}, bad ticks "
                   f"{s['bad_ticks']}")
     console.print(f"realtime factor {s['realtime_factor']} at {s['belt_speed_m_s']} m/s "

@@ -73,7 +73,9 @@ def evaluate(truth: dict, products: list[dict], *, key: str = "detections", deci
     -------
     dict
         ``detection`` {category: {``by_size_mm``: [{min, max, n, detected}],
-        ``recall``, ``recall_ge_2mm``, ``n``}}, ``fillets``, ``clean_fillets``,
+        ``recall``, ``recall_ge_2mm``, ``n``, ``by_kind``: {kind: {n, detected,
+        n_ge_2mm, detected_ge_2mm}}}} (kinds: ``bone_calcified`` / ``bone_partial``
+        for bone, the category otherwise), ``fillets``, ``clean_fillets``,
         ``false_positive_fillets`` (rate), ``contaminated_fillets_rejected``
         (rate), ``missed`` (list), ``false_positive_indices``.
     """
@@ -81,12 +83,15 @@ def evaluate(truth: dict, products: list[dict], *, key: str = "detections", deci
     det: dict[str, Any] = {}
     missed = []
     per_cat: dict[str, list[tuple[float, bool]]] = {c: [] for c in SIZE_BINS_MM}
+    per_kind: dict[str, dict[str, list[tuple[float, bool]]]] = {c: {} for c in SIZE_BINS_MM}
     for f in truth["fillets"]:
         prods = match.get(f["index"], [])
         dets = [d for p in prods for d in p[key]]
         for c in f["contaminants"]:
             hit = any(_covers(d, c["tick"], c["u"], tol_ticks, tol_px) for d in dets)
             per_cat.setdefault(c["category"], []).append((c["size_mm"], hit))
+            per_kind.setdefault(c["category"], {}).setdefault(c.get("kind") or c["category"], []).append(
+                (c["size_mm"], hit))
             if not hit:
                 missed.append({"fillet": f["index"], "category": c["category"], "kind": c.get("kind", ""),
                                "size_mm": round(c["size_mm"], 2), "tick": round(c["tick"], 1), "u": round(c["u"], 1)})
@@ -97,8 +102,13 @@ def evaluate(truth: dict, products: list[dict], *, key: str = "detections", deci
             bins.append({"min": lo, "max": hi, "n": len(sel), "detected": int(sum(sel))})
         ge2 = [h for s, h in items if s >= 2.0]
         rec = (sum(h for _, h in items) / len(items)) if items else None
+        kinds = {}
+        for kind, its in sorted(per_kind.get(cat, {}).items()):
+            k2 = [h for s, h in its if s >= 2.0]
+            kinds[kind] = {"n": len(its), "detected": int(sum(h for _, h in its)),
+                           "n_ge_2mm": len(k2), "detected_ge_2mm": int(sum(k2))}
         det[cat] = {"by_size_mm": bins, "n": len(items), "recall": rec,
-                    "recall_ge_2mm": (sum(ge2) / len(ge2)) if ge2 else None}
+                    "recall_ge_2mm": (sum(ge2) / len(ge2)) if ge2 else None, "by_kind": kinds}
     clean = [f for f in truth["fillets"] if not f["contaminants"]]
     dirty = [f for f in truth["fillets"] if f["contaminants"]]
 
