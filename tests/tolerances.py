@@ -121,6 +121,10 @@ TOL: dict[str, float] = {
     # whitened matched filter on pure heteroscedastic noise (sigma 0.5-2 px to px, elliptical mask):
     # |std(z) - 1| over ~20 000 correlated pixels (sampling error ~0.02), inside and on the 3-px rim
     "xray_whitened_null_std_abs": 0.06,
+    # z, threshold and maximum z under a common scale of residual and sigma (1e-3 - 1e3): float32 filtering
+    # and the median / MAD re-scaling (a ratio) leave them equal up to float32 rounding of the convolution
+    "xray_scale_invariance_rel": 1e-4,
+    "xray_scale_invariance_zmax": 1e-3,
     # roughness estimate of Gaussian-smoothed white noise (s = 1-1.6 px, 256 x 256): relative error of
     # lambda = 1 / (2 s^2) (MAD of a ~20 000-difference subsample; the Gaussian-autocorrelation formula is exact)
     "xray_smoothness_rel": 0.08,

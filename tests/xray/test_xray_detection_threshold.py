@@ -85,8 +85,9 @@ def test_oriented_bank_is_invariant_to_the_noise_scale(c, seed):
     r = rng.normal(0, 1, v.shape) * sig
     _, i1 = detect_contaminants(r, sig, v, n_orientations=4)
     _, i2 = detect_contaminants(c * r, c * sig, v, n_orientations=4)
-    assert i2["threshold"] == pytest.approx(i1["threshold"], rel=1e-4)
-    assert i2["z_max"] == pytest.approx(i1["z_max"], rel=1e-3, abs=1e-3)
+    assert i2["threshold"] == pytest.approx(i1["threshold"], rel=TOL["xray_scale_invariance_rel"])
+    assert i2["z_max"] == pytest.approx(i1["z_max"], rel=TOL["xray_scale_invariance_zmax"],
+                                        abs=TOL["xray_scale_invariance_zmax"])
 
 
 def test_bank_parameters_are_validated():

@@ -45,7 +45,7 @@ def test_whitened_filter_invariant_to_the_noise_scale(c, seed):
     k = _kernels(1.0, 0, 1.0, 1.0)[0][0]
     z1 = whitened_filter(r, sig, v, k)
     z2 = whitened_filter(c * r, c * sig, v, k)
-    np.testing.assert_allclose(z2, z1, rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(z2, z1, rtol=TOL["xray_scale_invariance_rel"], atol=TOL["xray_scale_invariance_rel"])
 
 
 @pytest.mark.parametrize("s", [1.0, 1.6])

@@ -140,12 +140,7 @@ class RangeMapper:
         if not self.tick_offsets:
             raise ValueError("this RangeMapper has no tick_offsets: build it with load_rig_luts() of a rig whose "
                              "laser sheet is known, or pass tick_offsets=")
-        if name not in self.luts:
-            raise KeyError(f"camera {name!r} has no LUTs; known: {sorted(self.luts)}")
-        pos, path = self.luts[name]
-        r = np.ascontiguousarray(np.asarray(rows, np.float64))
-        if r.ndim != 2 or r.shape[1] != pos.shape[1]:
-            raise ValueError(f"rows of camera {name!r} must have shape (T, {pos.shape[1]}), got {r.shape}")
+        pos, path, r = self._camera_rows(name, rows)
         u = np.empty_like(r)
         d = np.empty_like(r)
         tau = np.empty_like(r)
@@ -187,14 +182,19 @@ class RangeMapper:
         K.fill_gaps(acc, cnt, int(self.max_fill), D, flag)
         return D, flag
 
-    def map_camera(self, name: str, rows) -> tuple[np.ndarray, np.ndarray]:
-        """(u', D) per column for stripe rows (T, cols) of camera ``name`` (NaN where none)."""
+    def _camera_rows(self, name: str, rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The LUTs of camera ``name`` and its stripe rows checked to be (T, cols) float64."""
         if name not in self.luts:
             raise KeyError(f"camera {name!r} has no LUTs; known: {sorted(self.luts)}")
         pos, path = self.luts[name]
         r = np.ascontiguousarray(np.asarray(rows, np.float64))
         if r.ndim != 2 or r.shape[1] != pos.shape[1]:
             raise ValueError(f"rows of camera {name!r} must have shape (T, {pos.shape[1]}), got {r.shape}")
+        return pos, path, r
+
+    def map_camera(self, name: str, rows) -> tuple[np.ndarray, np.ndarray]:
+        """(u', D) per column for stripe rows (T, cols) of camera ``name`` (NaN where none)."""
+        pos, path, r = self._camera_rows(name, rows)
         u = np.empty_like(r)
         d = np.empty_like(r)
         K.lut_columns(r, pos, path, u, d)
