@@ -11,7 +11,8 @@ on 100 x 100 fragments with an elliptical mask:
   spectra);
 
 and prints the ratio, the batch rate of ``extract_batch`` on all cores, and
-the rate for a 6-feature subset.  Numba is warmed up before timing.  Timings are
+the rate for a 6-feature subset.  Numba is warmed up before timing; OpenCV's own
+threads are off (``cv2.setNumThreads(1)``), so "one thread" means one.  Timings are
 the best of ``--repeat`` passes (the machine may be shared).
 """
 
@@ -26,12 +27,15 @@ import time
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")          # one thread for the peer's BLAS/FFT too
 
+import cv2
 import numpy as np
 import pywt
 from scipy import ndimage as ndi
 from scipy import signal
 
 from foodvision.texture import FEATURE_NAMES, extract, extract_batch
+
+cv2.setNumThreads(1)   # one thread inside OpenCV too: extract_batch's parallelism is its own thread pool
 
 # --------------------------------------------------------------------------------------------
 # The plain composition (what a user would write with the usual libraries)
