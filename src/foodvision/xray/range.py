@@ -33,7 +33,6 @@ from pathlib import Path
 
 import numpy as np
 
-from foodvision.xray import _delay_kernels as KD
 from foodvision.xray import _kernels as K
 
 __all__ = ["MEASURED", "FILLED", "UNKNOWN", "RangeMapper", "SheetRegistration", "load_rig_luts",
@@ -144,7 +143,7 @@ class RangeMapper:
         u = np.empty_like(r)
         d = np.empty_like(r)
         tau = np.empty_like(r)
-        KD.lut_columns_delay(r, pos, path, self.tick_offsets[name], u, d, tau)
+        K.lut_columns(r, pos, path, u, d, self.tick_offsets[name], tau)
         return u, d, tau
 
     def fuse(self, samples: dict, n_lines: int | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -319,8 +318,8 @@ class SheetRegistration:
             rows = rows_by_camera.get(name)
             r = None if rows is None else np.asarray(rows, np.float64)
             if r is not None and r.shape == (nt, W):
-                KD.lut_columns_delay(np.ascontiguousarray(r), pos, path, self.mapper.tick_offsets[name],
-                                     arrs[0][nh:], arrs[1][nh:], arrs[2][nh:])
+                K.lut_columns(np.ascontiguousarray(r), pos, path, arrs[0][nh:], arrs[1][nh:],
+                              self.mapper.tick_offsets[name], arrs[2][nh:])
             else:  # a camera missing from the block, or a corrupt block of it: no samples there
                 for a in arrs:
                     a[nh:] = np.nan
@@ -333,7 +332,7 @@ class SheetRegistration:
             ou = np.empty((nj, u.shape[1]))
             od = np.empty((nj, u.shape[1]))
             if nj:
-                KD.register_columns(u, d, tau, self._h0, j0, ou, od)
+                K.register_columns(u, d, tau, self._h0, j0, ou, od)
             samples[name] = (ou, od)
         D, flag = self.mapper.fuse(samples, n_lines=nj)
         self.next_tick = j1
