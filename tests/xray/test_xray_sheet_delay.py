@@ -301,3 +301,9 @@ def test_inspect_recording_applies_the_delay_of_the_rig_file(rig, tmp_path):
     assert s["lut_cameras"] == "ccd+laser" and s["laser_sheet"]["offset_mm"] == 1.5
     assert not s0["sheet_delay"]["applied"]
     assert s["fillets"] == 1 and s["false_positive_fillets"] == 0.0 and s["audit"]["ok"]
+    # the rig file is read before the output folder is touched: a bad one loses no earlier audit log
+    log = (tmp_path / "o" / "audit.jsonl").read_bytes()
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        inspect_recording(rec, tmp_path / "bad.json", tmp_path / "o", report=False, force=True)
+    assert (tmp_path / "o" / "audit.jsonl").read_bytes() == log

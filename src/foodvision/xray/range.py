@@ -36,7 +36,7 @@ import numpy as np
 from foodvision.xray import _kernels as K
 
 __all__ = ["MEASURED", "FILLED", "UNKNOWN", "RangeMapper", "SheetRegistration", "load_rig_luts",
-           "sheet_tick_offsets"]
+           "read_rig_json", "sheet_tick_offsets"]
 
 MEASURED, FILLED, UNKNOWN = 0, 1, 2
 
@@ -467,6 +467,30 @@ def _sheet_plane(rig: dict) -> tuple[dict | None, str]:
     return dict(zip(("offset_mm", "tilt_x", "tilt_y"), vals)), src
 
 
+def read_rig_json(rig_json) -> dict:
+    """The calibrated rig as a dict: ``RIG.json`` (or the twin's ``truth.json``) read from a path, or a dict checked.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError, KeyError
+        A missing file, invalid JSON, or no ``ccd`` / ``xray`` section.
+    """
+    if isinstance(rig_json, (str, os.PathLike)):
+        p = Path(rig_json)
+        if not p.exists():
+            raise FileNotFoundError(f"rig file '{p}' does not exist: run 'foodvision rig calibrate' first")
+        try:
+            rig = json.loads(p.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"rig file '{p}' is not valid JSON: {exc}") from None
+    else:
+        rig = rig_json
+    for k in ("ccd", "xray"):
+        if k not in rig:
+            raise KeyError(f"rig JSON lacks '{k}': expected the schema of 'rig calibrate' (ccd, xray)")
+    return rig
+
+
 def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0), *,
                   sheet_delay: bool = True) -> tuple[dict, dict]:
     """Build every CCD's LUTs from a calibrated rig (``RIG.json`` of ``rig calibrate``).
@@ -508,19 +532,7 @@ def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0), *,
     """
     from foodvision.camera import LineScanCamera, TsaiCamera, build_ccd_xray_luts  # noqa: PLC0415
 
-    if isinstance(rig_json, (str, os.PathLike)):
-        p = Path(rig_json)
-        if not p.exists():
-            raise FileNotFoundError(f"rig file '{p}' does not exist: run 'foodvision rig calibrate' first")
-        try:
-            rig = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"rig file '{p}' is not valid JSON: {exc}") from None
-    else:
-        rig = rig_json
-    for k in ("ccd", "xray"):
-        if k not in rig:
-            raise KeyError(f"rig JSON lacks '{k}': expected the schema of 'rig calibrate' (ccd, xray)")
+    rig = read_rig_json(rig_json)
     xr = LineScanCamera.from_dict(rig["xray"])
     plane, plane_src = _sheet_plane(rig)
     luts = {}

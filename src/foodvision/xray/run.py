@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -11,7 +10,7 @@ from typing import Any
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.xray.pipeline import Inspector, InspectorConfig
-from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts
+from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts, read_rig_json
 from foodvision.xray.source import open_fillet_pass
 
 __all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
@@ -119,6 +118,9 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
 
     rec = Path(recording)
     seg = open_fillet_pass(rec, segment)
+    # read once, and before the output folder is touched (a bad rig file deletes no old audit log):
+    # the LUTs and the belt geometry below come from this dict
+    rig = read_rig_json(rig_json)
     out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
     result_file = out / "inspection.json"
     if result_file.exists() and not force:
@@ -129,8 +131,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         if not force:
             raise FileExistsError(f"audit log '{audit_path}' exists: pass --force to start a new one")
         audit_path.unlink()
-    luts, info = load_rig_luts(rig_json, sheet_delay=sheet_delay)
-    rig = json.loads(Path(rig_json).read_text()) if not isinstance(rig_json, dict) else rig_json
+    luts, info = load_rig_luts(rig, sheet_delay=sheet_delay)
     mapper = RangeMapper(luts, info["n_pixels"], tick_offsets=info["tick_offsets"])
     lo, hi = mapper.tick_offset_range
     reg = SheetRegistration(mapper) if mapper.tick_offsets else None
