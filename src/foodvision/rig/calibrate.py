@@ -48,6 +48,7 @@ from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCa
                                error_statistics)
 from foodvision.camera.stats import find_outliers
 from foodvision.io.atomic import atomic_write_json, atomic_write_npz
+from foodvision.io.jsonfile import read_json
 from foodvision.rig.dots import GridMatch, detect_dots, match_grid
 from foodvision.rig.xray_features import FaceTicks, PinShadows, find_faces, find_pin_shadows, select_frames
 
@@ -238,12 +239,7 @@ def load_rig_calibration(path: str | os.PathLike) -> tuple[dict[str, TsaiCamera]
         Naming what is missing or malformed.
     """
     path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"rig calibration '{path}' does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"'{path}' is not valid JSON: {exc}") from None
+    d = read_json(path, "rig calibration")
     for k in ("ccd", "xray"):
         if k not in d:
             raise ValueError(f"'{path}' lacks '{k}': not a RIG.json / truth.json")

@@ -42,6 +42,7 @@ import numpy as np
 from foodvision.camera.linescan import LineScanCamera
 from foodvision.camera.tsai import SensorConstants, TsaiCamera
 from foodvision.io.atomic import atomic_write_json
+from foodvision.io.jsonfile import read_json
 
 __all__ = ["CCDSpec", "XraySpec", "LaserSpec", "CalibrationModelSpec", "RigDescription", "default_rig",
            "load_rig_description", "CCD_NAMES", "RIG_FORMAT_VERSION"]
@@ -429,11 +430,4 @@ def default_rig() -> RigDescription:
 
 def load_rig_description(path: str | os.PathLike) -> RigDescription:
     """Read a rig description JSON file written by :meth:`RigDescription.save`."""
-    path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"rig description '{path}' does not exist") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"rig description '{path}' is not valid JSON: {exc}") from None
-    return RigDescription.from_dict(d)
+    return RigDescription.from_dict(read_json(path, "rig description"))

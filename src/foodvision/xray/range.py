@@ -25,14 +25,13 @@ only the few frames the largest offset needs.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
+from foodvision.io.jsonfile import read_json
 from foodvision.xray import _kernels as K
 
 __all__ = ["MEASURED", "FILLED", "UNKNOWN", "RangeMapper", "SheetRegistration", "load_rig_luts",
@@ -476,13 +475,7 @@ def read_rig_json(rig_json) -> dict:
         A missing file, invalid JSON, or no ``ccd`` / ``xray`` section.
     """
     if isinstance(rig_json, (str, os.PathLike)):
-        p = Path(rig_json)
-        if not p.exists():
-            raise FileNotFoundError(f"rig file '{p}' does not exist: run 'foodvision rig calibrate' first")
-        try:
-            rig = json.loads(p.read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"rig file '{p}' is not valid JSON: {exc}") from None
+        rig = read_json(rig_json, "rig file", hint="run 'foodvision rig calibrate' first")
     else:
         rig = rig_json
     for k in ("ccd", "xray"):
