@@ -50,6 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from foodvision.io.observers import ObserverSet
 from foodvision.sim.walnut_line import FragmentTruth, Jet, LineConfig, SimulatedLine
 from foodvision.sorter.pipeline import SorterConfig, WalnutSorter
 
@@ -267,7 +268,7 @@ class Accountant:
 def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineConfig | None = None,
                   sorter_config: SorterConfig | None = None, audit: Any = None,
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
-                  bank_overrides: dict | None = None) -> dict[str, Any]:
+                  bank_overrides: dict | None = None, observers: Any = None) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -289,6 +290,10 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         Change the nozzle bank the *sorter* is configured with (e.g. a wrong
         ``valve_latency_s``), to study mis-configuration; the line's physical
         valves keep theirs.
+    observers : iterable of LineObserver, optional
+        Told of the run's start, every block's decisions, fire commands and running
+        counts, and the final summary (:mod:`foodvision.io.observers`); a failing
+        observer is logged and never stops the line.
 
     Returns
     -------
@@ -308,6 +313,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     acc.thr_in_use = sorter.threshold_
     n_blocks = int(np.ceil(float(seconds) * cfg.line_rate_hz / cfg.block_lines))
     carry = sorter.segmenter.max_object_lines + 2 * cfg.block_lines + 200
+    obs = ObserverSet(observers)
+    obs.run_start({"line": "walnut", "seed": int(seed), "model_sha256": sorter.model_sha256,
+                   "threshold": sorter.threshold_, "line_rate_hz": cfg.line_rate_hz})
     wall0 = time.perf_counter()
     last_block = None
     i = 0
@@ -326,9 +334,18 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         acc.add_jets(line.execute(cmds))
         acc.add_truth(line.take_truth(before_tick=line.imaged_ticks))
         acc.settle(line.imaged_ticks - carry)
+        if obs:
+            obs.decisions(sorter.last_decisions)
+            obs.commands(cmds)
+            obs.status({"state": "running", "tick": int(line.imaged_ticks), "fragments": sorter.stats["objects"],
+                        "rejected": sorter.stats["rejected"], "accepted": sorter.stats["accepted"],
+                        "reject_reasons": dict(sorter.reject_reasons), **acc.counts})
         if on_block is not None:
             on_block(sorter, acc.counts)
     cmds = sorter.finish(last_block)
+    if obs:
+        obs.decisions(sorter.last_decisions)
+        obs.commands(cmds)
     acc.add_decisions(sorter.last_decisions)
     acc.add_jets(line.execute(cmds))
     acc.add_truth(line.take_truth())
@@ -397,7 +414,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "seed": int(seed),
         "line": line.describe(),
     }
-    return _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
+    summary = _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
+    obs.run_end(summary)
+    return summary
 
 
 def _json_clean(v: Any) -> Any:

@@ -9,6 +9,7 @@ from typing import Any
 
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.audit import AuditLog, verify_audit_log
+from foodvision.io.observers import ObserverSet
 from foodvision.xray.pipeline import Inspector, InspectorConfig
 from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts, read_rig_json
 from foodvision.xray.source import open_fillet_pass
@@ -86,7 +87,7 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress=None, report: bool = True, block: int = 256,
-                      sheet_delay: bool = True) -> dict[str, Any]:
+                      sheet_delay: bool = True, observers: Any = None) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -108,6 +109,10 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         offsets when the rig's sheet is off the beam plane (default; see
         :class:`foodvision.xray.range.SheetRegistration`).  False: frame k with
         line k (the coplanar assumption), for comparison.
+    observers : iterable of LineObserver, optional
+        Told of the run's start, every finished product (its decision and, for a
+        reject, a reject command), the running counts, and the final summary
+        (:mod:`foodvision.io.observers`); a failing observer never stops the line.
 
     Returns
     -------
@@ -143,12 +148,23 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     dark, bright = seg.xray_references()
     cfg = config or InspectorConfig(save_crops="all")
     products = []
+    obs = ObserverSet(observers)
+    obs.run_start({"line": "poultry", "recording": str(rec), "n_ticks": seg.n_ticks, "pitch_mm": pitch,
+                   "belt_speed_m_s": belt_speed_m_s, "rig_sha256": rig.get("sha256")})
     with AuditLog(audit_path, fsync=False) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
                          crops_dir=out / "crops")
         t0 = time.perf_counter()
         for r in insp.run(seg, progress=(lambda k: progress(k, seg.n_ticks)) if progress else None, block=block):
             products.append(r.to_dict())
+            if obs:
+                p = products[-1]
+                obs.decisions([p])
+                if p["decision"] == "reject":
+                    obs.commands([{"product": p["index"], "ticks": p["ticks"], "reasons": p["reasons"]}])
+                obs.status({"state": "running", "products": len(products),
+                            "rejected": sum(q["decision"] == "reject" for q in products),
+                            "tick": int(p["ticks"][1]), "n_ticks": seg.n_ticks})
         wall = time.perf_counter() - t0
     check = verify_audit_log(audit_path)
     line_seconds = seg.n_ticks * pitch / 1000.0 / belt_speed_m_s
@@ -194,4 +210,5 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         summary["report"] = str(write_report(out / "report", summary, products, out / "crops", truth, cases))
     summary = _finite(summary)
     atomic_write_json(result_file, summary, overwrite=True)
+    obs.run_end(summary)
     return summary
