@@ -34,26 +34,33 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import time
-from collections.abc import Callable
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from foodvision._progress import Progress, report
 from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCamera, SensorConstants,
                                TsaiCalibration, TsaiCamera, build_ccd_xray_luts, calibrate_linescan, calibrate_tsai,
                                error_statistics)
 from foodvision.camera.stats import find_outliers
 from foodvision.io.atomic import atomic_write_json, atomic_write_npz
 from foodvision.io.jsonfile import read_json
+from foodvision.io.sources import Source
+from foodvision.rig.coplanarity import estimate_coplanarity, sheet_camera, shift_camera_z
 from foodvision.rig.dots import GridMatch, detect_dots, match_grid
+from foodvision.rig.uncertainty import mapping_uncertainty
 from foodvision.rig.xray_features import FaceTicks, PinShadows, find_faces, find_pin_shadows, select_frames
 
-__all__ = ["RigCalibration", "RigCalibrationError", "calibrate_rig", "load_rig_calibration", "RIG_CAL_FORMAT",
-           "calibrate_ccd_from_frame"]
+__all__ = ["RigCalibration", "RigCalibrationError", "RigCalibrationWarning", "calibrate_rig", "load_rig_calibration",
+           "RIG_CAL_FORMAT", "calibrate_ccd_from_frame"]
+
+logger = logging.getLogger(__name__)
 
 RIG_CAL_FORMAT = "foodvision-rig-calibration"
 RIG_CAL_VERSION = 1
@@ -61,6 +68,15 @@ RIG_CAL_VERSION = 1
 
 class RigCalibrationError(RuntimeError):
     """The rig cannot be calibrated from this source (names camera and frame)."""
+
+
+class RigCalibrationWarning(UserWarning):
+    """A step of the rig calibration could not be done as specified; the calibration goes on without it.
+
+    Raised through :func:`warnings.warn` by :func:`calibrate_rig` (e.g. the laser-sheet misalignment
+    could not be estimated: the LUTs then assume the coplanar sheet); the same text is kept in
+    :attr:`RigCalibration.notes` (``RIG.json`` ``notes``, the report).
+    """
 
 
 @dataclass
@@ -332,7 +348,7 @@ def _calibrate_xray(pins_xy: np.ndarray, shadows: PinShadows, pixel_mm: float, t
 
 
 def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_threshold: float = 3.5,
-                  progress: Callable[[str], None] | None = None, coplanarity: bool = True,
+                  progress: Progress | None = None, coplanarity: bool = True,
                   compensate_frame_offset: bool = True) -> RigCalibration:
     """Calibrate the four CCDs and the X-ray camera from a calibration pass.
 
@@ -346,8 +362,10 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         (for experiments; the default selects them from the X-ray image).
     outlier_threshold : float
         Robust sigmas for outlier rejection (CCD dots and X-ray pins).
-    progress : callable(str), optional
-        Called with a short message after each step.
+    progress : callable(done, total), optional
+        Called after each step with the steps done and the number of steps (faces, each CCD, X-ray
+        camera, combined check, laser sheet), the protocol of :mod:`foodvision._progress`.  What each
+        step found is logged at INFO by the ``foodvision.rig.calibrate`` logger (``foodvision -v``).
     coplanarity : bool
         Estimate the laser-sheet misalignment (chapter 7).
     compensate_frame_offset : bool
@@ -364,23 +382,35 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     FaceDetectionError, PinShadowError, DotMatchError, MissingFrameError, RigCalibrationError
         Each naming the camera and frame (tick) concerned.
 
+    Warns
+    -----
+    RigCalibrationWarning
+        When the laser-sheet misalignment cannot be estimated (``coplanarity``); the calibration is
+        returned without it.
+
     References
     ----------
     Chen, dissertation, sections 4.5-4.6 (figs. 4.11-4.12, tables 4.1-4.3).
     """
-    from foodvision.io.sources import Source
-
     if not isinstance(source, Source):
         raise TypeError(f"source must implement foodvision.io.sources.Source (rig, calibration_model, ticks, "
                         f"xray_lines(), xray_references(), ccd_frame()), got {type(source).__name__}; open a "
                         "recording with foodvision.io.sources.open_source(path)")
     t0 = time.perf_counter()
-    say = progress or (lambda msg: None)
     model = source.calibration_model
     if not model:
         raise RigCalibrationError("the source has no calibration_model description (dot grid and pins): is it "
                                   "a calibration pass?")
     pub = source.rig
+    n_steps = len(pub["ccds"]) + 3 + bool(coplanarity)
+    step = 0
+
+    def done(message: str) -> None:
+        nonlocal step
+        step += 1
+        logger.info(message)
+        report(progress, step, n_steps)
+
     lines = source.xray_lines()
     dark, bright = source.xray_references()
     first = source.ticks.start
@@ -391,14 +421,15 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
         if unknown:
             raise ValueError(f"frames: unknown camera(s) {sorted(unknown)}; cameras are {sorted(sel)}")
         sel.update({k: int(v) for k, v in frames.items()})
-    say(f"faces at ticks {faces.back:.2f} (back) and {faces.front:.2f} (front); frames {sel}")
+    done(f"faces at ticks {faces.back:.2f} (back) and {faces.front:.2f} (front); frames {sel}")
     ccd: dict[str, CcdResult] = {}
     for name in sorted(pub["ccds"]):
         tick = sel[name]
         frame = source.ccd_frame(name, tick)
         ccd[name] = calibrate_ccd_from_frame(frame, model, pub["ccds"][name], name=name, tick=tick,
                                              outlier_threshold=outlier_threshold)
-        say(f"{name}: {len(ccd[name].used)} dots, rms {ccd[name].calibration.errors['px']['rms']:.3f} px")
+        dropped = f", {len(ccd[name].dropped)} outlier(s) dropped" if ccd[name].dropped else ""
+        done(f"{name}: {len(ccd[name].used)} dots, rms {ccd[name].calibration.errors['px']['rms']:.3f} px{dropped}")
     frame_offset = {}
     for name in ccd:
         face_tick = faces.front if pub["ccds"][name]["face"] == "front" else faces.back
@@ -407,7 +438,8 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     shadows = find_pin_shadows(lines, dark, bright, faces, len(pins))
     pixel_mm = float(pub["xray"]["pixel_mm"])
     xcal, shadow_pin, xdropped, xkeep = _calibrate_xray(pins, shadows, pixel_mm, outlier_threshold)
-    say(f"xray: {len(xkeep)} pins, rms {xcal.errors['px']['rms']:.3f} px")
+    done(f"xray: {len(xkeep)} pins, rms {xcal.errors['px']['rms']:.3f} px"
+         + (f", {len(xdropped)} outlier(s) dropped" if xdropped else ""))
     # combined check on the pins (4.6.3)
     u_of_pin = {int(p): float(u) for p, u in zip(shadow_pin, shadows.u)}
     combined, all_d = {}, []
@@ -433,11 +465,9 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
     result.frame_offset_mm = frame_offset
     result.combined_by_camera = {n: _as_floats(error_statistics(np.abs(c["u_estimated"] - c["u_extracted"]), pixel_mm))
                                  for n, c in combined.items()}
-    from foodvision.rig.coplanarity import sheet_camera, shift_camera_z
     result.beam_cameras = {n: shift_camera_z(r.calibration.camera, frame_offset[n] if compensate_frame_offset
                                              else 0.0) for n, r in ccd.items()}
     result.frame_offset_compensated = bool(compensate_frame_offset)
-    from foodvision.rig.uncertainty import mapping_uncertainty
     for name, r in ccd.items():
         c = pub["ccds"][name]
         result.uncertainty[name] = mapping_uncertainty(
@@ -445,16 +475,27 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
             height_range=float(pub.get("belt_height_range", 55.0)), image_shape=(c["height"], c["width"]))
     for name, off in frame_offset.items():
         if abs(off) > 0.05 and compensate_frame_offset:
-            result.notes.append(f"camera {name}: its face was {off:+.3f} mm from the beam plane in the calibration "
-                                f"frame (tick {ccd[name].tick}); the camera was moved by that much into the beam "
-                                "frame (the face crossing is sub-tick from the X-ray image)")
+            note = (f"camera {name}: its face was {off:+.3f} mm from the beam plane in the calibration frame (tick "
+                    f"{ccd[name].tick}); the camera was moved by that much into the beam frame (the face crossing "
+                    "is sub-tick from the X-ray image)")
+            result.notes.append(note)
+            logger.info(note)
+    done(f"combined check: rms {errors['combined']['px']['rms']:.3f} px on the pins "
+         f"({', '.join(sorted(combined))})")
     if coplanarity:
-        from foodvision.rig.coplanarity import estimate_coplanarity
         try:
             result.coplanarity = estimate_coplanarity(source, result)
         except (RuntimeError, ValueError) as exc:  # an estimate we cannot make is reported, not fatal
             result.coplanarity = {"error": str(exc)}
-            result.notes.append(f"coplanarity not estimated: {exc}")
+            note = f"coplanarity not estimated: {exc}"
+            result.notes.append(note)
+            warnings.warn(f"{note}; the LUTs assume a laser sheet in the beam plane", RigCalibrationWarning,
+                          stacklevel=2)
+            done(note)
+        else:
+            cp = result.coplanarity
+            done(f"laser sheet: offset {cp['offset_mm']:+.3f} mm, tilt_x {1e3 * cp['tilt_x']:+.2f} mrad, "
+                 f"tilt_y {1e3 * cp['tilt_y']:+.2f} mrad from the beam plane")
     plane = result.laser_sheet()
     result.sheet_cameras = {n: sheet_camera(c, plane if plane["applied"] else None)
                             for n, c in result.beam_cameras.items()}

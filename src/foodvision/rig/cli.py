@@ -1,13 +1,16 @@
-"""``foodvision rig simulate`` and ``foodvision rig calibrate`` (issue 3).
+"""``foodvision rig simulate`` and ``foodvision rig calibrate``.
 
 ``simulate --out REC --seed N --fillets K [--json]`` runs the twin's
-calibration pass (and K fillets, issue 4) into a recording folder and writes
+calibration pass (and K fillets for the inspection) into a recording folder and writes
 ``truth.json`` beside it (``--laser-sheet OFFSET_MM TILT_X TILT_Y`` misaligns
 the twin's laser sheet from the beam plane, for the calibration pass and the
 fillets alike).  ``calibrate REC --out RIG.json [--json]`` finds the
 frames, extracts every feature from the images, calibrates the four CCDs and
 the X-ray camera, writes ``RIG.json`` (+ ``RIG.luts.npz``) and the HTML report
 (next to RIG.json in ``<stem>_report/`` or in ``--report DIR``).
+
+Without ``--json`` both show a progress bar on stderr (``progress(done, total)`` of the library calls);
+what each calibration step found is logged at INFO (``foodvision -v rig calibrate ...``).
 """
 
 from __future__ import annotations
@@ -23,12 +26,28 @@ def _emit(d: dict) -> None:
     click.echo(json.dumps(d, indent=2, default=json_default))
 
 
-def _progress(enabled: bool, description: str):
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+class _Bar:
+    """A rich progress bar on stderr driven by the ``progress(done, total)`` protocol (a no-op when disabled)."""
 
-    return Progress(TextColumn(description), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                    TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled, transient=False)
+    def __init__(self, enabled: bool, description: str) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self._prog = Progress(TextColumn(description), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                              TimeElapsedColumn(), console=Console(stderr=True), disable=not enabled,
+                              transient=False)
+        self._task = None
+
+    def __enter__(self) -> _Bar:
+        self._prog.__enter__()
+        self._task = self._prog.add_task("", total=None)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._prog.__exit__(*exc)
+
+    def __call__(self, done: int, total: int | None) -> None:
+        self._prog.update(self._task, completed=done, total=total)
 
 
 @click.command("simulate")
@@ -73,14 +92,9 @@ def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig:
     except (ValueError, KeyError, TypeError, FileExistsError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
     t0 = time.perf_counter()
-    with _progress(not as_json, "simulating") as prog:
-        task = prog.add_task("sim", total=None)
-
-        def cb(done: int, total: int) -> None:
-            prog.update(task, completed=done, total=total)
-
+    with _Bar(not as_json, "simulating") as bar:
         try:
-            summary = simulate_recording(out, seed=seed, rig=rig, fillets=fillets, overwrite=force, progress=cb)
+            summary = simulate_recording(out, seed=seed, rig=rig, fillets=fillets, overwrite=force, progress=bar)
         except (FileExistsError, FileNotFoundError, RuntimeError, ValueError) as exc:
             raise click.ClickException(str(exc)) from None
     summary["seconds"] = round(time.perf_counter() - t0, 3)
@@ -115,16 +129,10 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     rep_dir = Path(report_dir) if report_dir else outp.with_name(outp.stem + "_report")
     if (rep_dir / "index.html").exists() and not force:
         raise click.ClickException(f"report '{rep_dir}' exists: pass --force to replace it, or use --report DIR")
-    msgs: list[str] = []
-
-    def say(m: str) -> None:
-        msgs.append(m)
-        if not as_json:
-            click.echo(m, err=True)
-
     try:
         src = open_source(rec)
-        cal = calibrate_rig(src, progress=say)
+        with _Bar(not as_json, "calibrating") as bar:
+            cal = calibrate_rig(src, progress=bar)
         path = cal.save(outp, overwrite=force)
         page = write_report(cal, src, rep_dir, overwrite=True)
     except (MissingFrameError, RecordingFormatError, RigCalibrationError, DotMatchError, FaceDetectionError,

@@ -31,149 +31,30 @@ scores its output against truth afterwards.
 
 from __future__ import annotations
 
+import logging
 import time
+import warnings
 from collections import deque
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from foodvision._progress import Progress, report
 from foodvision.io.atomic import atomic_write_npz
+from foodvision.xray.block import TickBlock, as_tick_block
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate
-from foodvision.xray.detection import detect_contaminants, fit_noise_model, xray_background
-from foodvision.xray.range import UNKNOWN, RangeMapper, SheetRegistration
-from foodvision.xray.stripe import METHODS
+from foodvision.xray.config import InspectorConfig
+from foodvision.xray.detection import DetectionWarning
+from foodvision.xray.product import ProductImage, ProductInspection, ProductResult, inspect_product, product_image
+from foodvision.xray.range import MEASURED, UNKNOWN, RangeMapper, SheetRegistration
+from foodvision.xray.source import blocks_from_ticks
+from foodvision.xray.stripe import detect_stripe, detect_stripe_windows
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["InspectorConfig", "Inspector", "ProductResult"]
-
-
-@dataclass
-class InspectorConfig:
-    """Parameters of the inspector (all have defaults; see ``docs/inspection.md``).
-
-    Attributes
-    ----------
-    false_alarm_rate : float
-        Nominal rate of noise-only detections per product (random-field
-        threshold, see :func:`~foodvision.xray.detection.euler_threshold`); the
-        default 1e-2 was chosen on the tuning pass (seed 100), see ``docs/inspection.md``.
-        The observed rate of clean products rejected also counts range errors
-        at rims and occlusion edges, which are not Gaussian noise
-        (``docs/inspection.md``).
-    min_size_px : int
-        Smallest detection (pixels).
-    smooth_sigma_px : float
-        Matched-filter sigma (pixels).
-    n_orientations : int
-        Elongated matched filters for slivers besides the isotropic one (0: isotropic only, the
-        default; the bank did not raise bone recall at equal false-positive rate on the tuning passes,
-        ``docs/inspection.md``).
-    along_px, across_px : float
-        Sigmas (pixels) of the elongated filters along and across their long axis.
-    hysteresis : float
-        Region-growing fraction of the seed threshold.
-    registration_px : float
-        Range-to-X-ray misregistration (pixels) in the local noise model.
-    psf_sigma_px : float or None
-        Detector blur (pixels); None: estimated from the first four products.
-    degree : int
-        Degree of f_XL in D.
-    object_mm : float
-        Range above which a pixel is product (mm of path).
-    object_attenuation : float
-        Attenuation above which a pixel is product when the range is unknown (and for the baseline).
-    end_gap_ticks : int
-        Ticks without product that end a product.
-    margin_ticks : int
-        Ticks of context kept before and after a product.
-    max_object_ticks : int
-        Longest product buffered (then inspected in pieces).
-    d_min_mm : float
-        Rim exclusion: pixels with less meat than this are not searched.
-    rim_px : int
-        Rim exclusion: the product mask is eroded by this many pixels before searching
-        (the range cannot follow the rim's steep flank, seen by no camera).
-    baseline_median_px : int
-        Window of the X-ray-only background (baseline).
-    stripe_method : str
-        Sub-pixel estimator for raw windows.
-    stripe_min_peak : float
-        Grey levels above background for a column to have a stripe.
-    save_crops : {"rejects", "all", "none"}
-        Which product crops are written.
-    """
-
-    false_alarm_rate: float = 1e-2
-    min_size_px: int = 3
-    smooth_sigma_px: float = 1.0
-    n_orientations: int = 0
-    along_px: float = 1.4
-    across_px: float = 0.9
-    hysteresis: float = 0.6
-    registration_px: float = 0.5
-    psf_sigma_px: float | None = None
-    degree: int = 2
-    object_mm: float = 1.0
-    object_attenuation: float = 0.03
-    end_gap_ticks: int = 5
-    margin_ticks: int = 4
-    max_object_ticks: int = 1500
-    d_min_mm: float = 1.5
-    rim_px: int = 2
-    baseline_median_px: int = 15
-    stripe_method: str = "cog"
-    stripe_min_peak: float = 20.0
-    stripe_background: float = 6.0
-    save_crops: str = "rejects"
-
-    def __post_init__(self) -> None:
-        if not 0 < self.false_alarm_rate < 1:
-            raise ValueError(f"false_alarm_rate must be in (0, 1), got {self.false_alarm_rate}")
-        if self.stripe_method not in METHODS:
-            raise ValueError(f"stripe_method must be one of {sorted(METHODS)}, got {self.stripe_method!r}")
-        if self.save_crops not in ("rejects", "all", "none"):
-            raise ValueError(f"save_crops must be 'rejects', 'all' or 'none', got {self.save_crops!r}")
-        if isinstance(self.n_orientations, bool) or int(self.n_orientations) != self.n_orientations \
-                or self.n_orientations < 0:
-            raise ValueError(f"n_orientations must be an integer >= 0 (0: isotropic filter only), "
-                             f"got {self.n_orientations!r}")
-        for name in ("along_px", "across_px"):
-            if not float(getattr(self, name)) > 0:
-                raise ValueError(f"{name} must be > 0 pixels (sigma of the elongated filters), "
-                                 f"got {getattr(self, name)!r}")
-        if int(self.max_object_ticks) < 16:
-            raise ValueError(f"max_object_ticks must be >= 16, got {self.max_object_ticks}")
-
-
-@dataclass
-class ProductResult:
-    """Inspection of one product (a fillet) as it left the beam."""
-
-    index: int
-    ticks: list
-    u_range: list
-    decision: str
-    reasons: list
-    detections: list
-    baseline_detections: list
-    baseline_decision: str
-    bad_ticks: int
-    filled_fraction: float
-    unknown_fraction: float
-    threshold: float
-    crop: str | None = None
-    info: dict = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"index": self.index, "ticks": self.ticks, "u_range": self.u_range, "decision": self.decision,
-                "reasons": self.reasons, "detections": [d.to_dict() for d in self.detections],
-                "baseline_decision": self.baseline_decision,
-                "baseline_detections": [d.to_dict() for d in self.baseline_detections],
-                "bad_ticks": self.bad_ticks, "filled_fraction": round(self.filled_fraction, 4),
-                "unknown_fraction": round(self.unknown_fraction, 4),
-                "threshold": round(self.threshold, 3) if np.isfinite(self.threshold) else None,
-                "crop": self.crop}
 
 
 class Inspector:
@@ -251,27 +132,23 @@ class Inspector:
             self._bands[name] = (lo.astype(np.int64), hi.astype(np.int64))
         return self._bands[name]
 
-    def _rows(self, block: dict) -> dict:
+    def _rows(self, block: TickBlock) -> dict:
         cfg = self.config
-        if block.get("profiles"):
-            return {n: np.asarray(p[0], np.float64) for n, p in block["profiles"].items() if p is not None}
-        if block.get("windows"):
-            from foodvision.xray.stripe import detect_stripe_windows
-
+        if block.profiles:
+            return {n: np.asarray(p[0], np.float64) for n, p in block.profiles.items() if p is not None}
+        if block.windows:
             out = {}
-            for n, w in block["windows"].items():
+            for n, w in block.windows.items():
                 if w is None:
                     continue
                 rows, _ = detect_stripe_windows(w[0], w[1], method=cfg.stripe_method, min_peak=cfg.stripe_min_peak,
                                                 background=cfg.stripe_background)
                 out[n] = rows
             return out
-        if block.get("frames"):
-            from foodvision.xray.stripe import detect_stripe
-
+        if block.frames:
             out = {}
-            nt = int(block["k1"]) - int(block["k0"])
-            for n, frames in block["frames"].items():
+            nt = block.n_ticks
+            for n, frames in block.frames.items():
                 if n not in self.mapper.luts:
                     continue
                 W = self.mapper.luts[n][0].shape[1]
@@ -289,13 +166,15 @@ class Inspector:
             return out
         return {}
 
-    def _xray(self, block: dict, nt: int) -> tuple[np.ndarray, np.ndarray]:
-        xr = block.get("xray")
+    def _xray(self, block: TickBlock, nt: int) -> tuple[np.ndarray, np.ndarray]:
+        xr = block.xray
         bad = np.zeros(nt, bool)
         if xr is None:
             return np.full((nt, self.n_pixels), np.nan), ~bad
         xr = np.asarray(xr)
         if xr.shape != (nt, self.n_pixels):
+            logger.debug("ticks %d-%d: X-ray lines of shape %s, expected %s: flagged bad", block.k0, block.k1 - 1,
+                         xr.shape, (nt, self.n_pixels))
             return np.full((nt, self.n_pixels), np.nan), ~bad
         A = attenuation(xr, self.dark, self.bright)
         T = np.exp(-A)
@@ -304,9 +183,22 @@ class Inspector:
         A[bad] = np.nan
         return A, bad
 
-    def feed(self, block: dict) -> list[ProductResult]:
+    def feed(self, block: TickBlock | Mapping[str, Any]) -> list[ProductResult]:
         """Process one block; return the products that finished in it.
 
+        Parameters
+        ----------
+        block : TickBlock or dict
+            The ticks ``[k0, k1)`` (:class:`~foodvision.xray.block.TickBlock`; a dict of the same keys
+            is converted).
+
+        Returns
+        -------
+        list of ProductResult
+            In stream order; usually empty (a product finishes a few ticks after it has passed).
+
+        Notes
+        -----
         With a misaligned laser sheet (``mapper.tick_offsets``) the range
         samples are registered with the X-ray lines that see the same belt
         points (:class:`~foodvision.xray.range.SheetRegistration`): the X-ray
@@ -315,7 +207,8 @@ class Inspector:
         :meth:`finish`).
         """
         t0 = time.perf_counter()
-        k0, k1 = int(block["k0"]), int(block["k1"])
+        block = as_tick_block(block)
+        k0, k1 = block.k0, block.k1
         nt = k1 - k0
         if nt <= 0:
             return []
@@ -325,15 +218,19 @@ class Inspector:
             try:
                 rows = self._rows(block)
                 D, flag = self.mapper.range_lines(rows) if rows else (None, None)
-            except (ValueError, KeyError):
+            except (ValueError, KeyError) as exc:
+                logger.debug("ticks %d-%d: no range (%s): the lines are flagged bad", k0, k1 - 1, exc)
                 D, flag = None, None
             done += self._segment(k0, A, bad, D, flag)
         else:
             if self._reg.expected_k0 is not None and self._reg.expected_k0 != k0:
+                logger.info("gap in the stream before tick %d (expected %d): pending ticks finished first", k0,
+                            self._reg.expected_k0)
                 done += self._flush_registration()  # a gap in the stream: finish the pending ticks first
             try:
                 rows = self._rows(block)
-            except (ValueError, KeyError):
+            except (ValueError, KeyError) as exc:
+                logger.debug("ticks %d-%d: no stripe rows (%s)", k0, k1 - 1, exc)
                 rows = {}
             self._xq_A.append(A)
             self._xq_bad.append(bad)
@@ -402,20 +299,34 @@ class Inspector:
             done.append(self._finish_product())
         return done
 
-    def run(self, source, progress=None, block: int = 256):
+    def run(self, source, progress: Progress | None = None, block: int = 256):
         """Inspect a whole source; yield each product's result as it leaves the beam.
 
-        ``source`` has ``blocks(block)`` (:class:`~foodvision.xray.source.ProfileSegment`,
-        :class:`~foodvision.xray.source.IterSource`) or is an iterable of
-        ``TickData`` (the live twin, a frames recording).
-        """
-        from foodvision.xray.source import blocks_from_ticks
+        Parameters
+        ----------
+        source
+            Has ``blocks(block)`` (:class:`~foodvision.xray.source.ProfileSegment`,
+            :class:`~foodvision.xray.source.IterSource`) or is an iterable of ``TickData`` (the live
+            twin, a frames recording).
+        progress : callable(done, total), optional
+            Called after each block with the ticks inspected so far and the ticks of the source
+            (``len(source)``; None when the source has no length), the protocol of
+            :mod:`foodvision._progress`.
+        block : int
+            Ticks per block, for sources that cut their own blocks.
 
+        Yields
+        ------
+        ProductResult
+        """
         it = source.blocks(block) if hasattr(source, "blocks") else blocks_from_ticks(source, self.n_pixels)
+        try:
+            total = len(source)
+        except TypeError:
+            total = None
         for b in it:
             yield from self.feed(b)
-            if progress is not None:
-                progress(self.ticks_seen)
+            report(progress, self.ticks_seen, total)
         yield from self.finish()
 
     # ------------------------------------------------------------------ per product
@@ -438,15 +349,9 @@ class Inspector:
         self._psf_seen += 1
         return float(self._PSF_GRID[int(np.argmin(self._psf_scores))])
 
-    def _eroded(self, mask: np.ndarray) -> np.ndarray:
-        from scipy.ndimage import binary_erosion
-
-        r = int(self.config.rim_px)
-        if r <= 0:
-            return mask
-        return binary_erosion(mask, structure=np.ones((2 * r + 1, 2 * r + 1), bool), border_value=0)
-
-    def _finish_product(self) -> ProductResult:
+    def _take_product(self) -> list:
+        """The buffered lines of the product that has passed (with the context before it); keeps the last
+        ``margin_ticks`` lines as context of the next."""
         cfg = self.config
         rows = list(self._pre) + self._buf
         self._pre.clear()
@@ -455,97 +360,62 @@ class Inspector:
         self._gap = 0
         for r in tail:
             self._pre.append(r)
-        ticks = np.array([r[0] for r in rows])
-        A = np.stack([r[1] for r in rows])
-        D = np.stack([r[2] for r in rows])
-        F = np.stack([r[3] for r in rows])
-        bad = np.array([r[4] for r in rows])
-        # columns of the product
-        prodpix = ((D > cfg.object_mm) & (F != UNKNOWN)) | (np.nan_to_num(A) > 3 * cfg.object_attenuation)
-        cols = np.nonzero(prodpix.any(axis=0))[0]
-        if cols.size == 0:
-            cols = np.arange(self.n_pixels)
-        u0 = max(0, int(cols.min()) - 10)
-        u1 = min(self.n_pixels, int(cols.max()) + 11)
-        A = A[:, u0:u1]
-        D = D[:, u0:u1]
-        F = F[:, u0:u1]
-        good = ~bad[:, None] & (F != UNKNOWN) & np.isfinite(A) & np.isfinite(D)
-        # f_XL from the data itself (measured pixels only; robust to contaminants)
-        self.acc.add(D, A, good & (F == 0))
+        return rows
+
+    def _learn(self, image: ProductImage) -> None:
+        """f_XL from the data itself (measured pixels only; robust to contaminants), and the detector blur
+        from the first products when the configuration does not fix it."""
+        cfg = self.config
+        A, D, good = image.attenuation, image.range_mm, image.good
+        self.acc.add(D, A, good & (image.flags == MEASURED))
+        first = self.mapping is None
         try:
             self.mapping = self.acc.fit(cfg.degree)
             self.mapping_history.append([float(c) for c in self.mapping.coef_])
-        except ValueError:
-            pass
-        index = self._n_products
-        self._n_products += 1
-        reasons = []
-        if bad.any():
-            reasons.append("incomplete: bad line(s) in the product")
-        dets, info, thr, zfield = [], {}, float("nan"), None
-        Dz = np.where(good, D, 0.0)
-        Az = np.where(good, A, 0.0)
-        resid = np.zeros_like(Az)
-        if self.mapping is not None:
-            if self.config.psf_sigma_px is None and self._psf_seen < self._PSF_PRODUCTS:
-                self.psf_sigma_px = self._estimate_psf(A, D, good & (D > cfg.d_min_mm))
-            comp = compensate(Az, self.mapping, Dz, self.psf_sigma_px)
-            resid = np.where(good, comp["log"], 0.0)
-            inside = (D > cfg.object_mm) & (np.nan_to_num(A) > cfg.object_attenuation)  # range and X-ray agree
-            valid = good & (D > cfg.d_min_mm) & self._eroded(inside)
-            sig, nm = fit_noise_model(resid, np.exp(-comp["pseudo"]), valid, comp["pseudo"], cfg.registration_px)
-            dets, info = detect_contaminants(resid, sig, valid, false_alarm_rate=cfg.false_alarm_rate,
-                                             smooth_sigma_px=cfg.smooth_sigma_px,
-                                             blur_sigma_px=self.psf_sigma_px or 0.0, min_size_px=cfg.min_size_px,
-                                             hysteresis=cfg.hysteresis, tick0=int(ticks[0]), u0=u0,
-                                             pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
-                                             n_orientations=cfg.n_orientations, along_px=cfg.along_px,
-                                             across_px=cfg.across_px, return_field=self.crops_dir is not None)
-            zfield = info.pop("z", None)
-            thr = info.get("threshold", float("nan"))
+        except ValueError as exc:
+            logger.debug("product %d: f_XL not refitted (%s)", image.index, exc)
         else:
-            reasons.append("no f_XL yet")
-        if dets:
-            reasons.append(f"{len(dets)} detection(s)")
-        # baseline: the same detector, uncompensated, against an X-ray-only background
-        mask_b = ~bad[:, None] & np.isfinite(A) & (np.nan_to_num(A) > cfg.object_attenuation)
-        Ab = np.where(mask_b, A, 0.0)
-        bg = xray_background(Ab, mask_b, cfg.baseline_median_px)
-        rb = np.where(mask_b, Ab - bg, 0.0)
-        vb = mask_b & self._eroded(mask_b)
-        sig_b, _ = fit_noise_model(rb, np.exp(-bg), vb)
-        dets_b, _ = detect_contaminants(rb, sig_b, vb, false_alarm_rate=cfg.false_alarm_rate,
-                                        smooth_sigma_px=cfg.smooth_sigma_px, blur_sigma_px=self.psf_sigma_px or 0.0,
-                                        min_size_px=cfg.min_size_px, hysteresis=cfg.hysteresis,
-                                        tick0=int(ticks[0]), u0=u0, pitch_mm=self.pitch_mm, pixel_mm=self.pixel_mm,
-                                        n_orientations=cfg.n_orientations, along_px=cfg.along_px,
-                                        across_px=cfg.across_px)
-        decision = "reject" if (dets or bad.any() or self.mapping is None) else "accept"
-        decision_b = "reject" if (dets_b or bad.any()) else "accept"
-        prod = (D > cfg.object_mm) & (F != UNKNOWN)
-        n_prod = max(int(prod.sum()), 1)
-        res = ProductResult(index=index, ticks=[int(ticks[0]), int(ticks[-1])], u_range=[u0, u1 - 1],
-                            decision=decision, reasons=reasons, detections=dets, baseline_detections=dets_b,
-                            baseline_decision=decision_b, bad_ticks=int(bad.sum()),
-                            filled_fraction=float(((F == 1) & (D > cfg.object_mm)).sum() / n_prod),
-                            unknown_fraction=float((F == UNKNOWN).mean()), threshold=thr,
-                            info={"psf_sigma_px": self.psf_sigma_px, **{k: v for k, v in info.items()}})
+            if first:
+                logger.info("f_XL first fitted on product %d: coefficients %s", image.index,
+                            [round(float(c), 5) for c in self.mapping.coef_])
+        if self.mapping is not None and cfg.psf_sigma_px is None and self._psf_seen < self._PSF_PRODUCTS:
+            self.psf_sigma_px = self._estimate_psf(A, D, good & (D > cfg.d_min_mm))
+            if self._psf_seen == self._PSF_PRODUCTS:
+                logger.info("detector blur estimated from %d products: sigma %.2f px (now fixed)",
+                            self._PSF_PRODUCTS, self.psf_sigma_px)
+
+    def _persist(self, inspection: ProductInspection) -> ProductResult:
+        """Write the product's crop (as ``save_crops`` says), append a reject to the audit log, warn about a
+        product that could not be fully inspected; return its result (``crop`` set)."""
+        cfg = self.config
+        res = inspection.result
+        im = inspection.image
+        if self.mapping is None or im.bad.any():
+            why = "; ".join(r for r in res.reasons if not r.endswith("detection(s)"))
+            warnings.warn(f"product {res.index} (ticks {res.ticks[0]}-{res.ticks[1]}) rejected without a full "
+                          f"inspection: {why}", DetectionWarning, stacklevel=2)
         want_crop = self.crops_dir is not None and (cfg.save_crops == "all"
-                                                    or (cfg.save_crops == "rejects" and decision == "reject"))
+                                                    or (cfg.save_crops == "rejects" and res.decision == "reject"))
         if want_crop:
             self.crops_dir.mkdir(parents=True, exist_ok=True)
-            extra = {"z": zfield.astype(np.float16), "threshold": thr} if zfield is not None else {}
-            name = f"product_{index:05d}.npz"
-            atomic_write_npz(self.crops_dir / name, dict(A=A.astype(np.float32), D=D.astype(np.float32),
-                                                         residual=resid.astype(np.float32),
-                                                         baseline=rb.astype(np.float32), flag=F,
-                                                         tick0=int(ticks[0]), u0=u0, **extra), overwrite=True)
+            name = f"product_{res.index:05d}.npz"
+            atomic_write_npz(self.crops_dir / name, inspection.crop_arrays(), overwrite=True)
             res.crop = name
-        if self.audit is not None and decision == "reject":
-            self.audit.append({"event": "reject", "product": index, "tick": res.ticks,
+        if self.audit is not None and res.decision == "reject":
+            self.audit.append({"event": "reject", "product": res.index, "tick": res.ticks,
                                "position_mm": {"along": [res.ticks[0] * self.pitch_mm, res.ticks[1] * self.pitch_mm],
-                                               "across": [u0 * self.pixel_mm, (u1 - 1) * self.pixel_mm]},
-                               "reasons": reasons, "detections": [d.to_dict() for d in dets],
+                                               "across": [im.u0 * self.pixel_mm, (im.u1 - 1) * self.pixel_mm]},
+                               "reasons": res.reasons, "detections": [d.to_dict() for d in res.detections],
                                "crop": res.crop})
+        logger.debug("product %d (ticks %d-%d): %s, %d detection(s)", res.index, res.ticks[0], res.ticks[1],
+                     res.decision, len(res.detections))
         return res
+
+    def _finish_product(self) -> ProductResult:
+        """The product in the buffer has passed: crop it, learn from it, inspect it, persist the result."""
+        image = product_image(self._take_product(), self._n_products, self.n_pixels, self.config)
+        self._n_products += 1
+        self._learn(image)
+        inspection = inspect_product(image, self.mapping, self.psf_sigma_px, self.config, pitch_mm=self.pitch_mm,
+                                     pixel_mm=self.pixel_mm, return_field=self.crops_dir is not None)
+        return self._persist(inspection)

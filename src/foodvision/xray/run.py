@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 from typing import Any
 
-
+from foodvision._progress import Progress
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.xray.pipeline import Inspector, InspectorConfig
@@ -14,6 +15,8 @@ from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts,
 from foodvision.xray.source import open_fillet_pass
 
 __all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
+
+logger = logging.getLogger(__name__)
 
 
 def _finite(obj: Any) -> Any:
@@ -85,7 +88,7 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
-                      progress=None, report: bool = True, block: int = 256,
+                      progress: Progress | None = None, report: bool = True, block: int = 256,
                       sheet_delay: bool = True) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
@@ -102,7 +105,9 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     config : InspectorConfig, optional
     belt_speed_m_s : float
         Line speed for the real-time factor (0.42 m/s = 25 m/min).
-    progress : callable(ticks_done, n_ticks), optional
+    progress : callable(done, total), optional
+        Called after each block with the ticks inspected and the ticks of the pass (the protocol of
+        :mod:`foodvision._progress`).
     sheet_delay : bool
         Register the range with the X-ray lines through the laser sheet's tick
         offsets when the rig's sheet is off the beam plane (default; see
@@ -143,14 +148,18 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     dark, bright = seg.xray_references()
     cfg = config or InspectorConfig(save_crops="all")
     products = []
+    logger.info("inspecting %s (%d ticks, sheet delay %s) into %s", rec, seg.n_ticks,
+                "applied" if reg is not None else "not applied", out)
     with AuditLog(audit_path, fsync=False) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
                          crops_dir=out / "crops")
         t0 = time.perf_counter()
-        for r in insp.run(seg, progress=(lambda k: progress(k, seg.n_ticks)) if progress else None, block=block):
+        for r in insp.run(seg, progress=progress, block=block):
             products.append(r.to_dict())
         wall = time.perf_counter() - t0
     check = verify_audit_log(audit_path)
+    logger.info("%d products, %d rejected, in %.1f s; audit log ok: %s", len(products),
+                sum(p["decision"] == "reject" for p in products), wall, check.ok)
     line_seconds = seg.n_ticks * pitch / 1000.0 / belt_speed_m_s
     rt = line_seconds / wall if wall > 0 else float("inf")
     summary: dict[str, Any] = {"fillets": None, "products": len(products), "false_positive_fillets": None,

@@ -1,20 +1,8 @@
 """Product-pass sources for the inspector: a recorded ``"profiles"`` segment, or any live stream.
 
-What the inspector consumes is a stream of *blocks* of consecutive ticks:
-
-``k0``, ``k1``
-    tick range [k0, k1) (segment-relative),
-``xray``
-    uint16 (k1 - k0, n_pixels) raw detector lines (a row of zeros marks a
-    dropped line; None: the whole block's lines are missing),
-``profiles``
-    {camera: (row, amp)}: the smart camera's stripe profile, row float
-    (k1 - k0, cols) in CCD pixels (NaN: no stripe), amp the peak grey level; or
-``windows``
-    {camera: (window uint8 (k1 - k0, cols, W), row0 int (k1 - k0, cols))}
-    raw column windows for the pipeline's own sub-pixel estimator; or
-``frames``
-    {camera: uint8 (k1 - k0, H, W) or a list with None for dropped frames}.
+What the inspector consumes is a stream of *blocks* of consecutive ticks,
+:class:`~foodvision.xray.block.TickBlock` (X-ray lines plus stripe profiles,
+raw column windows or full frames; see its attributes for shapes and units).
 
 :class:`ProfileSegment` reads the production storage (``docs/recording.md``,
 "Fillet pass") and also implements the project's
@@ -35,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from foodvision.io.recording import MissingFrameError, Recording, RecordingFormatError, TickData, register_segment_kind
+from foodvision.xray.block import TickBlock, as_tick_block
 
 __all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
            "ROW_MISSING"]
@@ -136,17 +125,17 @@ class ProfileSegment:
             self._prof = out
         return self._prof
 
-    def blocks(self, block: int = 256) -> Iterator[dict]:
-        """Blocks of ``block`` ticks (constant memory)."""
+    def blocks(self, block: int = 256) -> Iterator[TickBlock]:
+        """Blocks of ``block`` ticks (constant memory), with the stripe profiles decoded to CCD rows."""
         if int(block) < 1:
             raise ValueError(f"block must be >= 1, got {block}")
         xr = self.xray_lines()
         prof = self.profiles()
         for k0 in range(0, self.n_ticks, int(block)):
             k1 = min(self.n_ticks, k0 + int(block))
-            yield {"k0": k0, "k1": k1, "xray": np.array(xr[k0:k1]),
-                   "profiles": {c: (decode_rows(r[k0:k1], self.scale, self.missing), np.array(a[k0:k1]))
-                                for c, (r, a) in prof.items()}}
+            yield TickBlock(k0, k1, xray=np.array(xr[k0:k1]),
+                            profiles={c: (decode_rows(r[k0:k1], self.scale, self.missing), np.array(a[k0:k1]))
+                                      for c, (r, a) in prof.items()})
 
     def __iter__(self) -> Iterator[TickData]:
         xr = self.xray_lines()
@@ -181,6 +170,7 @@ def open_fillet_pass(recording, segment: str | None = None) -> ProfileSegment:
 class IterSource:
     """Wrap an iterator of blocks (e.g. :func:`foodvision.sim.poultry.iter_fillet_pass`) as a block source.
 
+    The items are :class:`~foodvision.xray.block.TickBlock` or dicts of the same keys (converted).
     ``blocks`` may start with a references item ``{"k0": 0, "k1": 0, "dark":
     ..., "bright": ...}``, or pass ``dark`` and ``bright``.
     """
@@ -199,15 +189,21 @@ class IterSource:
     def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
         return self._refs
 
-    def blocks(self, block: int = 256) -> Iterator[dict]:
-        yield from self._it
+    def blocks(self, block: int = 256) -> Iterator[TickBlock]:
+        """The wrapped blocks as they come (``block`` is ignored: the producer chose the size)."""
+        for b in self._it:
+            yield as_tick_block(b)
 
     def __len__(self) -> int:
         return self.n_ticks
 
 
-def blocks_from_ticks(source, n_pixels: int, block: int = 64) -> Iterator[dict]:
-    """Group a ``TickData`` stream (e.g. the live twin, full CCD frames) into blocks of ``frames``."""
+def blocks_from_ticks(source, n_pixels: int, block: int = 64) -> Iterator[TickBlock]:
+    """Group a ``TickData`` stream (e.g. the live twin, full CCD frames) into blocks of ``frames``.
+
+    A block ends after ``block`` ticks or at a gap in the tick numbers; a missing or wrongly sized
+    X-ray line becomes a row of zeros (a dropped line).
+    """
     buf: list[TickData] = []
     first = None
     ticks = getattr(source, "ticks", None)
@@ -220,8 +216,8 @@ def blocks_from_ticks(source, n_pixels: int, block: int = 64) -> Iterator[dict]:
             if td.xray_line is not None and np.shape(td.xray_line) == (n_pixels,):
                 lines[i] = td.xray_line
         cams = sorted({c for td in items for c in td.frames})
-        return {"k0": k0, "k1": k0 + len(items), "xray": lines,
-                "frames": {c: [td.frames.get(c) for td in items] for c in cams}}
+        return TickBlock(k0, k0 + len(items), xray=lines,
+                         frames={c: [td.frames.get(c) for td in items] for c in cams})
 
     for td in source:
         if first is None:
