@@ -299,7 +299,7 @@ def oracle_bound(capture_dir: str, max_size_mm: float = 3.5) -> None:
     from scipy.ndimage import gaussian_filter1d
     from scipy.stats import norm
 
-    import foodvision.xray.pipeline as pipeline
+    import foodvision.xray.product as pipeline  # where the inspector calls the detector
     from foodvision.sim.poultry import render_xray_lines
     from foodvision.xray.detection import _kernels, estimate_smoothness, euler_threshold, whitened_filter
     from foodvision.xray.pipeline import InspectorConfig
@@ -309,8 +309,8 @@ def oracle_bound(capture_dir: str, max_size_mm: float = 3.5) -> None:
     seen = []
     orig = pipeline.detect_contaminants
 
-    def spy(residual, sigma, valid, **kw):
-        out = orig(residual, sigma, valid, **kw)
+    def spy(residual, sigma, valid, *args, **kw):
+        out = orig(residual, sigma, valid, *args, **kw)
         seen.append((residual, sigma, valid))
         return out
 

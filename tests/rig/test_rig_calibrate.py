@@ -24,7 +24,7 @@ def _as_json(cal):
 def test_default_rig_meets_table_4_3_and_truth(default_calibration, live_pass):
     cal, rig = default_calibration
     assert set(cal.errors) == {"A1", "A2", "B1", "B2", "xray", "combined"}
-    for k, e in cal.errors.items():
+    for e in cal.errors.values():
         assert set(e) >= {"px", "mm"} and set(e["px"]) >= {"mean", "rms", "std", "max"}
     # feature noise like the text's (table 4.1)
     for n in ("A1", "A2", "B1", "B2"):

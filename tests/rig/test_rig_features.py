@@ -5,8 +5,7 @@ import pytest
 from tolerances import TOL
 
 from foodvision.rig.dots import DotMatchError, detect_dots, match_grid
-from foodvision.rig.xray_features import (FaceDetectionError, PinShadowError, find_faces, find_pin_shadows,
-                                          select_frames)
+from foodvision.rig.xray_features import FaceDetectionError, PinShadowError, find_faces, find_pin_shadows, select_frames
 from foodvision.sim.rig import default_rig
 from foodvision.sim.twin import LiveSource, RigTwin
 

@@ -1,11 +1,10 @@
 """Thresholds of the detector: false-alarm rate on noise fields, the rotation-space EC of the oriented bank,
 and the noise of the compensated image (issue 4)."""
 
-import math
-
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from tolerances import TOL
 
 from foodvision.xray.detection import detect_contaminants, euler_threshold, orientation_roughness

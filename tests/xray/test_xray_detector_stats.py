@@ -4,12 +4,18 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import ndimage as ndi
 from tolerances import TOL
 
-from foodvision.xray.detection import (_kernels, detect_contaminants, estimate_smoothness, euler_threshold,
-                                       whitened_filter)
+from foodvision.xray.detection import (
+    _kernels,
+    detect_contaminants,
+    estimate_smoothness,
+    euler_threshold,
+    whitened_filter,
+)
 
 
 def _ellipse(shape=(160, 200)):

@@ -4,7 +4,9 @@ from foodvision.xray.evaluate import evaluate
 
 
 def _truth():
-    bone = lambda kind, size, tick, u: {"category": "bone", "kind": kind, "size_mm": size, "tick": tick, "u": u}
+    def bone(kind, size, tick, u):
+        return {"category": "bone", "kind": kind, "size_mm": size, "tick": tick, "u": u}
+
     return {"fillets": [
         {"index": 0, "ticks": [0, 100], "contaminants": [bone("bone_calcified", 2.5, 20, 50),
                                                          bone("bone_partial", 2.2, 60, 80)]},
@@ -19,7 +21,9 @@ def _product(t0, t1, dets, decision):
 
 
 def test_recall_by_kind_and_false_positive_fillets():
-    box = lambda t, u: {"bbox": [t - 1, t + 1, u - 1, u + 1]}
+    def box(t, u):
+        return {"bbox": [t - 1, t + 1, u - 1, u + 1]}
+
     products = [_product(0, 100, [box(20, 50)], "reject"),                  # calcified hit, partial missed
                 _product(200, 300, [box(250, 40), box(230, 90)], "reject"),  # both hit
                 _product(400, 500, [box(450, 10)], "reject")]                # clean fillet rejected

@@ -1,12 +1,12 @@
-import json
 import copy
+import json
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from threadpoolctl import threadpool_limits
 
-from foodvision.io.audit import verify_audit_log, AuditLog
+from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.xray.detection import detect_contaminants, detection_threshold
 from foodvision.xray.evaluate import evaluate
 from foodvision.xray.pipeline import Inspector, InspectorConfig

@@ -27,7 +27,7 @@ def test_stripe_windows_against_rendered_truth(rig):
     mid = (k0 + k1) // 2
     st_ = render_stripe_windows(lay, rig, mid - 20, mid + 20, seed=5)
     errs = []
-    for name, d in st_.items():
+    for d in st_.values():
         # the stripe on meat is wide (subsurface scattering): the thresholded centre of gravity is the estimator
         rows, _ = detect_stripe_windows(d["window"], d["row0"], method="cog", background=6.0)
         ok = np.isfinite(rows) & np.isfinite(d["row_true"]) & d["on_meat"]

@@ -12,14 +12,27 @@ The calibration modules never import :mod:`foodvision.sim` (only ``cli.simulate`
 the calibration sees only a source (recording or live twin).
 """
 
-from foodvision.rig.calibrate import (RigCalibration, RigCalibrationError, RigCalibrationWarning,
-                                      calibrate_ccd_from_frame, calibrate_rig, load_rig_calibration)
+from foodvision.rig.calibrate import (
+    RigCalibration,
+    RigCalibrationError,
+    RigCalibrationWarning,
+    calibrate_ccd_from_frame,
+    calibrate_rig,
+    load_rig_calibration,
+)
 from foodvision.rig.coplanarity import estimate_coplanarity, laser_points, stripe_peaks
 from foodvision.rig.dots import Blobs, DotMatchError, GridMatch, detect_dots, match_grid
-from foodvision.rig.xray_features import (FaceDetectionError, FaceTicks, PinShadowError, PinShadows, find_faces,
-                                          find_pin_shadows, select_frames)
+from foodvision.rig.xray_features import (
+    FaceDetectionError,
+    FaceTicks,
+    PinShadowError,
+    PinShadows,
+    find_faces,
+    find_pin_shadows,
+    select_frames,
+)
 
 __all__ = ["RigCalibration", "RigCalibrationError", "RigCalibrationWarning", "calibrate_rig",
-           "calibrate_ccd_from_frame", "load_rig_calibration", "estimate_coplanarity", "laser_points", "stripe_peaks", "Blobs", "GridMatch",
-           "DotMatchError", "detect_dots", "match_grid", "FaceDetectionError", "FaceTicks", "PinShadowError",
-           "PinShadows", "find_faces", "find_pin_shadows", "select_frames"]
+           "calibrate_ccd_from_frame", "load_rig_calibration", "estimate_coplanarity", "laser_points", "stripe_peaks",
+           "Blobs", "GridMatch", "DotMatchError", "detect_dots", "match_grid", "FaceDetectionError", "FaceTicks",
+           "PinShadowError", "PinShadows", "find_faces", "find_pin_shadows", "select_frames"]

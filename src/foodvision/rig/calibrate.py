@@ -45,9 +45,18 @@ from typing import Any
 import numpy as np
 
 from foodvision._progress import Progress, report
-from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCamera, SensorConstants,
-                               TsaiCalibration, TsaiCamera, build_ccd_xray_luts, calibrate_linescan, calibrate_tsai,
-                               error_statistics)
+from foodvision.camera import (
+    CalibrationError,
+    LineScanCalibration,
+    LineScanCamera,
+    SensorConstants,
+    TsaiCalibration,
+    TsaiCamera,
+    build_ccd_xray_luts,
+    calibrate_linescan,
+    calibrate_tsai,
+    error_statistics,
+)
 from foodvision.camera.stats import find_outliers
 from foodvision.io.atomic import atomic_write_json, atomic_write_npz
 from foodvision.io.jsonfile import read_json

@@ -21,13 +21,29 @@ Conventions: ``docs/conventions.md`` ("Inspection"); usage: ``docs/inspection.md
 from foodvision.xray.block import TickBlock
 from foodvision.xray.compensation import XLAccumulator, XLMapping, attenuation, compensate, pseudo_xray
 from foodvision.xray.config import InspectorConfig
-from foodvision.xray.detection import (Detection, DetectionWarning, DetectorParams, detect_contaminants,
-                                       detection_threshold, estimate_smoothness, euler_threshold, fit_noise_model,
-                                       orientation_roughness, whitened_filter)
+from foodvision.xray.detection import (
+    Detection,
+    DetectionWarning,
+    DetectorParams,
+    detect_contaminants,
+    detection_threshold,
+    estimate_smoothness,
+    euler_threshold,
+    fit_noise_model,
+    orientation_roughness,
+    whitened_filter,
+)
 from foodvision.xray.pipeline import Inspector
 from foodvision.xray.product import ProductImage, ProductInspection, ProductResult, inspect_product
-from foodvision.xray.range import (FILLED, MEASURED, UNKNOWN, RangeMapper, SheetRegistration, load_rig_luts,
-                                   sheet_tick_offsets)
+from foodvision.xray.range import (
+    FILLED,
+    MEASURED,
+    UNKNOWN,
+    RangeMapper,
+    SheetRegistration,
+    load_rig_luts,
+    sheet_tick_offsets,
+)
 from foodvision.xray.stripe import detect_stripe, detect_stripe_windows
 
 __all__ = ["XLMapping", "XLAccumulator", "attenuation", "compensate", "pseudo_xray", "Detection",

@@ -142,7 +142,7 @@ class XLMapping(RegressorMixin, BaseEstimator):
         beta = np.zeros(P.shape[1])
         scale = 0.0
         n_iter = 0
-        for n_iter in range(1, int(self.max_iter) + 1):
+        for n_iter in range(1, int(self.max_iter) + 1):  # noqa: B007 (the count is kept: n_iter_)
             sw = np.sqrt(w)
             beta_new, *_ = np.linalg.lstsq(Ps * sw[:, None], y * sw, rcond=None)
             res = y - Ps @ beta_new

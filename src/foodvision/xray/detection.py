@@ -46,8 +46,13 @@ from scipy import ndimage as ndi
 from foodvision._validation import check_positive
 from foodvision.xray._templates import matched_filters as _kernels  # also imported by tests and benchmarks
 from foodvision.xray.noise import fit_noise_model, noise_sigma, xray_background
-from foodvision.xray.threshold import (check_false_alarm_rate, detection_threshold, estimate_smoothness,
-                                       euler_threshold, orientation_roughness)
+from foodvision.xray.threshold import (
+    check_false_alarm_rate,
+    detection_threshold,
+    estimate_smoothness,
+    euler_threshold,
+    orientation_roughness,
+)
 
 __all__ = ["Detection", "DetectorParams", "DetectionWarning", "detection_threshold", "euler_threshold",
            "estimate_smoothness", "orientation_roughness", "whitened_filter", "noise_sigma", "fit_noise_model",

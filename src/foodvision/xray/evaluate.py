@@ -13,7 +13,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-
 __all__ = ["SIZE_BINS_MM", "evaluate", "load_truth"]
 
 #: Size bins (largest dimension, mm) reported per category.
@@ -45,7 +44,7 @@ def _match_products(truth: dict, products: list[dict]) -> dict[int, list[dict]]:
     out: dict[int, list[dict]] = {}
     for f in truth["fillets"]:
         a0, a1 = f["ticks"]
-        best, ov = [], 0
+        best = []
         for p in products:
             b0, b1 = p["ticks"]
             o = min(a1, b1) - max(a0, b0)

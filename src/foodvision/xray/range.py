@@ -110,7 +110,7 @@ class RangeMapper:
             object.__setattr__(self, "tick_offsets", taus)
 
     @classmethod
-    def from_rig(cls, rig_json, *, sheet_delay: bool = True, **kwargs) -> "RangeMapper":
+    def from_rig(cls, rig_json, *, sheet_delay: bool = True, **kwargs) -> RangeMapper:
         """The mapper of a calibrated rig (``RIG.json`` path or dict): :func:`load_rig_luts` + tick offsets.
 
         ``kwargs`` go to the constructor (``max_gap``, ``max_fill``).

@@ -106,7 +106,6 @@ def write_report(folder, summary: dict, products: list[dict], crops_dir=None, tr
                       + f" (robust scale {summary['f_xl'].get('scale', float('nan')):.4g})")
     rep.heading("Worst cases (fig. 4.20 style)")
     first = 0  # product and truth ticks are both segment-relative
-    tf = {f["index"]: f for f in truth["fillets"]} if truth else {}
     bymatch = {}
     if truth:
         for f in truth["fillets"]:
