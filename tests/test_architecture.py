@@ -162,14 +162,35 @@ def test_module_never_imports_the_simulators(path):
     assert not [m for m in _imports(path) if m.startswith("foodvision.sim")]
 
 
+def _path_to(graph: dict[str, dict[str, int]], start: str, wanted) -> list[str] | None:
+    """The shortest import chain from ``start`` to a module for which ``wanted(name)`` holds (breadth first)."""
+    prev = {start: None}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for v in frontier:
+            for w in sorted(graph.get(v, {})):
+                if w in prev:
+                    continue
+                prev[w] = v
+                if wanted(w):
+                    chain = [w]
+                    while prev[chain[-1]] is not None:
+                        chain.append(prev[chain[-1]])
+                    return chain[::-1]
+                nxt.append(w)
+        frontier = nxt
+    return None
+
+
 @pytest.mark.parametrize("path", PIPELINE_WITHOUT_SIM, ids=lambda p: str(p.relative_to(SRC)))
 def test_inspection_and_calibration_modules_never_import_the_simulators(path):
-    """xray/ and rig/ see only sources (recordings, the live twin passed in), never the simulator itself."""
+    """xray/ and rig/ see only sources (recordings, the live twin passed in), never the simulator itself,
+    neither directly nor through another foodvision module."""
     graph = _import_graph()
-    name = _module_name(path)
-    sim = {m: line for m, line in graph[name].items() if m == "foodvision.sim" or m.startswith("foodvision.sim.")}
-    assert not sim, f"{path.relative_to(SRC.parent)} imports the simulator: " + ", ".join(
-        f"{m} (line {line})" for m, line in sim.items())
+    chain = _path_to(graph, _module_name(path), lambda m: m == "foodvision.sim" or m.startswith("foodvision.sim."))
+    assert chain is None, f"{path.relative_to(SRC.parent)} imports the simulator: " + " -> ".join(
+        f"{a} (line {graph[a][b]})" for a, b in zip(chain, chain[1:])) + f" -> {chain[-1]}"
 
 
 def test_walnut_dataset_imports_the_generator_only_inside_synthesize():
@@ -194,11 +215,13 @@ def test_known_cycles_still_exist():
 
 
 def test_cycle_finder_finds_a_cycle_and_names_its_lines():
-    """The detector itself: a three-module cycle with a function-local and a relative import, and a tail."""
+    """The detector itself: a three-module cycle with a tail, and a chain to a forbidden module."""
     graph = {"p.a": {"p.b": 3}, "p.b": {"p.c": 7}, "p.c": {"p.a": 12, "p.d": 2}, "p.d": {}}
     assert _cycles(graph) == [["p.a", "p.b", "p.c"]]
     assert _one_cycle(graph, ["p.a", "p.b", "p.c"]) == ["p.a", "p.b", "p.c", "p.a"]
     assert _cycles({"p.a": {"p.b": 1}, "p.b": {}}) == []
+    assert _path_to(graph, "p.a", lambda m: m == "p.d") == ["p.a", "p.b", "p.c", "p.d"]
+    assert _path_to(graph, "p.d", lambda m: m == "p.a") is None
 
 
 def test_import_graph_resolves_relative_and_local_imports(tmp_path):

@@ -24,6 +24,14 @@ Per block of ticks (constant memory whatever the pass length):
    (the baseline).  A product with any detection, or with a bad line in it
    (fail-safe: it was not fully inspected), is rejected; every reject is
    appended to the hash-chained audit log with a reference to its image crop.
+   The inspection of one product is the pure function
+   :func:`foodvision.xray.product.inspect_product`; the inspector learns f_XL
+   and the detector blur from the products and persists each result.
+
+A product rejected without a full inspection (a bad line, no f_XL yet) also
+raises a :class:`~foodvision.xray.detection.DetectionWarning`; the logger
+``foodvision.xray.pipeline`` records the state changes (f_XL first fitted, blur
+estimate fixed, gaps in the stream) at INFO and each product at DEBUG.
 
 The pipeline never reads simulator truth; :mod:`foodvision.xray.evaluate`
 scores its output against truth afterwards.
