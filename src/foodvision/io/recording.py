@@ -37,10 +37,16 @@ import tifffile
 from foodvision.io.atomic import atomic_write_json
 
 __all__ = ["RECORDING_FORMAT", "RECORDING_VERSION", "RecordingWriter", "Recording", "FramesSegment",
-           "SegmentWriter", "MissingFrameError", "RecordingFormatError", "register_segment_kind"]
+           "SegmentWriter", "MissingFrameError", "RecordingFormatError", "register_segment_kind", "ROW_SCALE",
+           "ROW_MISSING", "encode_rows", "decode_rows"]
 
 RECORDING_FORMAT = "foodvision-recording"
 RECORDING_VERSION = 1
+
+#: Stripe rows of a ``"profiles"`` segment are stored as uint16 in 1/ROW_SCALE pixel
+#: (``docs/recording.md``, "Fillet pass"); ROW_MISSING marks a column without stripe.
+ROW_SCALE = 64
+ROW_MISSING = 65535
 
 
 class RecordingFormatError(ValueError):
@@ -54,6 +60,61 @@ class MissingFrameError(LookupError):
         super().__init__(f"camera {camera}, frame (tick) {tick}: {reason}")
         self.camera = camera
         self.tick = tick
+
+
+# ============================================================================= stripe-row codec
+def encode_rows(row: np.ndarray) -> np.ndarray:
+    """Float stripe rows -> the uint16 fixed point of a ``"profiles"`` segment.
+
+    Parameters
+    ----------
+    row : array_like of float
+        Sub-pixel CCD rows (pixels, any shape); NaN, negative or too large
+        (``>= (ROW_MISSING - 1) / ROW_SCALE``) values mean "no stripe".
+
+    Returns
+    -------
+    ndarray of uint16, the shape of ``row``
+        ``rint(row * ROW_SCALE)`` (1/64 pixel), :data:`ROW_MISSING` where there is no stripe.
+
+    Examples
+    --------
+    >>> encode_rows([1.5, float("nan")]).tolist()
+    [96, 65535]
+    """
+    r = np.asarray(row, dtype=np.float64)
+    ok = np.isfinite(r) & (r >= 0) & (r < (ROW_MISSING - 1) / ROW_SCALE)
+    out = np.full(r.shape, ROW_MISSING, np.uint16)
+    out[ok] = np.rint(r[ok] * ROW_SCALE).astype(np.uint16)
+    return out
+
+
+def decode_rows(code: np.ndarray, scale: int = ROW_SCALE, missing: int = ROW_MISSING) -> np.ndarray:
+    """uint16 fixed-point stripe rows -> float CCD rows (NaN where ``missing``), the inverse of :func:`encode_rows`.
+
+    Parameters
+    ----------
+    code : array_like of int
+        Stored rows (any shape).
+    scale : int
+        Codes per pixel (the segment's ``row_scale``).
+    missing : int
+        Code of a column without stripe (the segment's ``row_missing``).
+
+    Returns
+    -------
+    ndarray of float64, the shape of ``code``
+        Rows in CCD pixels; NaN where ``code == missing``.
+
+    Examples
+    --------
+    >>> decode_rows([96, 65535]).tolist()
+    [1.5, nan]
+    """
+    c = np.asarray(code)
+    out = c.astype(np.float64) / scale
+    out[c == missing] = np.nan
+    return out
 
 
 # ============================================================================= writing

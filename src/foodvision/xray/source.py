@@ -35,20 +35,11 @@ from typing import Any
 import numpy as np
 
 from foodvision.io.recording import MissingFrameError, Recording, RecordingFormatError, TickData, register_segment_kind
+# the stripe-row codec of the "profiles" segment lives with the recording format
+from foodvision.io.recording import ROW_MISSING, ROW_SCALE, decode_rows
 
 __all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
            "ROW_MISSING"]
-
-ROW_SCALE = 64
-ROW_MISSING = 65535
-
-
-def decode_rows(code: np.ndarray, scale: int = ROW_SCALE, missing: int = ROW_MISSING) -> np.ndarray:
-    """uint16 fixed-point stripe rows -> float CCD rows (NaN where ``missing``)."""
-    c = np.asarray(code)
-    out = c.astype(np.float64) / scale
-    out[c == missing] = np.nan
-    return out
 
 
 class ProfileSegment:

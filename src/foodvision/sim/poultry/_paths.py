@@ -1,0 +1,47 @@
+"""Ray paths through a fillet's height field, shared by the phantom, the X-ray lines and the stripe.
+
+Private helpers around :mod:`foodvision.sim.poultry._kernels`; ``f`` is a
+:class:`foodvision.sim.poultry.phantom.Fillet` (scene mm, ``docs/conventions.md``).
+"""
+
+import numpy as np
+
+from foodvision.sim.poultry import _kernels as K
+
+
+def slice_extents(f, zs: np.ndarray, margin: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per slice z (mm): max height + 0.5 mm and x-extent of fillet ``f`` widened by ``margin`` (mm).
+
+    Returns ``(hmax, xlo, xhi)``, each (len(zs),); a slice that misses the
+    fillet has ``hmax = 0``, ``xlo = inf``, ``xhi = -inf``.
+    """
+    x0, x1, _, _ = f.bbox_xz()
+    xs = np.arange(x0, x1 + 1e-9, 0.5)
+    h = f.height(xs[None, :] + 0 * zs[:, None], zs[:, None] + 0 * xs[None, :])
+    hmax = h.max(axis=1)
+    pos = h > 0
+    any_ = pos.any(axis=1)
+    first = np.argmax(pos, axis=1)
+    last = xs.size - 1 - np.argmax(pos[:, ::-1], axis=1)
+    xlo = np.where(any_, xs[first] - margin, np.inf)
+    xhi = np.where(any_, xs[last] + margin, -np.inf)
+    return np.where(any_, hmax + 0.5, 0.0), xlo, xhi
+
+
+def accumulate_meat_paths(meat: np.ndarray, f, zs: np.ndarray, src: np.ndarray, dirs: np.ndarray,
+                          pad_mm: float = 1.0) -> bool:
+    """``meat[t] = max(meat[t], path through fillet f)`` for the slices ``zs`` (mm) that ``f`` spans.
+
+    ``meat`` is ``(len(zs), len(dirs))`` mm, updated in place; a slice is
+    spanned when it lies within the fillet's bounding box widened by ``pad_mm``
+    along z.  Returns False (and leaves ``meat`` alone) when ``f`` spans none
+    of the slices.
+    """
+    _, _, z0, z1 = f.bbox_xz()
+    sel = (zs >= z0 - pad_mm) & (zs <= z1 + pad_mm)
+    if not sel.any():
+        return False
+    zz = np.ascontiguousarray(zs[sel])
+    meat[sel] = np.maximum(meat[sel], K.meat_paths(f.grid, f.params(), zz, *slice_extents(f, zz),
+                                                   src[0], src[1], dirs))
+    return True
