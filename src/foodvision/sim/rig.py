@@ -6,7 +6,7 @@ calibration model (fig. 4.7 of the dissertation).  It round-trips through JSON
 (:meth:`RigDescription.to_dict` / :meth:`RigDescription.from_dict`,
 :func:`load_rig_description`), so that one file configures the whole twin.
 
-Defaults follow section 4.5.1 and the issue: an encoder pulse every 0.4 mm; an
+Defaults follow section 4.5.1 of the dissertation: an encoder pulse every 0.4 mm; an
 X-ray point source about 700 mm above the belt with a 1280 x 0.4 mm line-scan
 detector (Hamamatsu C8750-10FC) 60 mm below it and a small tilt theta; four
 Pulnix TM-6740CL CCDs (640 x 480, 7.4 um cells, about 0.25 mm/pixel on the
@@ -400,7 +400,7 @@ def _ccd_from_pose(name: str, side: str, eye, target, roll_deg: float, f: float,
 
 
 def default_rig() -> RigDescription:
-    """The default twin (section 4.5.1 and the issue's numbers).
+    """The default twin: the rig of section 4.5.1 with the poses and intrinsics below.
 
     CCDs about 330 mm from their view point on the laser plane, 41 degrees off
     its normal, f = 10 mm (0.25 mm/pixel across), kappa1 ~ 2e-3 1/mm^2 (a few

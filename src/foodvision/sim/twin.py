@@ -17,8 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from foodvision._progress import Progress, report
 from foodvision.io.recording import MissingFrameError, RecordingWriter, TickData
 from foodvision.sim.ccd_render import render_frame
+from foodvision.sim.poultry import simulate_fillets
 from foodvision.sim.rig import CCD_NAMES, RigDescription, default_rig
 from foodvision.sim.scene import CalibrationBlock, realise_model
 from foodvision.sim.xray_render import XrayDetector
@@ -157,7 +159,7 @@ class LiveSource:
 
 
 def simulate_recording(out: str | os.PathLike, *, seed: int = 0, rig: RigDescription | None = None,
-                       fillets: int = 0, overwrite: bool = False, progress: Callable[[int, int], None] | None = None,
+                       fillets: int = 0, overwrite: bool = False, progress: Progress | None = None,
                        drop_frames: dict[str, list[int]] | None = None) -> dict[str, Any]:
     """Simulate the calibration pass (and ``fillets`` fillets) into the recording folder ``out``.
 
@@ -168,30 +170,24 @@ def simulate_recording(out: str | os.PathLike, *, seed: int = 0, rig: RigDescrip
     seed : int
     rig : RigDescription, optional
     fillets : int
-        Number of fillets after the calibration pass; needs
-        ``foodvision.sim.poultry.simulate_fillets`` (issue 4).
+        Number of fillets (>= 0) that cross the rig after the calibration pass, rendered by
+        :func:`foodvision.sim.poultry.simulate_fillets` into a ``"profiles"`` segment.
     overwrite : bool
         Replace an existing recording.
     progress : callable(done, total), optional
+        Called after every calibration tick and every block of the fillet pass
+        (:mod:`foodvision._progress`); ``total`` is the number of calibration
+        ticks plus one unit per fillet.
     drop_frames : dict camera -> ticks, optional
         Frames to drop (recorded as missing), to exercise the pipelines' error paths.
 
     Returns
     -------
     dict
-        Summary: ``recording``, ``n_ticks``, ``face_ticks``, ``seed``, ``segments``.
+        Summary: ``recording``, ``n_ticks``, ``face_ticks``, ``seed``, ``fillets``, ``segments``.
     """
     if int(fillets) < 0:
         raise ValueError(f"fillets must be >= 0, got {fillets}")
-    poultry = None
-    if fillets > 0:
-        try:
-            from foodvision.sim import poultry  # noqa: F811  (issue 4)
-        except ImportError as exc:
-            raise RuntimeError("--fillets > 0 needs foodvision.sim.poultry.simulate_fillets (issue 4), which is "
-                               f"not available: {exc}; run with --fillets 0 for the calibration pass alone") from None
-        if not hasattr(poultry, "simulate_fillets"):
-            raise RuntimeError("foodvision.sim.poultry has no simulate_fillets(); run with --fillets 0")
     twin = RigTwin(rig, seed)
     block = twin.calibration_block()
     n = twin.rig.n_ticks()
@@ -207,11 +203,10 @@ def simulate_recording(out: str | os.PathLike, *, seed: int = 0, rig: RigDescrip
             frames = {c: (None if t in drop.get(c, ()) else twin.ccd_frame(block, c, t)) for c in CCD_NAMES
                       if c in cams}
             seg.add_tick(line, frames)
-            if progress:
-                progress(t + 1, total)
+            report(progress, t + 1, total)
         seg.meta = {"scene": "calibration_model"}
         if fillets > 0:
-            poultry.simulate_fillets(writer, twin, int(fillets), twin.rng, progress)
+            simulate_fillets(writer, twin, int(fillets), twin.rng, progress)
         writer.write_json("truth.json", twin.truth(block))
         path = writer.close()
     except BaseException:

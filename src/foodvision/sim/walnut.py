@@ -562,9 +562,32 @@ def render_fragment(rng: Any, subtype: str, size_mm: float | None = None, mm_per
     return img, mask
 
 
-@dataclass
+@dataclass(frozen=True)
 class GeneratorConfig:
-    """Parameters of a synthetic dataset (stored in its JSON sidecar)."""
+    """Parameters of a synthetic dataset (stored in its JSON sidecar); immutable.
+
+    Derive a variant with :func:`dataclasses.replace`; :func:`generate_fragments`
+    validates the values.
+
+    Parameters
+    ----------
+    counts : dict of str to int
+        Fragments per subtype (:data:`SUBTYPES`); default :data:`DEFAULT_COUNTS`
+        (table 5.1's composition).
+    mm_per_px : float
+        Pixel size, mm (0.2).
+    difficulty : float
+        >= 0; 1 is the nominal physics, larger values strengthen the confusers
+        (:func:`fragment_transmittance`).
+    min_size_mm, max_size_mm : float
+        Range (mm) of the equal-area diameter, drawn uniformly per fragment (5, 25).
+    illumination : float
+        Lamp level relative to nominal (1).
+    motion_blur_px : float
+        Box-blur length along the belt travel, pixels (0).
+    camera : CameraModel
+        Film, lens and sensor.
+    """
 
     counts: dict[str, int] = field(default_factory=lambda: dict(DEFAULT_COUNTS))
     mm_per_px: float = 0.2
