@@ -14,8 +14,17 @@ from tolerances import TOL
 import foodvision.sim.poultry as poultry
 from foodvision.io import recording
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, Recording, RecordingWriter, decode_rows, encode_rows
-from foodvision.sim.poultry import (Contaminant, Fillet, FilletLayout, StripeCamera, iter_fillet_pass, make_layout,
-                                    render_xray_lines, simulate_fillets, stripe_cameras)
+from foodvision.sim.poultry import (
+    Contaminant,
+    Fillet,
+    FilletLayout,
+    StripeCamera,
+    iter_fillet_pass,
+    make_layout,
+    render_xray_lines,
+    simulate_fillets,
+    stripe_cameras,
+)
 from foodvision.sim.rig import default_rig
 from foodvision.sim.twin import RigTwin, simulate_recording
 

@@ -329,7 +329,7 @@ class RigDescription:
         return json.loads(json.dumps(d, default=lambda o: np.asarray(o).tolist()))
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "RigDescription":
+    def from_dict(cls, d: dict[str, Any]) -> RigDescription:
         """Build from :meth:`to_dict` output; unknown or missing keys raise naming the key."""
         if not isinstance(d, dict):
             raise TypeError(f"rig description must be a JSON object, got {type(d).__name__}")

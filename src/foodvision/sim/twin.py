@@ -117,7 +117,7 @@ class LiveSource:
         self._refs: tuple[np.ndarray, np.ndarray] | None = None
 
     @classmethod
-    def calibration_pass(cls, rig: RigDescription | None = None, seed: int = 0) -> "LiveSource":
+    def calibration_pass(cls, rig: RigDescription | None = None, seed: int = 0) -> LiveSource:
         """The calibration pass of :func:`simulate_recording`, rendered on demand (nothing on disk).
 
         The model block is available as ``source.scene`` and the truth as ``source.truth()``.

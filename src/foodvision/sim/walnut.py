@@ -63,6 +63,14 @@ whose lines are rows.
 Nothing here is tuned to reproduce the dissertation's tables; see docs/walnut.md
 for what the protocol gives on these images.
 
+This is one module, longer than the others with this account of the physics,
+because it is one versioned unit: the subtype parameters, the appearance model,
+the exposure and the seeded enumeration of a dataset are set jointly (the
+exposure decides what an appearance becomes in grey levels), and
+:data:`GENERATOR_VERSION`, stored in every dataset's sidecar, and the cache key
+of the default sorter model (``foodvision.sorter.training``, which hashes this
+file) both version them together.
+
 References
 ----------
 The specification: ``shared/reference/dissertation.txt``, section 5.2 and chapter 7.

@@ -64,14 +64,20 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
-from typing import Any, Iterator
+from typing import Any
 
 import cv2
 import numpy as np
 
-from foodvision.sim.walnut import (DEFAULT_CAMERA, GENERATOR_VERSION, LABEL_OF_SUBTYPE, CameraModel,
-                                   fragment_transmittance)
+from foodvision.sim.walnut import (
+    DEFAULT_CAMERA,
+    GENERATOR_VERSION,
+    LABEL_OF_SUBTYPE,
+    CameraModel,
+    fragment_transmittance,
+)
 from foodvision.sorter.ejector import FireCommand, NozzleBank
 from foodvision.sorter.stream import LineBlock
 
@@ -189,7 +195,8 @@ class LineConfig:
             if not 0 <= v <= 1:
                 raise ValueError(f"LineConfig.{n} must be a fraction in [0, 1], got {v!r}")
         if self.speed_variation >= 0.5:
-            raise ValueError(f"LineConfig.speed_variation must be < 0.5 (the belt never stops), got {self.speed_variation}")
+            raise ValueError("LineConfig.speed_variation must be < 0.5 (the belt never stops), "
+                             f"got {self.speed_variation}")
         if self.max_size_mm < self.min_size_mm:
             raise ValueError(f"LineConfig.max_size_mm ({self.max_size_mm}) must be >= min_size_mm ({self.min_size_mm})")
         if self.max_size_mm * 1.8 >= self.belt_width_mm:

@@ -34,9 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from foodvision.io.recording import MissingFrameError, Recording, RecordingFormatError, TickData, register_segment_kind
-# the stripe-row codec of the "profiles" segment lives with the recording format
-from foodvision.io.recording import ROW_MISSING, ROW_SCALE, decode_rows
+# ROW_SCALE, ROW_MISSING, decode_rows: the stripe-row codec of "profiles" segments is the recording format's
+from foodvision.io.recording import (
+    ROW_MISSING,
+    ROW_SCALE,
+    MissingFrameError,
+    Recording,
+    RecordingFormatError,
+    TickData,
+    decode_rows,
+    register_segment_kind,
+)
 
 __all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
            "ROW_MISSING"]

@@ -26,11 +26,24 @@ recordings (:data:`ROW_SCALE`, :data:`ROW_MISSING`, :func:`encode_rows`) is
 
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, encode_rows
 from foodvision.sim.poultry.fillet_pass import iter_fillet_pass, simulate_fillets
-from foodvision.sim.poultry.phantom import (CATEGORIES, FILLET_FORMAT_VERSION, SIZE_RANGES_MM, Contaminant, Fillet,
-                                            FilletLayout, make_fillet, make_layout)
-from foodvision.sim.poultry.phantom import _random_contaminant  # noqa: F401 (tests/xray/conftest.py)
-from foodvision.sim.poultry.stripe import (StripeCamera, StripeOptics, render_stripe_rows, render_stripe_windows,
-                                            stripe_cameras)
+from foodvision.sim.poultry.phantom import (
+    CATEGORIES,
+    FILLET_FORMAT_VERSION,
+    SIZE_RANGES_MM,
+    Contaminant,
+    Fillet,
+    FilletLayout,
+    _random_contaminant,  # noqa: F401 (tests/xray/conftest.py)
+    make_fillet,
+    make_layout,
+)
+from foodvision.sim.poultry.stripe import (
+    StripeCamera,
+    StripeOptics,
+    render_stripe_rows,
+    render_stripe_windows,
+    stripe_cameras,
+)
 from foodvision.sim.poultry.xray_lines import render_xray_lines, true_path_lengths
 
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "Contaminant", "Fillet", "FilletLayout", "make_fillet",

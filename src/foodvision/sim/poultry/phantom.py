@@ -272,7 +272,7 @@ def _random_contaminant(rng: np.random.Generator, fillet: Fillet, category: str,
 
 def make_layout(rng: np.random.Generator, n_fillets: int, *, belt_x_range=(-145.0, 145.0), pitch_mm: float = 0.4,
                 start_mm: float = 20.0, gap_mm=(15.0, 40.0), contaminated_fraction: float = 0.5,
-                category_weights: dict | None = None, max_per_fillet: int = 4) -> "FilletLayout":
+                category_weights: dict | None = None, max_per_fillet: int = 4) -> FilletLayout:
     """Fillets one after the other along the belt, half of them with contaminants.
 
     Parameters
