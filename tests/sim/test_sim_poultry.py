@@ -1,6 +1,7 @@
 """The poultry twin: its public names, its ray-path geometry, and the recorded fillet pass."""
 
 import ast
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -19,8 +20,10 @@ from foodvision.sim.poultry import (
     Fillet,
     FilletLayout,
     StripeCamera,
+    StripeOptics,
     iter_fillet_pass,
     make_layout,
+    render_stripe_rows,
     render_xray_lines,
     simulate_fillets,
     stripe_cameras,
@@ -102,12 +105,20 @@ def test_bad_arguments_are_named():
     lay = _slab()
     with pytest.raises(ValueError, match="k1 must be >= k0"):
         render_xray_lines(lay, rig.xray, 5, 2, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="k1 must be >= k0"):
+        render_stripe_rows(lay, rig, 5, 2)
     with pytest.raises(ValueError, match="block must be >= 1"):
         next(iter_fillet_pass(lay, rig, block=0))
     with pytest.raises(ValueError, match="sample_mm must be > 0"):
         StripeCamera(rig.ccds["A1"], rig.belt_x_range, 0.0)
     with pytest.raises(ValueError, match="fillets must be >= 0"):
         simulate_recording("unused", fillets=-1)
+
+
+def test_stripe_optics_is_an_immutable_value():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        StripeOptics().half = 3
+    assert dataclasses.replace(StripeOptics(), half=3).half == 3
 
 
 def test_stripe_cameras_see_the_bare_belt():

@@ -51,11 +51,29 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
                      spectrum: Spectrum | None = None, windows: bool = False) -> Iterator[dict[str, Any]]:
     """Render the pass block by block (live simulator).
 
-    Yields dicts with ``k0``, ``k1``, ``xray`` (uint16 (nt, n_pixels)),
-    ``profiles`` {camera: (row float32 (nt, width), amp uint8 (nt, width))} and,
-    with ``windows``, ``windows`` {camera: (window uint8 (nt, width, W), row0
-    int32 (nt, width))}.  The first item (``k0 == k1 == 0``) carries the
-    references ``dark`` and ``bright`` (uint16 (n_pixels,)).
+    Parameters
+    ----------
+    layout : FilletLayout
+    rig : foodvision.sim.rig.RigDescription
+        True geometry and image formation.
+    seed : int
+        Seeds the detector's fixed pattern and every noise draw.
+    block : int
+        Ticks per block (>= 1).
+    optics : StripeOptics, optional
+    spectrum : foodvision.sim.materials.Spectrum, optional
+        Tube spectrum (default ``Spectrum()``).
+    windows : bool
+        Also yield the raw column windows.
+
+    Yields
+    ------
+    dict
+        ``k0``, ``k1``, ``xray`` (uint16 (nt, n_pixels)), ``profiles``
+        {camera: (row float32 (nt, width), amp uint8 (nt, width))} and, with
+        ``windows``, ``windows`` {camera: (window uint8 (nt, width, W), row0
+        int32 (nt, width))}.  The first item (``k0 == k1 == 0``) carries the
+        references ``dark`` and ``bright`` (uint16 (n_pixels,)).
     """
     if int(block) < 1:
         raise ValueError(f"block must be >= 1 tick, got {block}")

@@ -39,9 +39,9 @@ _NORMAL_TABLE = np.random.default_rng(20240601).standard_normal(1 << 12)  # smal
 _NORMAL_TABLE_2 = np.random.default_rng(20240602).standard_normal(1 << 12)
 
 
-@dataclass
+@dataclass(frozen=True)
 class StripeOptics:
-    """How the laser stripe looks in a CCD column.
+    """How the laser stripe looks in a CCD column (immutable; vary it with :func:`dataclasses.replace`).
 
     ``albedo_meat`` / ``albedo_belt`` scale the rig's ``laser_peak`` grey level;
     ``sigma_meat_px`` / ``sigma_belt_px`` are the profile widths (meat scatters
@@ -157,9 +157,27 @@ def render_stripe_rows(layout: FilletLayout, rig, k0: int, k1: int, optics: Stri
     from world (X_w, -h, Z_w) and is visible when its line of sight clears the
     surface.  A sheet in the beam plane (the default) gives Z_w = 0.
 
-    Returns ``{camera: {"row": (nt, width) float (NaN: no stripe seen),
-    "on_meat": (nt, width) bool}}``.
+    Parameters
+    ----------
+    layout : FilletLayout
+    rig : foodvision.sim.rig.RigDescription
+        True geometry: ``ccds``, ``belt_x_range``, ``laser`` (optional).
+    k0, k1 : int
+        Tick range [k0, k1) (``k1 >= k0``).
+    optics : StripeOptics, optional
+        Default ``StripeOptics()``; only ``sample_mm`` matters here.
+    cams : dict, optional
+        :func:`stripe_cameras` of ``rig`` (computed when not given; pass it
+        to render many blocks of one pass).
+
+    Returns
+    -------
+    dict
+        ``{camera: {"row": (nt, width) float (NaN: no stripe seen),
+        "on_meat": (nt, width) bool}}`` with ``nt = k1 - k0``.
     """
+    if int(k1) < int(k0):
+        raise ValueError(f"k1 must be >= k0 (ticks [k0, k1)), got k0={k0}, k1={k1}")
     optics = optics or StripeOptics()
     laser = getattr(rig, "laser", None)
     aligned = _aligned(laser)
@@ -269,10 +287,31 @@ def render_stripe_windows(layout: FilletLayout, rig, k0: int, k1: int, seed: int
                           want_windows: bool = True) -> dict[str, dict[str, np.ndarray]]:
     """Rendered stripe windows per CCD column (what a camera's region of interest holds).
 
-    Returns ``{camera: {"window": (nt, width, 2 half + 1) uint8, "row0": (nt,
-    width) int32 (first row of the window, -1: nothing), "row_true": (nt,
-    width), "profile_row": (nt, width) float32 on-sensor centre of gravity,
-    "profile_amp": (nt, width) uint8}}``.
+    Parameters
+    ----------
+    layout : FilletLayout
+    rig : foodvision.sim.rig.RigDescription
+        True geometry and each CCD's ``laser_peak``, ``noise_sigma`` and ``height``.
+    k0, k1 : int
+        Tick range [k0, k1) (``k1 >= k0``).
+    seed : int
+        Seed of the speckle and read noise (each camera draws its own stream from it).
+    optics : StripeOptics, optional
+        Default ``StripeOptics()``.
+    cams : dict, optional
+        :func:`stripe_cameras` of ``rig``.
+    want_windows : bool
+        Also return the raw windows (``window``, ``row0``); otherwise only the
+        smart camera's output is rendered, which is faster.
+
+    Returns
+    -------
+    dict
+        ``{camera: {"window": (nt, width, 2 half + 1) uint8, "row0": (nt,
+        width) int32 (first row of the window, -1: nothing), "row_true": (nt,
+        width) float (:func:`render_stripe_rows`), "on_meat": (nt, width) bool,
+        "profile_row": (nt, width) float32 on-sensor centre of gravity (NaN:
+        none), "profile_amp": (nt, width) uint8 peak grey level (0: none)}}``.
     """
     optics = optics or StripeOptics()
     truth = render_stripe_rows(layout, rig, k0, k1, optics, cams)
