@@ -6,7 +6,7 @@ Private helpers around :mod:`foodvision.sim.poultry._kernels`; ``f`` is a
 
 import numpy as np
 
-from foodvision.sim.poultry import _kernels as K
+import foodvision.sim.poultry._kernels as K
 
 
 def slice_extents(f, zs: np.ndarray, margin: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from foodvision.sim.poultry import _kernels as K
+import foodvision.sim.poultry._kernels as K
 from foodvision.sim.poultry._paths import accumulate_meat_paths
 
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "FILLET_FORMAT_VERSION", "Contaminant", "Fillet", "FilletLayout",

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
-from foodvision.sim.poultry import _kernels as K
+import foodvision.sim.poultry._kernels as K
 from foodvision.sim.poultry._paths import slice_extents
 from foodvision.sim.poultry.phantom import Fillet, FilletLayout
 

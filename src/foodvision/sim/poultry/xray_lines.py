@@ -18,8 +18,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+import foodvision.sim.poultry._kernels as K
 from foodvision.sim.materials import Spectrum, mu_linear
-from foodvision.sim.poultry import _kernels as K
 from foodvision.sim.poultry._paths import accumulate_meat_paths
 from foodvision.sim.poultry.phantom import FilletLayout
 
