@@ -23,6 +23,7 @@ from foodvision.sim.poultry import (
     StripeOptics,
     iter_fillet_pass,
     make_layout,
+    place_contaminant,
     render_stripe_rows,
     render_xray_lines,
     simulate_fillets,
@@ -100,9 +101,29 @@ def test_a_contaminant_replaces_its_chord_of_meat(offset):
     assert abs(paths["meat"][0, 0] - (10.0 - chord)) < TOL["rig_exact"]
 
 
+@pytest.mark.parametrize("category", poultry.CATEGORIES)
+def test_placed_contaminant_lies_under_the_surface_of_the_slab(category):
+    lay = _slab(12.0)
+    f = lay.fillets[0]
+    lo, hi = poultry.SIZE_RANGES_MM[category]
+    rng = np.random.default_rng(5)
+    for size in (lo, hi):
+        c = place_contaminant(rng, f, category, size)
+        assert c is not None and c.category == category and c.size_mm == size and not f.contaminants
+        ext = c.half_extent()
+        assert max(c.axes) * 2 == pytest.approx(size)
+        # the bounding box is 0.3 mm inside the meat: above the belt and under the surface
+        assert -c.center[1] - ext[1] >= 0.3 - TOL["rig_exact"]
+        assert -c.center[1] + ext[1] <= 12.0 - 0.3 + TOL["rig_exact"]
+
+
 def test_bad_arguments_are_named():
     rig = default_rig()
     lay = _slab()
+    with pytest.raises(ValueError, match="category must be one of"):
+        place_contaminant(np.random.default_rng(0), lay.fillets[0], "wood", 3.0)
+    with pytest.raises(ValueError, match="size must be a finite length > 0 mm"):
+        place_contaminant(np.random.default_rng(0), lay.fillets[0], "bone", 0.0)
     with pytest.raises(ValueError, match="k1 must be >= k0"):
         render_xray_lines(lay, rig.xray, 5, 2, np.random.default_rng(0))
     with pytest.raises(ValueError, match="k1 must be >= k0"):

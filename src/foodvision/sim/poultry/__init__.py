@@ -3,8 +3,9 @@
 The package holds one concept per module:
 
 :mod:`~foodvision.sim.poultry.phantom`
-    The product: fillet height fields, contaminant ellipsoids, their layout on
-    the belt (:func:`make_layout`) and its truth.
+    The product: fillet height fields (:func:`make_fillet`), contaminant
+    ellipsoids (:func:`place_contaminant`), their layout on the belt
+    (:func:`make_layout`) and its truth.
 :mod:`~foodvision.sim.poultry.xray_lines`
     X-ray lines through the layout: path lengths, beam-hardened transmission,
     photon noise and the detector's fixed pattern (:func:`render_xray_lines`).
@@ -33,9 +34,9 @@ from foodvision.sim.poultry.phantom import (
     Contaminant,
     Fillet,
     FilletLayout,
-    _random_contaminant,  # noqa: F401 (tests/xray/conftest.py)
     make_fillet,
     make_layout,
+    place_contaminant,
 )
 from foodvision.sim.poultry.stripe import (
     StripeCamera,
@@ -46,7 +47,10 @@ from foodvision.sim.poultry.stripe import (
 )
 from foodvision.sim.poultry.xray_lines import render_xray_lines, true_path_lengths
 
+#: Alias of :func:`place_contaminant`.
+_random_contaminant = place_contaminant
+
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "Contaminant", "Fillet", "FilletLayout", "make_fillet",
            "make_layout", "simulate_fillets", "render_xray_lines", "render_stripe_rows", "render_stripe_windows",
            "true_path_lengths", "FILLET_FORMAT_VERSION", "StripeOptics", "iter_fillet_pass", "StripeCamera",
-           "stripe_cameras", "ROW_SCALE", "ROW_MISSING", "encode_rows"]
+           "stripe_cameras", "place_contaminant", "ROW_SCALE", "ROW_MISSING", "encode_rows"]

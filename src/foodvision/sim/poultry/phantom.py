@@ -45,7 +45,7 @@ import foodvision.sim.poultry._kernels as K
 from foodvision.sim.poultry._paths import accumulate_meat_paths
 
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "FILLET_FORMAT_VERSION", "Contaminant", "Fillet", "FilletLayout",
-           "make_fillet", "make_layout"]
+           "make_fillet", "make_layout", "place_contaminant"]
 
 #: Version of the fillet pass's segment entry and truth file (``docs/recording.md``, "Fillet pass").
 FILLET_FORMAT_VERSION = 1
@@ -219,8 +219,34 @@ def make_fillet(rng: np.random.Generator, index: int = 0, *, length: float | Non
                   center_xz=(0.0, 0.0), yaw=0.0, length=L, width=W, thickness=float(h.max()))
 
 
-def _random_contaminant(rng: np.random.Generator, fillet: Fillet, category: str, size: float) -> Contaminant | None:
-    lo, hi = SIZE_RANGES_MM[category]
+def place_contaminant(rng: np.random.Generator, fillet: Fillet, category: str, size: float) -> Contaminant | None:
+    """A contaminant of ``category`` and largest dimension ``size`` at a random pose inside ``fillet``.
+
+    The shape, material and (for bone) calcified fraction are drawn as the
+    table of the module docstring says; the orientation is uniform on SO(3),
+    and the body is placed where the meat is thick enough for its bounding box
+    to lie 0.3 mm under the surface and above the belt (20 tries).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    fillet : Fillet
+        The fillet in its final pose on the belt (scene mm).
+    category : str
+        One of :data:`CATEGORIES`.
+    size : float
+        Largest dimension, mm (> 0; :data:`SIZE_RANGES_MM` holds each category's usual range).
+
+    Returns
+    -------
+    Contaminant or None
+        None when no place in the fillet is thick enough; the caller decides
+        whether to try again.  It is not added to ``fillet.contaminants``.
+    """
+    if category not in CATEGORIES:
+        raise ValueError(f"category must be one of {CATEGORIES}, got {category!r}")
+    if not (math.isfinite(float(size)) and float(size) > 0):
+        raise ValueError(f"size must be a finite length > 0 mm, got {size!r}")
     kind = category
     fraction = 1.0
     material = {"bone": "bone", "metal": "steel", "glass": "glass", "stone": "stone", "plastic": "plastic"}[category]
@@ -325,7 +351,7 @@ def make_layout(rng: np.random.Generator, n_fillets: int, *, belt_x_range=(-145.
             for _ in range(int(rng.integers(1, max_per_fillet + 1))):
                 cat = cats[int(rng.choice(len(cats), p=p))]
                 lo, hi = SIZE_RANGES_MM[cat]
-                c = _random_contaminant(rng, f, cat, float(rng.uniform(lo, hi)))
+                c = place_contaminant(rng, f, cat, float(rng.uniform(lo, hi)))
                 if c is not None:
                     f.contaminants.append(c)
         fillets.append(f)
