@@ -22,22 +22,21 @@ from typing import Any
 
 import numpy as np
 
-from foodvision.io.recording import MissingFrameError, Recording, RecordingFormatError, TickData, register_segment_kind
+# ROW_SCALE, ROW_MISSING, decode_rows: the stripe-row codec of "profiles" segments is the recording format's
+from foodvision.io.recording import (
+    ROW_MISSING,
+    ROW_SCALE,
+    MissingFrameError,
+    Recording,
+    RecordingFormatError,
+    TickData,
+    decode_rows,
+    register_segment_kind,
+)
 from foodvision.xray.block import TickBlock, as_tick_block
 
 __all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
            "ROW_MISSING"]
-
-ROW_SCALE = 64
-ROW_MISSING = 65535
-
-
-def decode_rows(code: np.ndarray, scale: int = ROW_SCALE, missing: int = ROW_MISSING) -> np.ndarray:
-    """uint16 fixed-point stripe rows -> float CCD rows (NaN where ``missing``)."""
-    c = np.asarray(code)
-    out = c.astype(np.float64) / scale
-    out[c == missing] = np.nan
-    return out
 
 
 class ProfileSegment:
