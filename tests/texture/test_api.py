@@ -70,7 +70,7 @@ def test_batch_equals_loop_and_threads():
     np.testing.assert_array_equal(extract_batch(imgs, masks, features=["lbp_9", "hist_mean"], n_jobs=-1),
                                   loop[:, [9, 50]])
     ticks = []
-    extract_batch(imgs, masks, progress=ticks.append)
+    extract_batch(imgs, masks, progress=lambda done, total: ticks.append(1))
     assert sum(ticks) == len(imgs)
 
 
@@ -139,17 +139,17 @@ def test_gabor_grids_never_wrap_into_the_fragment():
     """Every frequency gets a DFT grid of at least (h + R, w + R) (so the circular convolution is
     the linear one on the fragment), with even sizes (the half-stored filter spectra need them),
     and every requested frequency exactly once."""
-    from foodvision.texture import gabor
+    from foodvision.texture._gabor_fft import RADII, grids
 
     rng = np.random.default_rng(7)
     for _ in range(200):
         h, w = (int(v) for v in rng.integers(3, 400, 2))
         which = tuple(sorted(rng.choice(4, size=int(rng.integers(1, 5)), replace=False).tolist()))
-        plan = gabor._grids(h, w, which)
+        plan = grids(h, w, which)
         assert sorted(i for _, idx in plan for i in idx) == list(which)
         for (p, q), idx in plan:
             assert p % 2 == 0 and q % 2 == 0
-            r = max(gabor._RADII[i] for i in idx)
+            r = max(RADII[i] for i in idx)
             assert p >= h + r and q >= w + r
 
 

@@ -168,7 +168,7 @@ def test_split_sizes_of_table_5_1():
 @settings(max_examples=40, deadline=None)
 @given(scores=st.lists(st.integers(-5, 5), min_size=4, max_size=40), seed=st.integers(0, 1000))
 def test_roc_equals_brute_force(scores, seed):
-    from foodvision.walnut.model import _roc
+    from foodvision.walnut.roc import roc_curve as _roc
 
     s = np.asarray(scores, float)
     y = np.random.default_rng(seed).integers(0, 2, s.size)

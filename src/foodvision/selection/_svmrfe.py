@@ -15,18 +15,9 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ._kernels import linear_dj, ovo_dual_matrix, rbf_dj
+from .gamma import resolve_gamma
 
 __all__ = ["SVMRFE", "SVMRFECV"]
-
-
-def _resolve_gamma(gamma, X):
-    """The RBF ``gamma`` of an SVC trained on ``X`` (scikit-learn's definitions)."""
-    if gamma == "scale":
-        var = X.var()
-        return 1.0 / (X.shape[1] * var) if var != 0 else 1.0
-    if gamma == "auto":
-        return 1.0 / X.shape[1]
-    return float(gamma)
 
 
 def _svc_params(est):
@@ -58,7 +49,7 @@ def _eliminate(est, X, y, n_keep, step, on_stage=None):
     while True:
         features = np.flatnonzero(support)
         Xsub = X[:, features]
-        gamma = _resolve_gamma(est.gamma, Xsub) if est.kernel == "rbf" else None
+        gamma = resolve_gamma(est.gamma, Xsub) if est.kernel == "rbf" else None
         svc = SVC(gamma=gamma if gamma is not None else "scale", **params)
         if est.verbose > 0:
             print(f"SVMRFE: fitting SVC with {len(features)} features.")

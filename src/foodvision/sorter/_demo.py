@@ -27,7 +27,7 @@ def run(console: Any, out: Path, seed: int, quick: bool) -> dict:
                   f"(out-of-fold accuracy {model.metadata.get('oof_accuracy', float('nan')):.3f})")
     seconds = 2.0 if quick else 10.0
     audit = out / "audit.jsonl"
-    with AuditLog(audit, fsync=False) as log:
+    with AuditLog(audit, fsync="background") as log:
         summary = simulate_sort(seconds, seed, model, line_config=LineConfig(), audit=log)
     check = verify_audit_log(audit)
     summary.pop("line", None)

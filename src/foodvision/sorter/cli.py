@@ -103,7 +103,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    with AuditLog(ap, fsync=False) as audit:
+    with AuditLog(ap, fsync="background") as audit:
         if live and not as_json:
             with Dashboard(err) as dash:
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,

@@ -22,7 +22,21 @@
    (``out_of_distribution``: any standardised feature beyond ``ood_z``).  A
    bad block or a tick gap fires the whole bank over its ticks (``region``);
 5. schedules ejection by encoder count (:class:`~foodvision.sorter.ejector.EjectorScheduler`);
-6. appends one record per decision to a hash-chained audit log.
+6. appends one record per decision to a hash-chained audit log
+   (:class:`foodvision.io.audit.AuditLog`), asking it for an fsync every
+   ``audit_sync_blocks`` blocks.
+
+The parts live in their own modules: :mod:`~foodvision.sorter.config`
+(:class:`SorterConfig`), :mod:`~foodvision.sorter.decision` (:class:`Decision`),
+:mod:`~foodvision.sorter.morphology` (hole filling, solidity, watershed split),
+:mod:`~foodvision.sorter.scoring` (the compiled RBF decision) and
+:mod:`~foodvision.sorter.latency` (:class:`LatencyHistogram`); they are
+importable from here too.
+
+State changes (start, warm-up, end of run) and fail-safe events (bad or
+unplaced blocks, region rejects, classifier errors, late and unejectable
+objects) are logged on the ``foodvision.sorter.pipeline`` logger
+(:mod:`logging`; the CLI configures the handlers).
 
 Timing model.  The sorter keeps a *virtual clock* on the camera's timestamps:
 block ``i`` is available when its last line is acquired (``t_end_s``); its
@@ -52,258 +66,34 @@ Processing, 433-481 (the split of touching fragments).
 
 from __future__ import annotations
 
+import gc
+import logging
 import math
+import os
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
 from typing import Any
 
 import cv2
 import numpy as np
 
 from foodvision.io.audit import AuditLog
+from foodvision.sorter import _kernels
+from foodvision.sorter.config import SorterConfig
+from foodvision.sorter.decision import Decision
 from foodvision.sorter.ejector import EjectorScheduler, FireCommand, NozzleBank, TickClock
+from foodvision.sorter.latency import LatencyHistogram
+from foodvision.sorter.morphology import fill_holes, solidity, split_touching
+from foodvision.sorter.scoring import CompiledRBF, compile_rbf
 from foodvision.sorter.stream import BadRegion, LineBlock, Segment, StreamSegmenter
+from foodvision.texture import extract_batch
 
-__all__ = ["SorterConfig", "Decision", "WalnutSorter", "LatencyHistogram"]
+__all__ = ["SorterConfig", "Decision", "WalnutSorter", "LatencyHistogram", "CompiledRBF", "fill_holes",
+           "split_touching"]
 
-_LATE_POLICIES = ("reject", "accept")
-
-
-@dataclass(frozen=True)
-class SorterConfig:
-    """Parameters of :class:`WalnutSorter`.
-
-    Parameters
-    ----------
-    target_shell_recall : float
-        Operating point: the threshold whose out-of-fold shell recall on the
-        model's training data is at least this (0.999: with a few hundred
-        training shells, the lowest out-of-fold shell score).
-    threshold : float or None
-        An explicit decision threshold, overriding ``target_shell_recall``.
-    reference_level : float or None
-        Grey level the backlight is flat-fielded to; None takes the model's
-        ``metadata["reference_level"]`` or 225 (the walnut generator's film).
-    fg_threshold : float
-        Foreground below this fraction of the backlight (0.9: ~7 noise sigma
-        below the film, above the brightest translucent meat).
-    speck_area_px : int
-        Components smaller than this are sensor noise or dust (12 px = 0.5 mm^2).
-    min_area_mm2 : float
-        Objects (or parts) smaller than this are too small to classify
-        reliably and rejected (12 mm^2, a 4 mm chip).
-    max_object_mm : float
-        Longest object along the belt; longer is a jam (``oversize``).
-    max_single_area_mm2 : float
-        An object (or part) larger than the largest single fragment is touching
-        fragments that could not be separated: rejected (``cluster``), since a
-        shell among them would be scored with the meat's texture.  507 mm^2:
-        a 25 mm fragment (the feeder delivers 5-25 mm) is 491 mm^2, plus one
-        pixel (0.2 mm) of blur all round its outline (16 mm^2).
-    split_touching : bool
-        Try to separate touching fragments (watershed) before classifying.
-    solidity_split : float
-        Objects with solidity (area / convex hull area) below this are taken
-        for touching fragments (0.91: on the simulated line 99 % of single
-        fragments are above 0.92 and 99 % of touching pairs below 0.91); they
-        are split by a watershed, and rejected as ``cluster`` if they cannot be.
-    late_policy : {"reject", "accept"}
-    ood_z : float
-        Doubt: reject when any standardised feature exceeds this in magnitude.
-    audit_sync_blocks : int
-        fsync the audit log every this many blocks (records are written to
-        the operating system at every block, so a crash of the process loses
-        nothing; the fsync, in a background thread off the critical path,
-        bounds what a power failure can lose to these blocks).
-    n_jobs : int
-        Threads for feature extraction (a persistent pool; -1 = all cores).
-    """
-
-    target_shell_recall: float = 0.999
-    threshold: float | None = None
-    reference_level: float | None = None
-    fg_threshold: float = 0.9
-    speck_area_px: int = 12
-    min_area_mm2: float = 12.0
-    max_object_mm: float = 80.0
-    max_single_area_mm2: float = 507.0
-    split_touching: bool = True
-    solidity_split: float = 0.91
-    late_policy: str = "reject"
-    ood_z: float = 10.0
-    audit_sync_blocks: int = 8
-    n_jobs: int = 1
-
-    def __post_init__(self) -> None:
-        if not 0 < self.target_shell_recall <= 1:
-            raise ValueError(f"target_shell_recall must be in (0, 1], got {self.target_shell_recall!r}")
-        if self.threshold is not None and not math.isfinite(float(self.threshold)):
-            raise ValueError(f"threshold must be finite or None, got {self.threshold!r}")
-        if self.late_policy not in _LATE_POLICIES:
-            raise ValueError(f"late_policy must be one of {_LATE_POLICIES}, got {self.late_policy!r}")
-        for name in ("min_area_mm2", "max_object_mm", "max_single_area_mm2", "ood_z"):
-            if not float(getattr(self, name)) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if not 0 < self.solidity_split <= 1:
-            raise ValueError(f"solidity_split must be in (0, 1], got {self.solidity_split!r}")
-        if not isinstance(self.n_jobs, (int, np.integer)) or self.n_jobs == 0:
-            raise ValueError(f"n_jobs must be a non-zero integer (-1 = all cores), got {self.n_jobs!r}")
-        if int(self.audit_sync_blocks) < 1:
-            raise ValueError(f"audit_sync_blocks must be >= 1, got {self.audit_sync_blocks!r}")
-
-
-@dataclass
-class Decision:
-    """The sorter's decision on one object (also its audit record)."""
-
-    fragment_id: int
-    tick0: int
-    tick1: int
-    col0: int
-    col1: int
-    centroid: tuple[float, float]
-    area_px: int
-    score: float | None
-    decision: str            # "reject", "accept" or "unejectable" (detected after its open tick)
-    reason: str              # "shell", "meat" or a fail-safe reason
-    parts: int = 1
-    part_scores: list[float] | None = None
-    command: FireCommand | None = None
-    latency_ms: float = 0.0
-    late: bool = False
-    flags: list[str] | None = None
-
-
-class LatencyHistogram:
-    """Constant-memory latency distribution (0.05 ms bins up to ``max_ms``; larger values in the last bin)."""
-
-    def __init__(self, max_ms: float = 2000.0, bin_ms: float = 0.05) -> None:
-        self.bin_ms = float(bin_ms)
-        self.counts = np.zeros(int(max_ms / bin_ms) + 1, np.int64)
-        self.max_seen = 0.0
-
-    def add(self, ms: float) -> None:
-        if not math.isfinite(ms):
-            return
-        self.counts[min(int(max(ms, 0.0) / self.bin_ms), self.counts.size - 1)] += 1
-        self.max_seen = max(self.max_seen, ms)
-
-    @property
-    def n(self) -> int:
-        return int(self.counts.sum())
-
-    def quantile(self, q: float) -> float:
-        """Upper edge of the bin holding the ``q`` quantile (ms); NaN if empty."""
-        n = self.n
-        if n == 0:
-            return float("nan")
-        k = int(np.searchsorted(np.cumsum(self.counts), math.ceil(q * n)))
-        return min((k + 1) * self.bin_ms, self.max_seen)
-
-
-def fill_holes(mask: np.ndarray) -> np.ndarray:
-    """Fill the holes of a boolean mask (background not 4-connected to the border), like
-    ``scipy.ndimage.binary_fill_holes`` but with one OpenCV flood fill.
-
-    Parameters
-    ----------
-    mask : ndarray of bool, shape (H, W)
-
-    Returns
-    -------
-    ndarray of bool, shape (H, W)
-    """
-    m = np.ascontiguousarray(mask, dtype=np.uint8)
-    pad = cv2.copyMakeBorder(m, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0)
-    ff = np.zeros((pad.shape[0] + 2, pad.shape[1] + 2), np.uint8)
-    cv2.floodFill(pad, ff, (0, 0), 2, flags=4)
-    return (pad[1:-1, 1:-1] != 2)
-
-
-def _solidity(mask: np.ndarray) -> float:
-    cnts, _ = cv2.findContours(mask.view(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not cnts:
-        return 1.0
-    hull = cv2.convexHull(np.concatenate(cnts))
-    ha = cv2.contourArea(hull)
-    return float(mask.sum()) / ha if ha > 0 else 1.0
-
-
-def split_touching(mask: np.ndarray, min_distance_px: float) -> np.ndarray:
-    """Split a mask of touching fragments by a watershed of its distance transform.
-
-    Markers are the maxima of the distance transform within ``min_distance_px``
-    (grey dilation with a square of that half-width) that are at least half as
-    deep as the deepest; the parts are the watershed basins of the inverted
-    distance transform from those markers, inside the mask
-    (:func:`skimage.segmentation.watershed`).
-
-    Parameters
-    ----------
-    mask : ndarray of bool, shape (H, W)
-    min_distance_px : float
-        Minimum distance between fragment centres, pixels.
-
-    Returns
-    -------
-    labels : ndarray of int32, shape (H, W)
-        0 outside, 1..n the parts (n = 1 when no split was found).
-    """
-    m8 = np.ascontiguousarray(mask, dtype=np.uint8)
-    dist = cv2.distanceTransform(m8, cv2.DIST_L2, 5)
-    size = max(3, int(2 * min_distance_px) | 1)
-    dil = cv2.dilate(dist, np.ones((size, size), np.uint8))
-    peaks = ((dist >= dil) & (dist >= 0.5 * float(dist.max())) & mask).astype(np.uint8)
-    n, markers = cv2.connectedComponents(peaks, connectivity=8, ltype=cv2.CV_32S)
-    if n <= 2:
-        return mask.astype(np.int32)
-    from skimage.segmentation import watershed
-
-    return watershed(-dist, markers, mask=mask).astype(np.int32)
-
-
-class _AuditSyncer:
-    """fsync an audit log from a background thread, off the sorter's critical path.
-
-    The log's records are written (to the operating system) at every block by
-    :meth:`AuditLog.extend`; this thread makes them durable with ``fsync`` on
-    its own descriptor of the same file (``fsync`` applies to the file, not
-    to the descriptor), when asked, so the sorter never waits for the disk.
-    Requests coalesce; :meth:`close` waits for the thread and syncs once more.
-    """
-
-    def __init__(self, path: Any) -> None:
-        import os
-        import threading
-
-        self._os = os
-        self._fd = os.open(str(path), os.O_WRONLY | os.O_APPEND)
-        self._event = threading.Event()
-        self._stop = False
-        self.syncs = 0
-        self._thread = threading.Thread(target=self._run, name="audit-fsync", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while True:
-            self._event.wait()
-            self._event.clear()
-            if self._fd >= 0:
-                self._os.fsync(self._fd)
-                self.syncs += 1
-            if self._stop:
-                return
-
-    def request(self) -> None:
-        self._event.set()
-
-    def close(self) -> None:
-        self._stop = True
-        self._event.set()
-        self._thread.join()
-        self._os.close(self._fd)
-        self._fd = -1
+_log = logging.getLogger(__name__)
 
 
 class WalnutSorter:
@@ -361,13 +151,9 @@ class WalnutSorter:
         self.audit = audit
         self._pool = None
         if int(self.config.n_jobs) != 1:
-            import os
-            from concurrent.futures import ThreadPoolExecutor
-
             nj = int(self.config.n_jobs)
             self._n_workers = max(1, (os.cpu_count() or 1) + 1 + nj if nj < 0 else nj)
             self._pool = ThreadPoolExecutor(max_workers=self._n_workers, thread_name_prefix="sorter-features")
-        self._syncer = _AuditSyncer(audit.path) if audit is not None and hasattr(audit, "path") else None
         self.model_sha256 = model.sha256
         self.feature_names = list(model.feature_names)
         if c.threshold is not None:
@@ -376,7 +162,8 @@ class WalnutSorter:
             self.threshold_ = float(model.threshold_for_shell_recall(c.target_shell_recall))
         self.min_area_px = int(math.ceil(c.min_area_mm2 / self.mm_per_px ** 2))
         self.max_single_area_px = int(c.max_single_area_mm2 / self.mm_per_px ** 2)
-        self._svm = self._compile_svm()
+        #: the compiled decision function (None: the model's own method is used)
+        self._svm: CompiledRBF | None = compile_rbf(model)
         self._next_id = 0
         self._busy_until = -math.inf      # virtual time at which the previous block was done
         self.processing_seconds = 0.0
@@ -391,6 +178,7 @@ class WalnutSorter:
         self.last_decisions: list[Decision] = []
         #: wall seconds per stage (segment, parts, classify, audit; the rest is scheduling and bookkeeping)
         self.stage_seconds = {"segment": 0.0, "parts": 0.0, "classify": 0.0, "audit": 0.0}
+        self._quiet = False               # the warm-up's scratch sorter logs nothing above DEBUG
         if self.audit is not None:
             self.audit.append({"type": "run_start", "model_sha256": self.model_sha256,
                                "features": self.feature_names, "threshold": self.threshold_,
@@ -411,6 +199,7 @@ class WalnutSorter:
         t0 = time.perf_counter()
         tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
                            config=self.config, audit=None)
+        tmp._quiet = True
         W = self.bank.width_px
         rng = np.random.default_rng(0)
         img = np.clip(self.reference_level + rng.normal(0, 2, (256, W)), 0, 255).astype(np.uint8)
@@ -419,18 +208,17 @@ class WalnutSorter:
         for k in range(2):
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
-        from foodvision.sorter import _kernels
-
         for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
             lab = np.zeros((2, 2), dt)
             _kernels.component_stats(lab, 1)
             _kernels.boundary_pairs(lab[0], np.full(2, -1, np.int64), np.zeros((6, 2), np.int64))
         if freeze_gc:
-            import gc
-
             gc.collect()
             gc.freeze()
-        return time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        _log.info("sorter warmed up in %.3f s (compiled decision: %s, gc frozen: %s)", dt, self._svm is not None,
+                  freeze_gc)
+        return dt
 
     # ------------------------------------------------------------------ classification
     def _classify(self, crops: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, list[str]]:
@@ -440,8 +228,6 @@ class WalnutSorter:
         reasons = [""] * n
         if n == 0:
             return scores, reasons
-        from foodvision.texture import extract_batch
-
         try:
             images, masks = [c[0] for c in crops], [c[1] for c in crops]
             if self._pool is not None and n > 1:
@@ -454,6 +240,8 @@ class WalnutSorter:
             else:
                 F = extract_batch(images, masks, features=self.feature_names, n_jobs=1, errors="nan")
         except Exception as exc:  # noqa: BLE001 - any failure of the feature code fails safe
+            _log.warning("feature extraction failed on %d parts (%s: %s): rejected as classifier_error", n,
+                         type(exc).__name__, exc)
             return scores, [f"classifier_error: features: {exc}"] * n
         ok = np.isfinite(F).all(axis=1)
         for i in np.flatnonzero(~ok):
@@ -461,7 +249,9 @@ class WalnutSorter:
         if ok.any():
             try:
                 s, zmax = self._decision(F[ok])
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:  # noqa: BLE001 - any failure of the classifier fails safe
+                _log.warning("classifier failed on %d parts (%s: %s): rejected as classifier_error", int(ok.sum()),
+                             type(exc).__name__, exc)
                 for i in np.flatnonzero(ok):
                     reasons[i] = f"classifier_error: {type(exc).__name__}: {exc}"
                 return scores, reasons
@@ -475,37 +265,10 @@ class WalnutSorter:
                     reasons[i] = "out_of_distribution"
         return scores, reasons
 
-    def _compile_svm(self) -> tuple | None:
-        """Arrays of a binary RBF SVC for the compiled decision function, if the model has one and it
-        reproduces the model's own decision function; else None (the model's method is used)."""
-        try:
-            svc, sc = self.model.svc, self.model.scaler
-            if svc.kernel != "rbf" or list(svc.classes_) != [0, 1]:
-                return None
-            arrs = (np.ascontiguousarray(sc.mean_, np.float64), np.ascontiguousarray(sc.scale_, np.float64),
-                    np.ascontiguousarray(svc.support_vectors_, np.float64),
-                    np.ascontiguousarray(svc.dual_coef_[0], np.float64), float(svc.intercept_[0]), float(svc._gamma))
-            probe = arrs[2][:8] * arrs[1] + arrs[0]           # support vectors back in feature units
-            probe = np.vstack([probe, arrs[0][None, :]])
-            ref = np.asarray(self.model.decision_function_features(probe), np.float64)
-            out, zm = np.empty(len(probe)), np.empty(len(probe))
-            from foodvision.sorter import _kernels
-
-            _kernels.rbf_decision(probe, *arrs, out, zm)
-            if not np.allclose(out, ref, rtol=1e-9, atol=1e-9):
-                return None
-            return arrs
-        except Exception:  # noqa: BLE001 - any doubt: use the model's own method
-            return None
-
     def _decision(self, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Decision values and max |standardised feature| of feature rows."""
         if self._svm is not None:
-            from foodvision.sorter import _kernels
-
-            out, zm = np.empty(len(F)), np.empty(len(F))
-            _kernels.rbf_decision(np.ascontiguousarray(F, np.float64), *self._svm, out, zm)
-            return out, zm
+            return self._svm.decision(F)
         z = self.model.scaler.transform(F)
         return np.asarray(self.model.decision_function_features(F), np.float64), np.abs(z).max(axis=1)
 
@@ -515,7 +278,7 @@ class WalnutSorter:
         mask = fill_holes(seg.mask)
         seg.mask = mask
         c = self.config
-        if mask.sum() >= 2 * self.min_area_px and _solidity(mask) < c.solidity_split:
+        if mask.sum() >= 2 * self.min_area_px and solidity(mask) < c.solidity_split:
             if not c.split_touching:
                 return [mask], True
             lab = split_touching(mask, min_distance_px=0.5 * math.sqrt(self.min_area_px * 4 / math.pi) + 2)
@@ -548,10 +311,16 @@ class WalnutSorter:
         """
         w0 = time.perf_counter()
         self.last_decisions = []
+        if self.blocks == 0 and not self._quiet:
+            _log.info("sorting started: model %s, %d features, threshold %.6g, %s", self.model_sha256[:12],
+                      len(self.feature_names), self.threshold_,
+                      "audited" if self.audit is not None else "NOT audited")
         if not isinstance(block, LineBlock) or not isinstance(block.tick0, (int, np.integer)):
             # no encoder count: the block cannot be placed on the belt; the next good block's
             # tick gap covers its lines (whole bank fired over them)
             self.stats["unplaced_blocks"] = self.stats.get("unplaced_blocks", 0) + 1
+            _log.warning("block without an encoder count (%s): not placed; the next block's tick gap is fired over",
+                         type(block).__name__)
             self.processing_seconds += time.perf_counter() - w0
             return []
         try:
@@ -565,6 +334,8 @@ class WalnutSorter:
                 t_est = block.tick1 / self.clock.rate
             block = LineBlock(block.tick0, block.image, t_est, block.index)
             self.stats["timestamps_extrapolated"] = self.stats.get("timestamps_extrapolated", 0) + 1
+            _log.info("block at tick %d has no valid timestamp: extrapolated from the encoder (%.6f s)",
+                      int(block.tick0), t_est)
         rate = self.clock.update(block.tick1, float(block.t_end_s)) if t_ok else self.clock.rate
         try:
             segments, bad = self.segmenter.push(block)
@@ -573,6 +344,8 @@ class WalnutSorter:
             segments = self.segmenter.flush()
             self.segmenter.next_tick = int(block.tick0) + n
             bad = [BadRegion(int(block.tick0), int(block.tick0) + n - 1, f"bad_block: {type(exc).__name__}: {exc}")]
+            _log.warning("block at tick %d broke segmentation (%s: %s): its %d lines become a bad region",
+                         int(block.tick0), type(exc).__name__, exc, n)
         w_seg = time.perf_counter()
         decisions, commands = self._decide(segments, bad, block, w0, w_seg, rate)
         w1 = time.perf_counter()
@@ -595,10 +368,11 @@ class WalnutSorter:
         if self.audit is not None:
             self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
                                "decisions_logged": self.decisions_logged})
-            if self._syncer is not None:
-                self._syncer.close()
-                self._syncer = None
             self.audit.flush()
+        if not self._quiet:
+            _log.info("sorting finished: %d objects, %d rejected (%s), %d late, %d unejectable, %d blocks",
+                      self.stats["objects"], self.stats["rejected"], dict(self.reject_reasons), self.stats["late"],
+                      self.stats["unejectable"], self.blocks)
         return commands
 
     def _decide(self, segments: list[Segment], bad: list[BadRegion], block: LineBlock, w0: float, w_seg: float,
@@ -679,13 +453,17 @@ class WalnutSorter:
                     # even the provisional command could not be sent in time
                     self.stats["unejectable"] += 1
                     verdict = "unejectable"      # the classifier's verdict stays in the reason
+                    _log.warning("object %d detected at tick %.0f, after its open tick %d: unejectable (%s)",
+                                 fid, k_detect, cmd.open_tick, why)
                 elif c.late_policy == "reject":
                     out_cmd = FireCommand(fid, cmd.nozzle0, cmd.nozzle1, cmd.open_tick, cmd.close_tick, k_detect,
                                           "late" if why == "meat" else why)
                     verdict, why = "reject", "late" if why == "meat" else why
-                else:
-                    if verdict == "reject":
-                        verdict, why = "accept", f"late ({why})"
+                elif verdict == "reject":
+                    verdict, why = "accept", f"late ({why})"
+                if verdict != "unejectable":
+                    _log.info("object %d decided at tick %.0f, after its open tick %d: %s (late, policy %r)",
+                              fid, k_decide, cmd.open_tick, verdict, c.late_policy)
             elif verdict == "reject":
                 out_cmd = cmd
             if out_cmd is not None:
@@ -706,6 +484,8 @@ class WalnutSorter:
             else:
                 commands.append(cmd)
                 self.stats["region_rejects"] += 1
+            _log.warning("ticks %d-%d fired over by the whole bank (%s)%s", br.tick0, br.tick1, br.reason,
+                         ": too late, unejectable" if cmd.late else "")
             self._log_region(br, cmd)
         self._busy_until = t_decide
         return decisions, commands
@@ -757,8 +537,8 @@ class WalnutSorter:
             self.audit.extend(recs)
             self.stage_seconds["audit"] += time.perf_counter() - wa
             self.decisions_logged += len(recs)
-        if self._syncer is not None and self.blocks % self.config.audit_sync_blocks == 0:
-            self._syncer.request()
+        if self.audit is not None and self.blocks % self.config.audit_sync_blocks == 0:
+            self.audit.request_sync()
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:

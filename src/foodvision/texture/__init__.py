@@ -13,11 +13,14 @@ cs_glcm       10     5 statistics of the r = 1 and r = 2 CS-GLCM
 histogram     13     ``hist_bin_1..7`` and 6 statistics
 ============  =====  ==========================================================
 
-Use :func:`extract` for one fragment, :func:`extract_batch` for many.  The
+Use :func:`extract` for one fragment, :func:`extract_batch` for many;
+:func:`resolve_features` checks a subset once (a :class:`FeatureRequest`).  The
 definitions are in the family modules' docstrings and in docs/texture.md.
 """
 
 from foodvision.texture._core import extract, extract_batch
 from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES, GABOR_FREQUENCIES
+from foodvision.texture.request import FeatureRequest, resolve_features
 
-__all__ = ["extract", "extract_batch", "FEATURE_NAMES", "FEATURE_FAMILIES", "GABOR_FREQUENCIES"]
+__all__ = ["extract", "extract_batch", "resolve_features", "FeatureRequest", "FEATURE_NAMES", "FEATURE_FAMILIES",
+           "GABOR_FREQUENCIES"]

@@ -3,104 +3,22 @@
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
-from foodvision.texture import _kernels, gabor, glcm, histogram, lbp, wavelet
+from foodvision._progress import Progress, report
+from foodvision.texture import _kernels
 from foodvision.texture._fragment import prepare
-from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES
+from foodvision.texture._gabor_fft import moments_into
+from foodvision.texture.request import FeatureRequest, resolve_features
 
-__all__ = ["extract", "extract_batch", "resolve_features"]
+__all__ = ["extract", "extract_batch", "resolve_features", "FeatureRequest"]
 
-_INDEX = {n: i for i, n in enumerate(FEATURE_NAMES)}
-
-
-class _Request:
-    """A checked feature request: the names in the caller's order, what to compute, and where the
-    values sit in the 56-vector the kernels fill (``order``; None = all 56 in FEATURE_NAMES order)."""
-
-    __slots__ = ("names", "core_flags", "do_core", "gabor", "order")
-
-    def __init__(self, names: tuple[str, ...]) -> None:
-        self.names = names
-        want = frozenset(names)
-        do_lbp, do_var = lbp._plan(want) or (False, False)
-        do_g1, do_g2 = glcm._plan(want) or (False, False)
-        self.core_flags = (do_lbp, do_var, bool(wavelet._plan(want)), do_g1, do_g2, bool(histogram._plan(want)))
-        self.do_core = any(self.core_flags)
-        self.gabor = gabor._plan(want)
-        self.order = None if names == FEATURE_NAMES else np.array([_INDEX[n] for n in names], dtype=np.intp)
-        if self.order is not None:
-            self.order.setflags(write=False)     # requests are cached and shared (resolve_features)
-
-
-_ALL = _Request(FEATURE_NAMES)
-
-
-def resolve_features(features: Any) -> _Request:
-    """Check a feature subset and plan its work.
-
-    ``features`` is None (all 56), or an iterable of names from FEATURE_NAMES
-    and/or family names from FEATURE_FAMILIES (expanded to their members).
-    The result's ``names`` attribute lists the output columns.
-    """
-    if features is None:
-        return _ALL
-    if isinstance(features, str):
-        features = (features,)
-    try:
-        items = tuple(features)
-    except TypeError:
-        raise TypeError(f"features must be None or a sequence of feature names, got {type(features).__name__}") \
-            from None
-    try:                                   # a request seen before: its checked plan (no re-validation)
-        hit = _REQUESTS.get(items)
-    except TypeError:                      # unhashable items: the checks below raise the clear error
-        hit = None
-    if hit is not None:
-        return hit
-    request = _resolve(items)
-    if len(_REQUESTS) >= 1024:             # bound the cache (callers normally use a handful of subsets)
-        _REQUESTS.clear()
-    _REQUESTS[items] = request
-    return request
-
-
-#: Checked requests by the caller's tuple of items (only valid ones are stored).
-_REQUESTS: dict[tuple, _Request] = {}
-
-
-def _resolve(items: tuple) -> _Request:
-    names: list[str] = []
-    for item in items:
-        try:
-            known = item in _INDEX
-        except TypeError:                  # unhashable (e.g. a nested list)
-            raise TypeError(f"features: {item!r} ({type(item).__name__}) is not a feature name; expected "
-                            "names (str) from foodvision.texture.FEATURE_NAMES or families from "
-                            "FEATURE_FAMILIES") from None
-        if known:
-            names.append(item)
-        elif item in FEATURE_FAMILIES:
-            names.extend(FEATURE_FAMILIES[item])
-        else:
-            raise ValueError(f"features: unknown feature {item!r}; expected names from "
-                             f"foodvision.texture.FEATURE_NAMES (e.g. 'lbp_0', 'gabor_mean_f4') or a family "
-                             f"from FEATURE_FAMILIES ({', '.join(FEATURE_FAMILIES)})")
-    if not names:
-        raise ValueError("features is empty: pass None for all 56 features or at least one name")
-    if len(set(names)) != len(names):
-        dup = sorted({n for n in names if names.count(n) > 1})
-        raise ValueError(f"features lists {dup} more than once; give each feature once")
-    if tuple(names) == FEATURE_NAMES:
-        return _ALL
-    return _Request(tuple(names))
-
-
-def _extract_resolved(image: Any, mask: Any, request: _Request) -> np.ndarray:
+def _extract_resolved(image: Any, mask: Any, request: FeatureRequest) -> np.ndarray:
     frag = prepare(image, mask)
     img, m, use_mask = frag.image, frag.mask, frag.use_mask
     full = np.zeros(56)
@@ -108,7 +26,7 @@ def _extract_resolved(image: Any, mask: Any, request: _Request) -> np.ndarray:
     # the foreground size and mean the Gabor family needs)
     n, mean = _kernels.core_features(img, m, use_mask, *request.core_flags, full)
     if request.gabor is not None:
-        gabor._into(img, m, use_mask, mean, n, request.gabor, full, _kernels.O_GABOR)
+        moments_into(img, m, use_mask, mean, n, request.gabor, full, _kernels.O_GABOR)
     return full if request.order is None else full[request.order]
 
 
@@ -179,7 +97,7 @@ def _n_workers(n_jobs: int | None, n_items: int) -> int:
 
 def extract_batch(images: Sequence[Any], masks: Sequence[Any] | None = None,
                   features: Sequence[str] | None = None, n_jobs: int | None = 1, *,
-                  errors: str = "raise", progress: Any = None) -> np.ndarray:
+                  errors: str = "raise", progress: Progress | None = None) -> np.ndarray:
     """:func:`extract` for many fragments, optionally on several threads.
 
     Parameters
@@ -198,8 +116,9 @@ def extract_batch(images: Sequence[Any], masks: Sequence[Any] | None = None,
         fragment gets a row of NaN and the batch goes on (check with
         ``np.isnan(out).any(axis=1)``).
     progress : callable, optional
-        Called with the number of fragments just finished (e.g. a rich
-        progress bar's ``advance``).
+        ``progress(done, total)`` (:mod:`foodvision._progress`): called after
+        every fragment with the number finished so far and ``len(images)``
+        (from the worker threads, under a lock, so ``done`` only grows).
 
     Returns
     -------
@@ -229,11 +148,16 @@ def extract_batch(images: Sequence[Any], masks: Sequence[Any] | None = None,
                 raise type(exc)(f"images[{i}]: {exc}") from exc
             out[i] = np.nan
 
+    lock = threading.Lock()
+    done = [0]
+
     def run_chunk(lo: int, hi: int) -> None:
         for i in range(lo, hi):
             work(i)
             if progress is not None:
-                progress(1)
+                with lock:
+                    done[0] += 1
+                    report(progress, done[0], len(images))
 
     n_workers = _n_workers(n_jobs, len(images))
     if n_workers == 1:

@@ -79,8 +79,7 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     from foodvision.io.atomic import atomic_write_text
-    from foodvision.texture import extract_batch
-    from foodvision.texture._core import resolve_features
+    from foodvision.texture import extract_batch, resolve_features
     from foodvision.texture.background import otsu_foreground
 
     if n_jobs == 0 or n_jobs < -1:
@@ -119,7 +118,8 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
                     images.append(np.zeros((3, 3), np.uint8))
                     masks.append(None)
                     status.append(f"error: {exc}")
-            values = extract_batch(images, masks, features=names, n_jobs=n_jobs, errors="nan")
+            values = extract_batch(images, masks, features=names, n_jobs=n_jobs, errors="nan",
+                                   progress=lambda done, _total, lo=lo: progress.update(task, completed=lo + done))
             for i, f in enumerate(batch):
                 if status[i] == "ok" and np.isnan(values[i]).all():
                     # re-run alone to get the reason (bad fragment, e.g. no interior pixel)
@@ -132,7 +132,7 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
                     rows.append([str(f), status[i]] + [""] * len(names))
                 else:
                     rows.append([str(f), "ok"] + [repr(float(v)) for v in values[i]])
-            progress.advance(task, len(batch))
+            progress.update(task, completed=lo + len(batch))
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

@@ -39,8 +39,6 @@ def _half_ring(r: int) -> np.ndarray:
 #: r -> the half ring of offsets (dr, dc) counted by the kernel (4 for r=1, 8 for r=2).
 HALF_RINGS: dict[int, np.ndarray] = {1: _half_ring(1), 2: _half_ring(2)}
 _PROPS = ("entropy", "energy", "contrast", "homogeneity", "correlation")
-_NAMES1 = tuple(f"glcm_{p}_r1" for p in _PROPS)
-_NAMES2 = tuple(f"glcm_{p}_r2" for p in _PROPS)
 
 
 def _matrices(frag: Fragment, radii: list[int]) -> dict[int, np.ndarray]:
@@ -51,13 +49,6 @@ def _matrices(frag: Fragment, radii: list[int]) -> dict[int, np.ndarray]:
             full = half + half.T
             out[r] = full / float(full.sum())
     return out
-
-
-def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
-    """(do_r1, do_r2), or None when the family is not needed."""
-    do1 = any(n in want for n in _NAMES1)
-    do2 = any(n in want for n in _NAMES2)
-    return (do1, do2) if (do1 or do2) else None
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:

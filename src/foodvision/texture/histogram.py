@@ -24,7 +24,6 @@ import numpy as np
 
 from foodvision.texture import _kernels
 from foodvision.texture._fragment import Fragment, prepare
-from foodvision.texture._names import FEATURE_FAMILIES
 
 __all__ = ["histogram_features", "BIN_EDGES", "BIN_VALUES"]
 
@@ -32,10 +31,6 @@ __all__ = ["histogram_features", "BIN_EDGES", "BIN_VALUES"]
 BIN_EDGES: np.ndarray = 256.0 * np.arange(8) / 7.0
 #: Val_k: the centre of each bin in grey levels.
 BIN_VALUES: np.ndarray = _kernels.BIN_VALUES
-
-
-def _plan(want: frozenset[str]) -> bool | None:
-    return True if any(n in want for n in FEATURE_FAMILIES["histogram"]) else None
 
 
 def _values(frag: Fragment, plan: bool = True) -> np.ndarray:

@@ -29,19 +29,9 @@ import numpy as np
 
 from foodvision.texture import _kernels
 from foodvision.texture._fragment import Fragment, prepare
-from foodvision.texture._names import FEATURE_FAMILIES
 
 __all__ = ["lbp_var_features", "riu2_labels"]
 
-_LBP_NAMES = FEATURE_FAMILIES["lbp_var"][:10]
-_VAR_NAMES = FEATURE_FAMILIES["lbp_var"][10:]
-
-
-def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
-    """(do_lbp, do_var) for the requested names, or None when the family is not needed."""
-    do_lbp = any(n in want for n in _LBP_NAMES)
-    do_var = any(n in want for n in _VAR_NAMES)
-    return (do_lbp, do_var) if (do_lbp or do_var) else None
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:

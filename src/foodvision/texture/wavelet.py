@@ -42,7 +42,6 @@ import numpy as np
 
 from foodvision.texture import _kernels
 from foodvision.texture._fragment import Fragment, prepare
-from foodvision.texture._names import FEATURE_FAMILIES
 
 __all__ = ["wavelet_features", "WAVELET", "MODE", "LEVELS"]
 
@@ -50,10 +49,6 @@ __all__ = ["wavelet_features", "WAVELET", "MODE", "LEVELS"]
 WAVELET = "haar"
 MODE = "periodization"
 LEVELS = 3
-
-
-def _plan(want: frozenset[str]) -> bool | None:
-    return True if any(n in want for n in FEATURE_FAMILIES["wavelet"]) else None
 
 
 def _values(frag: Fragment, plan: bool = True) -> np.ndarray:

@@ -9,8 +9,7 @@ from typing import Any
 
 import numpy as np
 
-
-__all__ = ["sqdist", "PrecomputedSVC", "svc_decision", "path_accuracy"]
+__all__ = ["sqdist", "PrecomputedSVC", "svc_gamma", "svc_decision", "path_accuracy"]
 
 
 def sqdist(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -51,14 +50,29 @@ class PrecomputedSVC:
         return (self.decision_function(K) > 0).astype(np.int64)
 
 
-def svc_decision(svc: Any, X: np.ndarray) -> np.ndarray:
+def svc_gamma(svc: Any) -> float:
+    """The numeric RBF ``gamma`` of a fitted SVC from its public ``gamma`` parameter.
+
+    ``"scale"`` and ``"auto"`` depend on the training data, which a fitted SVC
+    does not keep: for those, give the gamma explicitly (resolve it at fit time
+    with :func:`foodvision.selection.resolve_gamma`).
+    """
+    g = svc.gamma
+    if isinstance(g, str):
+        raise ValueError(f"svc.gamma is {g!r}, which depends on the training data: pass the numeric gamma "
+                         "resolved at fit time (foodvision.selection.resolve_gamma(svc.gamma, X_train))")
+    return float(g)
+
+
+def svc_decision(svc: Any, X: np.ndarray, gamma: float | None = None) -> np.ndarray:
     """Decision values of a fitted binary RBF SVC from its support vectors (numpy).
 
     Equal to ``svc.decision_function(X)`` (checked in the tests) without
     scikit-learn's per-call input validation, which dominates for the 2 x 56
-    stage SVMs scored per trial.
+    stage SVMs scored per trial.  ``gamma`` defaults to :func:`svc_gamma`.
     """
-    K = np.exp(-svc._gamma * sqdist(X, svc.support_vectors_))
+    g = svc_gamma(svc) if gamma is None else float(gamma)
+    K = np.exp(-g * sqdist(X, svc.support_vectors_))
     return K @ svc.dual_coef_[0] + svc.intercept_[0]
 
 
@@ -76,14 +90,16 @@ def path_accuracy(rfe: Any, Ztr: np.ndarray, ytr: np.ndarray, Zte: np.ndarray, y
     order = list(rfe.elimination_order_)
     n_removed = 0
     res: dict[int, tuple[float, float]] = {}
-    for k, svc in sorted(zip(rfe.path_n_features_, rfe.path_estimators_), key=lambda kv: -kv[0]):
+    # path_gamma_: each stage SVM's gamma as SVMRFE resolved it on that stage's features
+    stages = zip(rfe.path_n_features_, rfe.path_estimators_, rfe.path_gamma_)
+    for k, svc, g in sorted(stages, key=lambda kv: -kv[0]):
         while n_removed < m - int(k):
             v = order[n_removed]
             Dtr -= (Ztr[:, v, None] - Ztr[None, :, v]) ** 2
             Dte -= (Zte[:, v, None] - Ztr[None, :, v]) ** 2
             n_removed += 1
         sv = svc.support_
-        coef, b, g, cls = svc.dual_coef_[0], svc.intercept_[0], svc._gamma, svc.classes_
+        coef, b, cls = svc.dual_coef_[0], svc.intercept_[0], svc.classes_
         dtr = np.exp(-g * np.maximum(Dtr[:, sv], 0.0)) @ coef + b
         dte = np.exp(-g * np.maximum(Dte[:, sv], 0.0)) @ coef + b
         res[int(k)] = (float(np.mean(cls[(dtr > 0).astype(int)] == ytr)),

@@ -35,6 +35,12 @@ import numpy as np
 
 from foodvision._validation import as_float_array
 from foodvision.io.atomic import atomic_write_bytes
+from foodvision.selection import SVMRFE
+from foodvision.texture import FEATURE_NAMES, extract_batch
+from foodvision.walnut._kernels import svc_decision, svc_gamma
+from foodvision.walnut.cv import DEFAULT_C_GRID, DEFAULT_G_GRID, cv_select
+from foodvision.walnut.labels import CLASS_NAMES, label_to_int
+from foodvision.walnut.roc import roc_curve
 
 __all__ = ["WalnutModel", "train_model", "TRUSTED_TYPES", "MODEL_FORMAT", "MODEL_FORMAT_VERSION",
            "CLASS_NAMES", "label_to_int"]
@@ -42,9 +48,6 @@ __all__ = ["WalnutModel", "train_model", "TRUSTED_TYPES", "MODEL_FORMAT", "MODEL
 MODEL_FORMAT = "foodvision.walnut.model"
 #: 2: the file records its content hash (``sha256``), checked on loading (1 did not).
 MODEL_FORMAT_VERSION = 2
-
-#: Integer label -> class name (1 = shell is the positive, rejected class).
-CLASS_NAMES: tuple[str, str] = ("meat", "shell")
 
 #: The only types a model file may contain (every node of its skops schema is checked).
 TRUSTED_TYPES: list[str] = [
@@ -89,41 +92,32 @@ def _types_in_file(data: bytes) -> set[str]:
     return found
 
 
-def label_to_int(labels: Sequence[Any], name: str = "labels") -> np.ndarray:
-    """Map ``"shell"``/``"meat"`` (or 1/0) to int labels 1/0, with a clear error."""
-    arr = np.asarray(labels)
-    if arr.ndim != 1:
-        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
-    if arr.dtype.kind in "iub":
-        bad = ~np.isin(arr, (0, 1))
-        if bad.any():
-            raise ValueError(f"{name} must be 0 (meat) or 1 (shell); got {arr[bad][0]!r} at index "
-                             f"{int(np.flatnonzero(bad)[0])}")
-        return arr.astype(np.int64)
-    out = np.empty(arr.shape[0], dtype=np.int64)
-    for i, v in enumerate(arr.tolist()):
-        if v == "shell":
-            out[i] = 1
-        elif v == "meat":
-            out[i] = 0
-        else:
-            raise ValueError(f"{name}[{i}] must be 'shell' or 'meat', got {v!r}")
-    return out
-
-
-def _roc(scores: np.ndarray, y: np.ndarray) -> dict[str, np.ndarray]:
-    """Shell recall and meat loss for every threshold (reject when score >= threshold)."""
-    order = np.argsort(-scores, kind="stable")
-    s, t = scores[order], y[order]
-    n_shell, n_meat = max(int(t.sum()), 1), max(int((1 - t).sum()), 1)
-    tp = np.cumsum(t)
-    fp = np.cumsum(1 - t)
-    # keep the last index of each run of equal scores
-    last = np.r_[np.flatnonzero(np.diff(s) != 0), s.size - 1]
-    thr = np.r_[np.inf, s[last]]
-    recall = np.r_[0.0, tp[last] / n_shell]
-    loss = np.r_[0.0, fp[last] / n_meat]
-    return {"threshold": thr, "shell_recall": recall, "meat_loss": loss}
+def _check_gamma(svc: Any, gamma: float | None) -> float | None:
+    """The numeric gamma of ``svc``: its own if numeric (``gamma`` must then be None or equal), else ``gamma``
+    checked against the SVC's decision function on its support vectors.  None for a non-RBF SVC whose
+    gamma is a string and none was given (its own ``decision_function`` is used, gamma is not needed)."""
+    own_param = getattr(svc, "gamma", None)
+    if own_param is None or (isinstance(own_param, str) and gamma is None
+                             and getattr(svc, "kernel", "rbf") != "rbf"):
+        return None
+    if not isinstance(own_param, str):
+        own = svc_gamma(svc)
+        if gamma is not None and float(gamma) != own:
+            raise ValueError(f"gamma={gamma!r} differs from the svc's own gamma {own!r}; omit it")
+        return own
+    if gamma is None:
+        raise ValueError(f"svc.gamma is {svc.gamma!r}, which depends on the training data: pass gamma, the value "
+                         "resolved at fit time (foodvision.selection.resolve_gamma(svc.gamma, X_train_scaled))")
+    g = float(gamma)
+    if not (np.isfinite(g) and g > 0):
+        raise ValueError(f"gamma must be a positive finite number, got {gamma!r}")
+    if getattr(svc, "kernel", None) == "rbf" and hasattr(svc, "support_vectors_"):
+        sv = svc.support_vectors_[:8]
+        ref = np.asarray(svc.decision_function(sv), np.float64)
+        if ref.ndim == 1 and not np.allclose(svc_decision(svc, sv, g), ref, rtol=1e-7, atol=1e-9):
+            raise ValueError(f"gamma={gamma!r} does not reproduce the svc's decision function: give the gamma "
+                             f"its {svc.gamma!r} resolved to on the (scaled) training data")
+    return g
 
 
 class WalnutModel:
@@ -148,10 +142,26 @@ class WalnutModel:
         classify images of the same resolution).
     metadata : dict, optional
         JSON-able provenance (training data, C, gamma, CV results...).
+    gamma : float, optional
+        The RBF width the ``svc`` was fitted with.  Needed only when
+        ``svc.gamma`` is ``"scale"`` or ``"auto"``, which depend on the training
+        data (resolve it at fit time with
+        :func:`foodvision.selection.resolve_gamma` on the scaled training
+        features); it is checked against the SVC's own decision function.
+        With a numeric ``svc.gamma`` (what :func:`train_model` fits) it must be
+        omitted or equal.
+
+    Attributes
+    ----------
+    gamma : float or None
+        The numeric RBF width of the SVM (``K = exp(-gamma |a - b|^2)`` on
+        standardised features); None only for a non-RBF SVC whose ``gamma``
+        parameter is a string.
     """
 
     def __init__(self, feature_names: Sequence[str], scaler: Any, svc: Any, *, oof_scores: Any = None,
-                 oof_labels: Any = None, mm_per_px: float = 0.2, metadata: dict | None = None) -> None:
+                 oof_labels: Any = None, mm_per_px: float = 0.2, metadata: dict | None = None,
+                 gamma: float | None = None) -> None:
         names = tuple(str(n) for n in feature_names)
         if not names:
             raise ValueError("feature_names must name at least one feature")
@@ -167,6 +177,7 @@ class WalnutModel:
         self.feature_names = names
         self.scaler = scaler
         self.svc = svc
+        self.gamma = _check_gamma(svc, gamma)
         self.mm_per_px = float(mm_per_px)
         self.metadata = dict(metadata or {})
         if (oof_scores is None) != (oof_labels is None):
@@ -203,8 +214,6 @@ class WalnutModel:
         ndarray of float64, shape (n,)
         """
         F = as_float_array(F, "F", ndim=2)
-        from foodvision.texture import FEATURE_NAMES
-
         if F.shape[1] == len(FEATURE_NAMES) and self.feature_names != tuple(FEATURE_NAMES) \
                 and set(self.feature_names) <= set(FEATURE_NAMES):
             F = F[:, [FEATURE_NAMES.index(n) for n in self.feature_names]]
@@ -218,13 +227,11 @@ class WalnutModel:
         # the RBF decision from the support vectors in numpy: equal to
         # svc.decision_function (tested) without scikit-learn's per-call overhead,
         # which dominates for the small batches of a sorter
-        from foodvision.walnut._kernels import svc_decision
-
         sc = self.scaler
         Z = F - sc.mean_ if sc.mean_ is not None else F
         if sc.scale_ is not None:
             Z = Z / sc.scale_
-        return svc_decision(self.svc, Z)
+        return svc_decision(self.svc, Z, self.gamma)
 
     def features(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
                  n_jobs: int = 1) -> np.ndarray:
@@ -239,8 +246,6 @@ class WalnutModel:
         -------
         ndarray of float64, shape (n, n_features)
         """
-        from foodvision.texture import extract_batch
-
         return np.asarray(extract_batch(list(images), None if masks is None else list(masks),
                                         features=list(self.feature_names), n_jobs=n_jobs), dtype=np.float64)
 
@@ -299,7 +304,7 @@ class WalnutModel:
         """
         if self.oof_scores is None:
             raise ValueError("this model has no out-of-fold scores; train it with train_model() to get a ROC")
-        return _roc(self.oof_scores, self.oof_labels)
+        return roc_curve(self.oof_scores, self.oof_labels)
 
     def threshold_for_shell_recall(self, target: float) -> float:
         """Largest threshold whose out-of-fold shell recall is >= ``target``.
@@ -350,7 +355,7 @@ class WalnutModel:
             "feature_names": list(self.feature_names), "scaler": self.scaler, "svc": self.svc,
             "oof_scores": self.oof_scores, "oof_labels": self.oof_labels,
             "mm_per_px": self.mm_per_px, "metadata_json": json.dumps(self.metadata, sort_keys=True, default=str),
-            "sha256": self.sha256,
+            "gamma": None if self.gamma is None else float(self.gamma), "sha256": self.sha256,
         }
 
     @property
@@ -365,7 +370,8 @@ class WalnutModel:
             h = hashlib.sha256()
             svc, sc = self.svc, self.scaler
             head = {"format": MODEL_FORMAT, "version": MODEL_FORMAT_VERSION, "features": list(self.feature_names),
-                    "C": float(svc.C), "gamma": float(svc._gamma), "kernel": svc.kernel,
+                    "C": float(svc.C), "gamma": svc.gamma if self.gamma is None else float(self.gamma),
+                    "kernel": svc.kernel,
                     "mm_per_px": self.mm_per_px}
             h.update(json.dumps(head, sort_keys=True).encode())
             # every fitted array of the scaler and the SVC (libsvm's private copies included)
@@ -443,7 +449,7 @@ class WalnutModel:
         try:
             model = cls(state["feature_names"], state["scaler"], state["svc"], oof_scores=state["oof_scores"],
                         oof_labels=state["oof_labels"], mm_per_px=state["mm_per_px"],
-                        metadata=json.loads(state["metadata_json"]))
+                        metadata=json.loads(state["metadata_json"]), gamma=state.get("gamma"))
             recorded = state["sha256"]
             actual = model.sha256
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
@@ -456,7 +462,7 @@ class WalnutModel:
 
     def __repr__(self) -> str:
         return (f"WalnutModel(features={list(self.feature_names)}, C={self.svc.C:g}, "
-                f"gamma={self.svc._gamma:.4g}, sha256={self.sha256[:12]}...)")
+                f"gamma={self.svc.gamma if self.gamma is None else format(self.gamma, '.4g')}, sha256={self.sha256[:12]}...)")
 
 
 def _fit_recipe(F: np.ndarray, y: np.ndarray, n_features: int, C_grid: tuple[float, ...], g_grid: tuple[float, ...],
@@ -465,16 +471,13 @@ def _fit_recipe(F: np.ndarray, y: np.ndarray, n_features: int, C_grid: tuple[flo
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
-    from foodvision.selection import SVMRFE
-    from foodvision.walnut import protocol as P
-
     Z = StandardScaler().fit_transform(F)
-    C_all, _g_all, _ = P.cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
+    C_all, _g_all, _ = cv_select(Z, y, C_grid, g_grid, cv_folds, rng)
     rfe = SVMRFE(C=C_all, gamma="scale", n_features_to_select=int(n_features)).fit(Z, y)
     # the kept features in column order (so that a model of all features takes them in
     # FEATURE_NAMES order); their RFE order, best first, goes into the metadata
     sel = np.flatnonzero(rfe.support_)
-    C_k, g_k, cv_acc = P.cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
+    C_k, g_k, cv_acc = cv_select(Z[:, sel], y, C_grid, g_grid, cv_folds, rng)
     scaler = StandardScaler().fit(F[:, sel])
     svc = SVC(C=C_k, gamma=g_k / sel.size, kernel="rbf").fit(scaler.transform(F[:, sel]), y)
     return {"selected": sel, "scaler": scaler, "svc": svc, "C_rfe": float(C_all), "cv_accuracy": float(cv_acc),
@@ -539,9 +542,6 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import SVC
 
-    from foodvision.texture import FEATURE_NAMES
-    from foodvision.walnut import protocol as P
-
     meta = dict(metadata or {})
     if hasattr(data, "features") and hasattr(data, "labels"):  # a WalnutDataset
         F = data.features(n_jobs=n_jobs)
@@ -571,8 +571,8 @@ def train_model(data: Any, labels: Any = None, *, n_features: int = 6, seed: int
     if counts.min() < need:
         raise ValueError(f"need at least {need} samples of each class (cv_folds={cv_folds}, oof_folds={oof_folds}, "
                          f"oof={oof!r}), got {int(counts[0])} meat and {int(counts[1])} shell")
-    C_grid = tuple(C_grid or P.DEFAULT_C_GRID)
-    g_grid = tuple(g_grid or P.DEFAULT_G_GRID)
+    C_grid = tuple(C_grid or DEFAULT_C_GRID)
+    g_grid = tuple(g_grid or DEFAULT_G_GRID)
     rng = np.random.default_rng(seed)
     with sklearn.config_context(assume_finite=True):   # F was checked finite above
         fit = _fit_recipe(F, y, int(n_features), C_grid, g_grid, cv_folds, rng)

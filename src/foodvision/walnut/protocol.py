@@ -41,20 +41,24 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+import sklearn
+from sklearn.svm import SVC
+from threadpoolctl import threadpool_limits
 
 from foodvision._validation import as_float_array
+from foodvision.selection import SVMRFE
+from foodvision.texture import FEATURE_FAMILIES, FEATURE_NAMES
 from foodvision.walnut._kernels import PrecomputedSVC as _PrecomputedSVC
 from foodvision.walnut._kernels import path_accuracy as _path_accuracy
 from foodvision.walnut._kernels import sqdist as _sqdist
 from foodvision.walnut._kernels import svc_decision as _svc_decision  # noqa: F401 (tests)
+from foodvision.walnut.cv import DEFAULT_C_GRID, DEFAULT_G_GRID, cv_select, stratified_split
+from foodvision.walnut.cv import stratified_folds as _folds  # noqa: F401 (tests)
+from foodvision.walnut.labels import label_to_int
+from foodvision.walnut.roc import roc_curve
 
 __all__ = ["DEFAULT_C_GRID", "DEFAULT_G_GRID", "ProtocolConfig", "cv_select", "stratified_split", "run_trial",
            "evaluate", "summarise", "REFERENCE"]
-
-#: CV grid of C (soft-margin penalty).
-DEFAULT_C_GRID: tuple[float, ...] = (1.0, 10.0, 100.0)
-#: CV grid of g, with gamma = g / n_features on standardised features.
-DEFAULT_G_GRID: tuple[float, ...] = (0.3, 1.0, 3.0)
 
 #: The dissertation's published figures (percent), for reports.
 REFERENCE: dict[str, Any] = {
@@ -136,77 +140,6 @@ class ProtocolConfig:
                              "use a larger dataset")
 
 
-# ----------------------------------------------------------------------------- kernels and CV
-def stratified_split(y: np.ndarray, test_size: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Stratified random split: per class, ``round(n_c * test_size)`` test samples.
-
-    Returns sorted index arrays ``(train, test)``.
-    """
-    test = []
-    for c in np.unique(y):
-        idx = np.flatnonzero(y == c)
-        n_te = int(round(idx.size * test_size))
-        test.append(rng.permutation(idx)[:n_te])
-    te = np.sort(np.concatenate(test))
-    tr = np.setdiff1d(np.arange(y.size), te)
-    return tr, te
-
-
-def _folds(y: np.ndarray, k: int, rng: np.random.Generator) -> list[np.ndarray]:
-    """Stratified k folds (test indices of each)."""
-    fold_of = np.empty(y.size, dtype=np.int64)
-    for c in np.unique(y):
-        idx = rng.permutation(np.flatnonzero(y == c))
-        fold_of[idx] = np.arange(idx.size) % k
-    return [np.flatnonzero(fold_of == f) for f in range(k)]
-
-
-def cv_select(Z: np.ndarray, y: np.ndarray, C_grid: Sequence[float], g_grid: Sequence[float], folds: int,
-              rng: np.random.Generator, D: np.ndarray | None = None) -> tuple[float, float, float]:
-    """Choose C and g (gamma = g / n_features) by stratified k-fold CV accuracy.
-
-    Parameters
-    ----------
-    Z : ndarray, shape (n, k)
-        Standardised features of the training split.
-    y : ndarray of int, shape (n,)
-    C_grid, g_grid : sequences of float
-    folds : int
-    rng : numpy.random.Generator
-        Draws the folds.
-    D : ndarray, shape (n, n), optional
-        Precomputed squared distances of ``Z``.
-
-    Returns
-    -------
-    C, g, accuracy : float
-        Best pair (ties: the earlier in the grids, listed from the simplest
-        model) and its mean CV accuracy.
-    """
-    Z = np.asarray(Z, dtype=np.float64)
-    k = Z.shape[1]
-    D = _sqdist(Z, Z) if D is None else D
-    fl = _folds(y, folds, rng)
-    splits = [(np.setdiff1d(np.arange(y.size), te), te) for te in fl]
-    splits = [(tr, te) for tr, te in splits if np.unique(y[tr]).size == 2]
-    correct = np.zeros((len(g_grid), len(C_grid)))
-    for gi, g in enumerate(g_grid):
-        for tr, te in splits:
-            Dtt = D[np.ix_(tr, tr)]
-            Kvt = np.exp(-(g / k) * D[np.ix_(te, tr)])
-            Ktt = np.exp(-(g / k) * Dtt)
-            for ci, C in enumerate(C_grid):
-                m = _PrecomputedSVC(C).fit(Ktt, y[tr])
-                correct[gi, ci] += int((m.predict(Kvt) == y[te]).sum())
-    acc = correct / y.size
-    best = (-1.0, float(C_grid[0]), float(g_grid[0]))
-    for gi, g in enumerate(g_grid):
-        for ci, C in enumerate(C_grid):
-            if acc[gi, ci] > best[0] + 1e-12:
-                best = (float(acc[gi, ci]), float(C), float(g))
-    return best[1], best[2], best[0]
-
-
 def _metrics(y_true: np.ndarray, y_pred: np.ndarray) -> dict[str, Any]:
     a = int(((y_true == 1) & (y_pred == 1)).sum())   # shell classified as shell
     b = int(((y_true == 0) & (y_pred == 1)).sum())   # meat classified as shell
@@ -261,9 +194,6 @@ def run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, 
         (elimination order, first eliminated first), ``test_index``,
         ``scores_rfe``, ``scores_all`` (test decision values), ``leak``.
     """
-    import sklearn
-    from threadpoolctl import threadpool_limits
-
     # one BLAS thread: the matrices are small and trials run in parallel processes
     with threadpool_limits(1), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
         return _run_trial(F, y, seed, config, feature_names, families)
@@ -272,10 +202,6 @@ def run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, 
 def _run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int, config: ProtocolConfig,
                feature_names: Sequence[str], families: dict[str, Sequence[str]] | None = None) -> dict[str, Any]:
     """The body of :func:`run_trial` (same parameters and result)."""
-    from sklearn.svm import SVC
-
-    from foodvision.selection import SVMRFE
-
     rng = np.random.default_rng(seed)
     tr, te = stratified_split(y, config.test_size, rng)
     mu = F[tr].mean(0)
@@ -314,7 +240,7 @@ def _run_trial(F: np.ndarray, y: np.ndarray, seed: np.random.SeedSequence | int,
     res["families"] = {}
     if config.families:
         if families is None:
-            from foodvision.texture import FEATURE_FAMILIES as families
+            families = FEATURE_FAMILIES
         pos = {n: i for i, n in enumerate(feature_names)}
         for fam, names in families.items():
             idx = [pos[n] for n in names if n in pos]
@@ -346,9 +272,7 @@ def _recall_loss_curve(scores: np.ndarray, labels: np.ndarray, n_points: int = 1
     ``meat_loss`` is a grid (0 and log-spaced 1e-4..1); ``shell_recall[i]`` is
     the best recall of any threshold whose meat loss is <= ``meat_loss[i]``.
     """
-    from foodvision.walnut.model import _roc
-
-    r = _roc(scores, labels)
+    r = roc_curve(scores, labels)
     grid = np.r_[0.0, np.logspace(-4, 0, n_points - 1)]
     # r["meat_loss"] is non-decreasing along the thresholds, and so is the recall
     idx = np.searchsorted(r["meat_loss"], grid + 1e-12, side="right") - 1
@@ -386,7 +310,7 @@ def summarise(trials: list[dict[str, Any]], y: np.ndarray, feature_names: Sequen
         ``n_shell``, ``n_meat`` and ``seconds``.
     """
     if families is None:
-        from foodvision.texture import FEATURE_FAMILIES as families
+        families = FEATURE_FAMILIES
     fam_of = {n: f for f, names in families.items() for n in names}
     m = len(feature_names)
     out: dict[str, Any] = {"units": "fraction", "n_trials": len(trials), "config": asdict(config)}
@@ -480,16 +404,12 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
     cancer classification using support vector machines. Machine Learning 46,
     389-422, doi:10.1023/A:1012487302797.
     """
-    from foodvision.walnut.model import label_to_int
-
     t0 = time.perf_counter()
     F = as_float_array(F, "F", ndim=2)
     y = label_to_int(labels)
     if F.shape[0] != y.shape[0]:
         raise ValueError(f"F has {F.shape[0]} rows but labels has {y.shape[0]}")
-    if feature_names is None:
-        from foodvision.texture import FEATURE_NAMES as feature_names
-    feature_names = list(feature_names)
+    feature_names = list(FEATURE_NAMES if feature_names is None else feature_names)
     if len(feature_names) != F.shape[1]:
         raise ValueError(f"F has {F.shape[1]} columns but feature_names has {len(feature_names)}")
     config = config or ProtocolConfig()
