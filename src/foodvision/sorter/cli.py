@@ -94,7 +94,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
 
         with Progress(console=err, transient=True, disable=as_json) as prog:
             task = prog.add_task("training the default model", total=None)
-            model, mpath = default_model(seed=0, progress=lambda n: prog.advance(task, n),
+            model, mpath = default_model(seed=0, progress=lambda done, total: prog.update(task, completed=done,
+                                                                                           total=total),
                                          log=lambda m: err.print(m))
         err.print(f"default model {mpath} ({model.sha256[:12]}...): features {', '.join(model.feature_names)}")
 

@@ -24,12 +24,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
+
+from foodvision._progress import Progress, report
 
 __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
            "DEFAULT_CANDIDATE_FAMILIES", "ALL_FAMILIES", "DEFAULT_TRAIN_RATE_HZ"]
@@ -65,7 +68,7 @@ DEFAULT_TRAIN_RATE_HZ = 200.0
 
 
 def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line_config: Any = None,
-                 progress: Callable[[int], None] | None = None,
+                 progress: Progress | None = None,
                  arrival_rate_hz: float = DEFAULT_TRAIN_RATE_HZ) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
     """Image ``n_fragments`` isolated fragments on the simulated line and segment them.
 
@@ -81,7 +84,10 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     arrival_rate_hz : float
         Feeder rate, fragments/s.
     progress : callable, optional
-        Called with the number of new segments after each block.
+        ``progress(done, total)`` (:mod:`foodvision._progress`) after each
+        block that brought new isolated segments: segments collected so far
+        and the number wanted (``ceil(1.15 n_fragments) + 10``: the margin
+        for segments that turn out to hold other than one fragment).
 
     Returns
     -------
@@ -102,6 +108,7 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     seg = StreamSegmenter(cfg.width_px, reference_level=cfg.camera.background_dn, threshold=0.9, min_area=12)
     segments: list = []
     truth: list = []
+    wanted = int(math.ceil(1.15 * n_fragments)) + 10
     from scipy import ndimage as ndi
 
     # image until enough isolated segments are found
@@ -111,9 +118,9 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
             found, _ = seg.push(block)
             new = [s for s in found if not s.flags]
             segments.extend(new)
-            if progress is not None and new:
-                progress(len(new))
-        if len(segments) >= 1.15 * n_fragments + 10:
+            if new:
+                report(progress, min(len(segments), wanted), wanted)
+        if len(segments) >= wanted:
             break
     truth = line.take_truth()
     tc = np.array([t.centroid for t in truth]) if truth else np.zeros((0, 2))
@@ -134,13 +141,17 @@ def _code_fingerprint() -> str:
     A cached model trained by other code is never reused (versions alone can lag behind edits)."""
     import foodvision.selection
     import foodvision.texture
+    import foodvision.walnut._kernels
+    import foodvision.walnut.cv
+    import foodvision.walnut.labels
     import foodvision.walnut.model
     from foodvision.sim import walnut, walnut_line
     from foodvision.sorter import stream
 
     h = hashlib.sha256()
-    files = [Path(walnut.__file__), Path(walnut_line.__file__), Path(stream.__file__), Path(__file__),
-             Path(foodvision.walnut.model.__file__)]
+    files = [Path(walnut.__file__), Path(walnut_line.__file__), Path(stream.__file__), Path(__file__)]
+    files += [Path(m.__file__) for m in (foodvision.walnut.model, foodvision.walnut.cv, foodvision.walnut.labels,
+                                         foodvision.walnut._kernels)]
     for pkg in (foodvision.texture, foodvision.selection):
         files += sorted(Path(pkg.__file__).parent.glob("*.py"))
     for f in files:
@@ -160,7 +171,7 @@ def _key(n_fragments: int, seed: int, n_features: int) -> str:
 
 
 def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, n_features: int = 6,
-                        progress: Callable[[int], None] | None = None,
+                        progress: Progress | None = None,
                         candidate_families: tuple[str, ...] = DEFAULT_CANDIDATE_FAMILIES) -> Any:
     """Train the default model (see the module docstring); not cached.
 
@@ -211,7 +222,7 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
 
 
 def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_features: int = 6, *,
-                  cache: Path | None = None, progress: Callable[[int], None] | None = None,
+                  cache: Path | None = None, progress: Progress | None = None,
                   log: Callable[[str], None] | None = None) -> tuple[Any, Path]:
     """The cached default model, trained on first use.
 
@@ -221,7 +232,11 @@ def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_f
         Training recipe (part of the cache key).
     cache : Path, optional
         Cache folder (default :func:`cache_dir`).
-    progress, log : callables, optional
+    progress : callable, optional
+        ``progress(done, total)`` while the training set is imaged (only when
+        the model is trained), as in :func:`training_set`.
+    log : callable, optional
+        Called with a message before training (and when a cached file is unreadable).
 
     Returns
     -------

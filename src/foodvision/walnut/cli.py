@@ -13,10 +13,11 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import click
 
+from foodvision._progress import Progress
 from foodvision.io.atomic import json_default
 
 
@@ -25,19 +26,24 @@ def _echo_json(obj: Any) -> None:
 
 
 @contextlib.contextmanager
-def _progress(description: str, total: int, quiet: bool) -> Iterator[Callable[[int], None]]:
-    """A rich progress bar on stderr (a no-op when ``quiet``); yields ``advance(n)``."""
+def _progress(description: str, total: int, quiet: bool) -> Iterator[Progress]:
+    """A rich progress bar on stderr (a no-op when ``quiet``); yields ``progress(done, total)``
+    (:mod:`foodvision._progress`)."""
     if quiet:
-        yield lambda n=1: None
+        yield lambda done, total=None: None
         return
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, \
-        TimeRemainingColumn
+    from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from rich.progress import Progress as RichProgress
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TimeRemainingColumn(), console=Console(stderr=True), transient=False) as prog:
+    with RichProgress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      TimeRemainingColumn(), console=Console(stderr=True), transient=False) as prog:
         task = prog.add_task(description, total=total)
-        yield lambda n=1: prog.advance(task, n)
+
+        def update(done: int, total: int | None = total) -> None:
+            prog.update(task, completed=done, total=total)
+
+        yield update
 
 
 def _fail(msg: str) -> None:
@@ -259,7 +265,7 @@ def classify(model_path: str, images: tuple[str, ...], threshold: float | None, 
             except (DatasetError, ValueError) as exc:
                 rec.update(status="error", error=str(exc))
             results.append(rec)
-            adv(1)
+            adv(len(results), len(images))
     n_err = sum(r["status"] != "ok" for r in results)
     if as_json:
         _echo_json({"model": model_path, "model_sha256": model.sha256, "threshold": thr,

@@ -38,15 +38,20 @@ import csv
 import io
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 
+from foodvision._progress import Progress, report
+from foodvision._validation import check_image_uint8
 from foodvision.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
-from foodvision.walnut.labels import LABEL_OF_SUBTYPE, LABELS as _LABELS
+from foodvision.texture import extract_batch
+from foodvision.walnut.labels import LABEL_OF_SUBTYPE, SUBTYPES
+from foodvision.walnut.labels import LABELS as _LABELS
+from foodvision.walnut.segmentation import segment_largest
 
 __all__ = ["WalnutDataset", "load_dataset", "write_dataset", "synthesize", "read_image",
            "DATASET_FORMAT", "DATASET_FORMAT_VERSION", "LABELS_FILE", "SIDECAR_FILE", "DatasetError"]
@@ -144,7 +149,7 @@ class WalnutDataset:
         """All images, uint8 (H_i, W_i), in row order (read from disk each call)."""
         return [self.image(i) for i in range(len(self))]
 
-    def masks(self, images: Sequence[np.ndarray] | None = None, *, progress: Callable[[int], None] | None = None
+    def masks(self, images: Sequence[np.ndarray] | None = None, *, progress: Progress | None = None
               ) -> list[np.ndarray]:
         """Segmented foreground (largest fragment) of every image; cached.
 
@@ -153,7 +158,7 @@ class WalnutDataset:
         images : sequence of uint8 arrays, optional
             The images if already read (default :meth:`images`).
         progress : callable, optional
-            Called with 1 after each image.
+            ``progress(done, total)`` after each image (:mod:`foodvision._progress`).
 
         Returns
         -------
@@ -164,8 +169,6 @@ class WalnutDataset:
         DatasetError
             An image without a fragment (named with its labels.csv line).
         """
-        from foodvision.walnut.segmentation import segment_largest
-
         if self._masks is None:
             imgs = images if images is not None else self.images()
             out = []
@@ -174,22 +177,22 @@ class WalnutDataset:
                     out.append(segment_largest(im))
                 except ValueError as exc:
                     raise DatasetError(f"{self._where(i)}: {exc}") from None
-                if progress:
-                    progress(1)
+                report(progress, i + 1, len(imgs))
             self._masks = out
+        else:
+            report(progress, len(self._masks), len(self._masks))
         return self._masks
 
-    def features(self, n_jobs: int = 1, *, progress: Callable[[int], None] | None = None) -> np.ndarray:
+    def features(self, n_jobs: int = 1, *, progress: Progress | None = None) -> np.ndarray:
         """All 56 texture features of every fragment (segmented), shape (n, 56); cached.
 
-        ``progress`` is called with the number of images done, once for the
-        segmentation and once for the features of each image (2 n in all).
+        ``progress(done, total)`` (:mod:`foodvision._progress`) counts two
+        steps per image, its segmentation and its features: ``total`` is 2 n.
         """
-        from foodvision.texture import extract_batch
-
         if self._features is None:
             imgs = self.images()
-            masks = self.masks(imgs, progress=progress)
+            n = len(imgs)
+            masks = self.masks(imgs, progress=None if progress is None else (lambda d, _t: progress(d, 2 * n)))
             rows = []
             chunk = 64
             for s in range(0, len(imgs), chunk):
@@ -199,8 +202,7 @@ class WalnutDataset:
                 except ValueError as exc:
                     raise DatasetError(f"feature extraction failed in images {s}..{s + chunk - 1} of "
                                        f"{self._where(s)}: {exc}") from None
-                if progress:
-                    progress(len(imgs[s:s + chunk]))
+                report(progress, n + min(s + chunk, n), 2 * n)
             self._features = np.vstack(rows) if rows else np.zeros((0, 56))
         return self._features
 
@@ -221,8 +223,6 @@ class WalnutDataset:
     def from_arrays(cls, images: Sequence[np.ndarray], labels: Sequence[str], subtypes: Sequence[str] | None = None,
                     *, mm_per_px: float = 0.2, meta: dict | None = None) -> "WalnutDataset":
         """An in-memory dataset (validated like a folder)."""
-        from foodvision._validation import check_image_uint8
-
         images = [check_image_uint8(im, f"images[{i}]") for i, im in enumerate(images)]
         labels = [str(v) for v in labels]
         subtypes = [str(v) for v in subtypes] if subtypes is not None else [""] * len(labels)
@@ -341,7 +341,7 @@ def load_dataset(folder: str | os.PathLike, *, check_images: bool = True) -> Wal
     return WalnutDataset(root, paths, labels, subtypes, mm_per_px, meta, None, extra)
 
 
-def synthesize(seed: int, config: Any = None, *, progress: Callable[[int], None] | None = None) -> WalnutDataset:
+def synthesize(seed: int, config: Any = None, *, progress: Progress | None = None) -> WalnutDataset:
     """An in-memory synthetic dataset from :mod:`foodvision.sim.walnut`.
 
     Parameters
@@ -350,7 +350,7 @@ def synthesize(seed: int, config: Any = None, *, progress: Callable[[int], None]
     config : foodvision.sim.walnut.GeneratorConfig, optional
         Default: table 5.1's composition (851 fragments), 0.2 mm/px.
     progress : callable, optional
-        Called with 1 after each fragment.
+        ``progress(done, total)`` after each fragment (:mod:`foodvision._progress`).
 
     Returns
     -------
@@ -359,16 +359,24 @@ def synthesize(seed: int, config: Any = None, *, progress: Callable[[int], None]
     from foodvision.sim.walnut import GENERATOR_VERSION, GeneratorConfig, generate_fragments
 
     config = config or GeneratorConfig()
+    total = _n_fragments(config)
     imgs, labels, subs = [], [], []
     sub2lab = LABEL_OF_SUBTYPE
     for _, sub, img, _mask, _info in generate_fragments(seed, config):
         imgs.append(img)
         labels.append(sub2lab[sub])
         subs.append(sub)
-        if progress:
-            progress(1)
+        report(progress, len(imgs), total)
     meta = _sidecar(seed, config, GENERATOR_VERSION)
     return WalnutDataset.from_arrays(imgs, labels, subs, mm_per_px=config.mm_per_px, meta=meta)
+
+
+def _n_fragments(config: Any) -> int | None:
+    """Fragments the generator will draw for ``config`` (None if its counts are not known up front)."""
+    try:
+        return int(sum(int(config.counts.get(s, 0)) for s in SUBTYPES))
+    except (AttributeError, TypeError, ValueError):
+        return None
 
 
 def _sidecar(seed: int, config: Any, version: str) -> dict[str, Any]:
@@ -381,7 +389,7 @@ def _sidecar(seed: int, config: Any, version: str) -> dict[str, Any]:
 
 
 def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, overwrite: bool = False,
-                  progress: Callable[[int], None] | None = None) -> WalnutDataset:
+                  progress: Progress | None = None) -> WalnutDataset:
     """Generate a synthetic dataset into the folder ``out``.
 
     Images go to ``out/images/NNNN_<subtype>.png``; ``labels.csv`` and
@@ -396,6 +404,7 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
     overwrite : bool
         Replace files of an existing dataset.
     progress : callable, optional
+        ``progress(done, total)`` after each image written (:mod:`foodvision._progress`).
 
     Returns
     -------
@@ -412,6 +421,7 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
         raise FileExistsError(f"'{out}' exists and is not empty: choose another folder or pass overwrite=True "
                               "(--force)")
     (out / "images").mkdir(parents=True, exist_ok=True)
+    total = _n_fragments(config)
     sub2lab = LABEL_OF_SUBTYPE
     rows = []
     for i, sub, img, _mask, _info in generate_fragments(seed, config):
@@ -421,8 +431,7 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
             raise RuntimeError(f"PNG encoding failed for {rel}")
         atomic_write_bytes(out / rel, buf.tobytes(), overwrite=overwrite)
         rows.append((rel, sub2lab[sub], sub))
-        if progress:
-            progress(1)
+        report(progress, len(rows), total)
     sio = io.StringIO()
     w = csv.writer(sio, lineterminator="\n")
     w.writerow(["path", "label", "subtype"])

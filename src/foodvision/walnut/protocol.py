@@ -36,7 +36,7 @@ Accuracies are fractions in [0, 1] in every returned structure.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -45,6 +45,7 @@ import sklearn
 from sklearn.svm import SVC
 from threadpoolctl import threadpool_limits
 
+from foodvision._progress import Progress, report
 from foodvision._validation import as_float_array
 from foodvision.selection import SVMRFE
 from foodvision.texture import FEATURE_FAMILIES, FEATURE_NAMES
@@ -365,7 +366,7 @@ def summarise(trials: list[dict[str, Any]], y: np.ndarray, feature_names: Sequen
 
 def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed: int = 0, n_jobs: int = 1,
              feature_names: Sequence[str] | None = None, families: dict[str, Sequence[str]] | None = None,
-             progress: Callable[[int], None] | None = None, keep_trials: bool = False) -> dict[str, Any]:
+             progress: Progress | None = None, keep_trials: bool = False) -> dict[str, Any]:
     """Run the protocol of section 5.5 on precomputed features.
 
     Parameters
@@ -385,7 +386,8 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
     families : dict, optional
         Default :data:`foodvision.texture.FEATURE_FAMILIES`.
     progress : callable, optional
-        Called with 1 after each finished trial.
+        ``progress(done, total)`` after each finished trial, ``total`` =
+        ``config.n_trials`` (:mod:`foodvision._progress`).
     keep_trials : bool
         Also return the raw per-trial results under ``"trials"`` (not JSON-able).
 
@@ -424,8 +426,7 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
     if n_jobs == 1:
         for s in seeds:
             trials.append(run_trial(F, y, s, config, feature_names, families))
-            if progress:
-                progress(1)
+            report(progress, len(trials), len(seeds))
     else:
         from joblib import Parallel, delayed
 
@@ -433,8 +434,7 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
             delayed(run_trial)(F, y, s, config, feature_names, families) for s in seeds)
         for r in gen:
             trials.append(r)
-            if progress:
-                progress(1)
+            report(progress, len(trials), len(seeds))
     out = summarise(trials, y, feature_names, config, families)
     out.update(seed=int(seed), n_samples=int(y.size), n_shell=int(counts[1]), n_meat=int(counts[0]),
                seconds=round(time.perf_counter() - t0, 3))
