@@ -87,3 +87,61 @@ def test_atomic_write_npz_round_trip_and_refusal(tmp_path):
         assert sorted(z.files) == ["overwrite", "path"] and z["path"].tolist() == [0.0, 1.0, 2.0]
     with pytest.raises(FileExistsError):
         atomic_write_npz(p, arrays)
+
+
+@pytest.mark.parametrize("fsync, mode", [("each", "each"), (True, "each"), ("close", "close"), (False, "close"),
+                                         ("background", "background")])
+def test_every_fsync_policy_writes_the_same_chain(tmp_path, fsync, mode):
+    p = tmp_path / f"{mode}-{fsync}.jsonl"
+    with AuditLog(p, fsync=fsync) as log:
+        assert log.sync_mode == mode and log.fsync == (mode == "each")
+        log.extend([{"tick": i} for i in range(3)])
+        log.request_sync()
+        log.append({"tick": 3})
+    res = verify_audit_log(p)
+    assert res.ok and res.n_records == 4
+    ref = tmp_path / "ref.jsonl"
+    with AuditLog(ref) as log:
+        log.extend([{"tick": i} for i in range(3)])
+        log.append({"tick": 3})
+    assert p.read_bytes() == ref.read_bytes()
+    ref.unlink()
+
+
+def test_background_fsync_runs_in_its_own_thread_and_stops_at_close(tmp_path):
+    import threading
+    import time
+
+    p = tmp_path / "bg.jsonl"
+    log = AuditLog(p, fsync="background")
+    assert any(t.name == "audit-fsync" for t in threading.enumerate())
+    log.append({"tick": 1})
+    log.request_sync()
+    deadline = time.monotonic() + 30.0          # bounded wait for the thread to serve the request
+    while log.background_syncs == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert log.background_syncs >= 1
+    log.close()
+    assert log.background_syncs >= 2            # the last fsync at close
+    assert not any(t.name == "audit-fsync" and t.is_alive() for t in threading.enumerate())
+    log.request_sync()                          # after close: nothing to do, no error
+    assert verify_audit_log(p).ok
+
+
+@pytest.mark.parametrize("fsync", ["each", "close"])
+def test_other_policies_start_no_thread_and_count_no_background_sync(tmp_path, fsync):
+    import threading
+
+    before = {t.ident for t in threading.enumerate()}
+    with AuditLog(tmp_path / "a.jsonl", fsync=fsync) as log:
+        log.append({"tick": 1})
+        log.request_sync()
+        assert log.background_syncs == 0
+        assert not [t for t in threading.enumerate() if t.ident not in before and t.name == "audit-fsync"]
+
+
+@pytest.mark.parametrize("bad", ["always", "", 1, None])
+def test_unknown_fsync_policy_is_named(tmp_path, bad):
+    with pytest.raises(ValueError, match="fsync must be one of"):
+        AuditLog(tmp_path / "a.jsonl", fsync=bad)
+    assert not (tmp_path / "a.jsonl").exists()

@@ -13,7 +13,7 @@ from sklearn.svm import SVC
 from sklearn.utils._param_validation import InvalidParameterError
 from tolerances import TOL
 
-from foodvision.selection import SVMRFE, SVMRFECV
+from foodvision.selection import SVMRFE, SVMRFECV, resolve_gamma
 
 
 def clear_ranking_data(seed, n=150, shifts=(3.0, 2.2, 1.6, 1.2, 0.9), n_noise=3):
@@ -271,3 +271,21 @@ def test_bad_inputs_raise_sklearn_style_errors():
         sel.path_support(0)
     with pytest.raises(ValueError, match="y must have shape"):
         sel.path_score(X, y[:-1])
+
+
+@pytest.mark.parametrize("param", ["scale", "auto", 0.37])
+def test_resolve_gamma_gives_the_svc_the_same_kernel(param):
+    """An SVC fitted with the resolved number equals one fitted with the parameter itself."""
+    rng = np.random.default_rng(4)
+    X = rng.normal(0, 3.0, (40, 5))
+    y = (X[:, 0] + 0.3 * rng.normal(size=40) > 0).astype(int)
+    a = SVC(gamma=param).fit(X, y)
+    b = SVC(gamma=resolve_gamma(param, X)).fit(X, y)
+    np.testing.assert_array_equal(a.decision_function(X), b.decision_function(X))
+    with pytest.raises(ValueError, match="gamma must be"):
+        resolve_gamma("wide", X)
+    with pytest.raises(ValueError, match="gamma must be"):
+        resolve_gamma(-1.0, X)
+    with pytest.raises(ValueError, match="X must be 2-D"):
+        resolve_gamma("scale", X[0])
+    assert resolve_gamma("scale", np.ones((4, 2))) == 1.0

@@ -1,4 +1,4 @@
-"""Fixtures of the sorter tests: one small model trained on the simulated line per session."""
+"""Fixtures of the sorter tests: one small model trained on the simulated line per test run."""
 
 import pytest
 

@@ -131,7 +131,7 @@ class AuditLog:
     head : str
         Hash of the last record (the chain head).
     count : int
-        Records in the log, earlier sessions' included.
+        Records in the log, those of earlier runs appended to it included.
 
     Examples
     --------

@@ -83,7 +83,12 @@ from foodvision.io.audit import AuditLog
 from foodvision.sorter import _kernels
 from foodvision.sorter.config import SorterConfig
 from foodvision.sorter.decision import Decision
-from foodvision.sorter.ejector import EjectorScheduler, FireCommand, NozzleBank, TickClock
+from foodvision.sorter.ejector import (
+    EjectorScheduler,
+    FireCommand,
+    NozzleBank,
+    TickClock,
+)
 from foodvision.sorter.latency import LatencyHistogram
 from foodvision.sorter.morphology import fill_holes, solidity, split_touching
 from foodvision.sorter.scoring import CompiledRBF, compile_rbf

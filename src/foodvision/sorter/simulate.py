@@ -293,7 +293,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     Returns
     -------
     dict
-        The JSON summary (keys of issue 8, see ``docs/sorter.md``).
+        The JSON summary (its keys are listed in ``docs/sorter.md``, "Accounting").
     """
     if not float(seconds) > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")

@@ -1,4 +1,4 @@
-"""Rotation-invariant texture features of section 5.3 (issue 5).
+"""Rotation-invariant texture features of section 5.3.
 
 Fifty-six features in five families, computed on the foreground of a grey
 fragment image:

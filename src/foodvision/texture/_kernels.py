@@ -7,7 +7,14 @@ non-Gabor family in one call (one histogram pass, one LBP/VAR pass, one
 co-occurrence pass, one pass per wavelet level) and writes them straight into
 the 56-vector, so a fragment costs one dispatch from Python; the Gabor family
 uses :func:`fill_centered32`, :func:`spectrum_product` and :func:`abs_moments` around
-OpenCV's DFTs (``gabor.py``).
+OpenCV's DFTs (``_gabor_fft.py``).
+
+One module, over 600 lines, because it is one concept: the compiled
+per-fragment pass.  :func:`core_features` calls the family kernels in one
+compiled function that shares a histogram and a crop between them, and the
+kernels share their helpers (foreground interior, row codes, the 56-vector
+offsets ``O_*``); apart, each family module would only hold a fragment of
+that pass.
 """
 
 from __future__ import annotations

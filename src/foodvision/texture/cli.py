@@ -76,7 +76,13 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
                  n_jobs: int, force: bool, as_json: bool) -> None:
     """Compute the texture features of PATHS (images or folders) into a CSV file."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
 
     from foodvision.io.atomic import atomic_write_text
     from foodvision.texture import extract_batch, resolve_features

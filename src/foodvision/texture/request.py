@@ -8,7 +8,13 @@ from typing import Any
 import numpy as np
 
 from foodvision.texture._names import FEATURE_FAMILIES, FEATURE_NAMES
-from foodvision.texture._plan import plan_gabor, plan_glcm, plan_histogram, plan_lbp_var, plan_wavelet
+from foodvision.texture._plan import (
+    plan_gabor,
+    plan_glcm,
+    plan_histogram,
+    plan_lbp_var,
+    plan_wavelet,
+)
 
 __all__ = ["FeatureRequest", "resolve_features"]
 

@@ -1,4 +1,4 @@
-"""``foodvision walnut synth | evaluate | train | classify`` (issue 7).
+"""``foodvision walnut synth | evaluate | train | classify``.
 
 Mounted by :mod:`foodvision.cli`.  Progress bars go to stderr and are off under
 ``--json`` (which prints one JSON document on stdout).  Nothing is overwritten

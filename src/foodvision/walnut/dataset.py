@@ -47,7 +47,11 @@ import numpy as np
 
 from foodvision._progress import Progress, report
 from foodvision._validation import check_image_uint8
-from foodvision.io.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
+from foodvision.io.atomic import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+)
 from foodvision.texture import extract_batch
 from foodvision.walnut.labels import LABEL_OF_SUBTYPE, SUBTYPES
 from foodvision.walnut.labels import LABELS as _LABELS
@@ -356,7 +360,11 @@ def synthesize(seed: int, config: Any = None, *, progress: Progress | None = Non
     -------
     WalnutDataset
     """
-    from foodvision.sim.walnut import GENERATOR_VERSION, GeneratorConfig, generate_fragments
+    from foodvision.sim.walnut import (
+        GENERATOR_VERSION,
+        GeneratorConfig,
+        generate_fragments,
+    )
 
     config = config or GeneratorConfig()
     total = _n_fragments(config)
@@ -413,7 +421,11 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
     """
     import cv2
 
-    from foodvision.sim.walnut import GENERATOR_VERSION, GeneratorConfig, generate_fragments
+    from foodvision.sim.walnut import (
+        GENERATOR_VERSION,
+        GeneratorConfig,
+        generate_fragments,
+    )
 
     config = config or GeneratorConfig()
     out = Path(out)

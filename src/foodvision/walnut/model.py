@@ -33,10 +33,11 @@ from typing import Any
 
 import numpy as np
 
+from foodvision import texture
 from foodvision._validation import as_float_array
 from foodvision.io.atomic import atomic_write_bytes
 from foodvision.selection import SVMRFE
-from foodvision.texture import FEATURE_NAMES, extract_batch
+from foodvision.texture import FEATURE_NAMES
 from foodvision.walnut._kernels import svc_decision, svc_gamma
 from foodvision.walnut.cv import DEFAULT_C_GRID, DEFAULT_G_GRID, cv_select
 from foodvision.walnut.labels import CLASS_NAMES, label_to_int
@@ -246,7 +247,7 @@ class WalnutModel:
         -------
         ndarray of float64, shape (n, n_features)
         """
-        return np.asarray(extract_batch(list(images), None if masks is None else list(masks),
+        return np.asarray(texture.extract_batch(list(images), None if masks is None else list(masks),
                                         features=list(self.feature_names), n_jobs=n_jobs), dtype=np.float64)
 
     def score_fragments(self, images: Sequence[np.ndarray], masks: Sequence[np.ndarray] | None = None,
@@ -461,8 +462,9 @@ class WalnutModel:
         return model
 
     def __repr__(self) -> str:
+        gamma = self.svc.gamma if self.gamma is None else format(self.gamma, ".4g")
         return (f"WalnutModel(features={list(self.feature_names)}, C={self.svc.C:g}, "
-                f"gamma={self.svc.gamma if self.gamma is None else format(self.gamma, '.4g')}, sha256={self.sha256[:12]}...)")
+                f"gamma={gamma}, sha256={self.sha256[:12]}...)")
 
 
 def _fit_recipe(F: np.ndarray, y: np.ndarray, n_features: int, C_grid: tuple[float, ...], g_grid: tuple[float, ...],

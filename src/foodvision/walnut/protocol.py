@@ -53,7 +53,12 @@ from foodvision.walnut._kernels import PrecomputedSVC as _PrecomputedSVC
 from foodvision.walnut._kernels import path_accuracy as _path_accuracy
 from foodvision.walnut._kernels import sqdist as _sqdist
 from foodvision.walnut._kernels import svc_decision as _svc_decision  # noqa: F401 (tests)
-from foodvision.walnut.cv import DEFAULT_C_GRID, DEFAULT_G_GRID, cv_select, stratified_split
+from foodvision.walnut.cv import (
+    DEFAULT_C_GRID,
+    DEFAULT_G_GRID,
+    cv_select,
+    stratified_split,
+)
 from foodvision.walnut.cv import stratified_folds as _folds  # noqa: F401 (tests)
 from foodvision.walnut.labels import label_to_int
 from foodvision.walnut.roc import roc_curve
