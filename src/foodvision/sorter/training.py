@@ -26,6 +26,7 @@ import hashlib
 import json
 import math
 import os
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
@@ -33,6 +34,8 @@ from typing import Any, Callable
 import numpy as np
 
 from foodvision._progress import Progress, report
+from foodvision.texture import FEATURE_FAMILIES, extract_batch
+from foodvision.walnut.model import WalnutModel, train_model
 
 __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
            "DEFAULT_CANDIDATE_FAMILIES", "ALL_FAMILIES", "DEFAULT_TRAIN_RATE_HZ"]
@@ -188,13 +191,6 @@ def train_default_model(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 
     foodvision.walnut.model.WalnutModel
         Its ``metadata`` records the recipe and ``reference_level``.
     """
-    from foodvision.texture import extract_batch
-    from foodvision.walnut.model import train_model
-
-    from foodvision.texture import FEATURE_FAMILIES
-
-    import time
-
     unknown = [f for f in candidate_families if f not in FEATURE_FAMILIES]
     if unknown:
         raise ValueError(f"candidate_families: unknown families {unknown}; expected some of {list(FEATURE_FAMILIES)}")
@@ -244,8 +240,6 @@ def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_f
     path : Path
         The cached model file.
     """
-    from foodvision.walnut.model import WalnutModel
-
     folder = Path(cache) if cache is not None else cache_dir()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"sorter-default-{_key(n_fragments, seed, n_features)}.skops"

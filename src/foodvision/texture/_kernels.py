@@ -443,7 +443,6 @@ def level16_moments(hist256):
     return mu, np.sqrt(s2 / n)
 
 
-
 @njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
 def _ll_level(x, y, s, lo, r1, c1):
     """y[r, c] = Haar low-pass (a + b + c + d) / 2 of the 2 x 2 block x[r, c], x[r, c+s], x[r+s, c],

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from foodvision._validation import check_image_uint8
 from foodvision.texture import _kernels
-from foodvision.texture._fragment import Fragment, prepare
+from foodvision.texture._fragment import Fragment, check_mask, prepare
 
 __all__ = ["lbp_var_features", "riu2_labels"]
-
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
@@ -78,9 +78,6 @@ def riu2_labels(image, mask=None) -> np.ndarray:
     labels : (H, W) int8 ndarray
         For display and for comparison with ``skimage.feature.local_binary_pattern``.
     """
-    from foodvision._validation import check_image_uint8
-    from foodvision.texture._fragment import check_mask
-
     img = check_image_uint8(image).astype(np.int16)
     m = np.ones(img.shape, dtype=bool) if mask is None else check_mask(mask, img.shape)
     h, w = img.shape

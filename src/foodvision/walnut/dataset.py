@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from foodvision import __version__
 from foodvision._progress import Progress, report
 from foodvision._validation import check_image_uint8
 from foodvision.io.atomic import (
@@ -68,8 +69,6 @@ SIDECAR_FILE = "dataset.json"
 
 class DatasetError(ValueError):
     """A dataset folder that does not follow the format (the message names the file, row and column)."""
-
-
 
 
 def read_image(path: str | os.PathLike) -> np.ndarray:
@@ -388,8 +387,6 @@ def _n_fragments(config: Any) -> int | None:
 
 
 def _sidecar(seed: int, config: Any, version: str) -> dict[str, Any]:
-    from foodvision import __version__
-
     return {"format": DATASET_FORMAT, "format_version": DATASET_FORMAT_VERSION, "mm_per_px": config.mm_per_px,
             "generator": {"name": "foodvision.sim.walnut", "version": version, "seed": int(seed),
                           "parameters": config.to_dict()},
