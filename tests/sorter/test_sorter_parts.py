@@ -124,3 +124,14 @@ def test_warmup_logs_once_and_leaves_the_sorter_untouched(model, caplog):
     assert sum("warmed up" in m for m in msgs) == 1
     assert not any("sorting started" in m or "sorting finished" in m for m in msgs)
     assert s.stats["objects"] == 0 and s.blocks == 0
+
+
+def test_simulate_sort_reports_done_and_total_blocks(model):
+    from foodvision.sim.walnut_line import LineConfig
+    from foodvision.sorter.simulate import simulate_sort
+
+    cfg = LineConfig(sprite_bank=4)
+    calls = []
+    simulate_sort(0.2, 0, model, line_config=cfg, progress=lambda done, total: calls.append((done, total)))
+    n = int(np.ceil(0.2 * cfg.line_rate_hz / cfg.block_lines))
+    assert calls == [(k, n) for k in range(1, n + 1)]

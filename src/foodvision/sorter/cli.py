@@ -116,7 +116,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                           TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                 task = prog.add_task("sorting (blocks)", total=n_blocks)
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+                                        audit=audit,
+                                        progress=lambda done, total: prog.update(task, completed=done, total=total))
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"

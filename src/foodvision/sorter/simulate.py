@@ -50,6 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from foodvision._progress import Progress, report
 from foodvision.sim.walnut_line import FragmentTruth, Jet, LineConfig, SimulatedLine
 from foodvision.sorter.pipeline import SorterConfig, WalnutSorter
 
@@ -267,7 +268,7 @@ class Accountant:
 def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineConfig | None = None,
                   sorter_config: SorterConfig | None = None, audit: Any = None,
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
-                  bank_overrides: dict | None = None) -> dict[str, Any]:
+                  bank_overrides: dict | None = None, progress: Progress | None = None) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -284,11 +285,16 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         Decision log.
     on_block : callable, optional
         Called after every block with the sorter and the running accounting
-        (progress bars, the live dashboard).
+        (the live dashboard).
     bank_overrides : dict, optional
         Change the nozzle bank the *sorter* is configured with (e.g. a wrong
         ``valve_latency_s``), to study mis-configuration; the line's physical
         valves keep theirs.
+    progress : callable, optional
+        ``progress(done, total)`` (:mod:`foodvision._progress`) after every
+        block of the feeder's ``seconds``: blocks done and
+        ``ceil(seconds * line rate / block lines)``.  The run-out blocks that
+        follow (belt running on, feeder stopped) are not counted.
 
     Returns
     -------
@@ -318,7 +324,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
             break
         i += 1
         block = line.next_block()
-        if block is None:
+        if block is None:                 # a dropped block: nothing to process
+            if i <= n_blocks:
+                report(progress, i, n_blocks)
             continue
         last_block = block
         cmds = sorter.process(block)
@@ -328,6 +336,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         acc.settle(line.imaged_ticks - carry)
         if on_block is not None:
             on_block(sorter, acc.counts)
+        if i <= n_blocks:
+            report(progress, i, n_blocks)
     cmds = sorter.finish(last_block)
     acc.add_decisions(sorter.last_decisions)
     acc.add_jets(line.execute(cmds))
