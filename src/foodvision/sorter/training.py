@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import os
 import time
@@ -39,6 +40,8 @@ from foodvision.walnut.model import WalnutModel, train_model
 
 __all__ = ["cache_dir", "training_set", "train_default_model", "default_model", "DEFAULT_TRAIN_FRAGMENTS",
            "DEFAULT_CANDIDATE_FAMILIES", "ALL_FAMILIES", "DEFAULT_TRAIN_RATE_HZ"]
+
+_log = logging.getLogger(__name__)
 
 #: Fragments in the default training set (about half shell, half meat).  1200: with 320 the
 #: out-of-fold ROC had ~160 shells, too few to place a 99.9 % recall operating point, and
@@ -247,8 +250,10 @@ def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_f
         try:
             return WalnutModel.load(path), path
         except Exception as exc:  # noqa: BLE001 - a broken cache is retrained, never trusted
+            _log.warning("cached model %s is unreadable (%s: %s): retraining", path, type(exc).__name__, exc)
             if log:
                 log(f"cached model {path} is unreadable ({exc}); retraining")
+    _log.info("training the default model (%d fragments, seed %d) into %s", n_fragments, seed, path)
     if log:
         log(f"training the default model ({n_fragments} fragments on the simulated line, seed {seed}); "
             f"cached at {path}")
