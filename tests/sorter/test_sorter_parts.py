@@ -113,7 +113,28 @@ def test_fail_safe_events_and_state_changes_are_logged(model, caplog):
     assert any(lvl == "WARNING" and "without an encoder count" in m for _, lvl, m in msgs)
     assert any(lvl == "WARNING" and "fired over by the whole bank" in m and "bad_block" in m for _, lvl, m in msgs)
     assert any(lvl == "INFO" and "sorting finished" in m for _, lvl, m in msgs)
+    assert any(lvl == "INFO" and "run of" in m and "ended" in m for _, lvl, m in msgs)
     assert all(n.startswith("foodvision.") for n, _, _ in msgs)
+
+
+def test_a_run_of_fail_safe_events_is_logged_once_not_per_event(model, caplog):
+    """A line that keeps failing (here every block without an encoder count) logs the first event and the end
+    of the run at INFO and above; the repeats go to DEBUG."""
+    s = _sorter(model)
+    caplog.set_level(logging.DEBUG, logger="foodvision.sorter")
+    img = _belt(128)
+    s.process(LineBlock(0, img, 127 / RATE, 0))
+    for _ in range(20):
+        s.process("not a block")
+    s.process(LineBlock(5000, img, 5127 / RATE, 1))     # a placed block (its tick gap is a region event)
+    s.process(LineBlock(5128, img, 5255 / RATE, 2))     # a clean block: the runs end
+    s.finish()
+    unplaced = [r for r in caplog.records if "without an encoder count" in r.getMessage()]
+    assert len(unplaced) == 20
+    assert [r.levelname for r in unplaced] == ["WARNING"] + ["DEBUG"] * 19
+    ended = [r.getMessage() for r in caplog.records if r.levelname == "INFO" and "run of" in r.getMessage()]
+    assert any("unplaced_block: run of 20 events ended" in m for m in ended)
+    assert s.stats["unplaced_blocks"] == 20
 
 
 def test_warmup_logs_once_and_leaves_the_sorter_untouched(model, caplog):

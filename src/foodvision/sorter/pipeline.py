@@ -101,6 +101,32 @@ __all__ = ["SorterConfig", "Decision", "WalnutSorter", "LatencyHistogram", "Comp
 _log = logging.getLogger(__name__)
 
 
+class _EventRuns:
+    """Log fail-safe events without flooding: the first of a run of one kind at its level, the rest at
+    DEBUG, and at INFO the end of the run (the first block with none of that kind) with its count."""
+
+    def __init__(self) -> None:
+        self._open: dict[str, int] = {}
+        self._seen: set[str] = set()
+        self.quiet = False
+
+    def event(self, kind: str, level: int, msg: str, *args: Any) -> None:
+        self._seen.add(kind)
+        if kind in self._open:
+            self._open[kind] += 1
+            _log.debug(msg, *args)
+        else:
+            self._open[kind] = 1
+            _log.log(logging.DEBUG if self.quiet else level,
+                     msg + " [%s; repeats at DEBUG until a block has none]", *args, kind)
+
+    def end_block(self) -> None:
+        for kind in [k for k in self._open if k not in self._seen]:
+            _log.log(logging.DEBUG if self.quiet else logging.INFO, "%s: run of %d events ended", kind,
+                     self._open.pop(kind))
+        self._seen.clear()
+
+
 class WalnutSorter:
     """Streaming shell/meat sorter with fail-safe, encoder-timed ejection and audit.
 
@@ -184,6 +210,7 @@ class WalnutSorter:
         #: wall seconds per stage (segment, parts, classify, audit; the rest is scheduling and bookkeeping)
         self.stage_seconds = {"segment": 0.0, "parts": 0.0, "classify": 0.0, "audit": 0.0}
         self._quiet = False               # the warm-up's scratch sorter logs nothing above DEBUG
+        self._events = _EventRuns()
         if self.audit is not None:
             self.audit.append({"type": "run_start", "model_sha256": self.model_sha256,
                                "features": self.feature_names, "threshold": self.threshold_,
@@ -204,7 +231,7 @@ class WalnutSorter:
         t0 = time.perf_counter()
         tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
                            config=self.config, audit=None)
-        tmp._quiet = True
+        tmp._quiet = tmp._events.quiet = True
         W = self.bank.width_px
         rng = np.random.default_rng(0)
         img = np.clip(self.reference_level + rng.normal(0, 2, (256, W)), 0, 255).astype(np.uint8)
@@ -245,8 +272,9 @@ class WalnutSorter:
             else:
                 F = extract_batch(images, masks, features=self.feature_names, n_jobs=1, errors="nan")
         except Exception as exc:  # noqa: BLE001 - any failure of the feature code fails safe
-            _log.warning("feature extraction failed on %d parts (%s: %s): rejected as classifier_error", n,
-                         type(exc).__name__, exc)
+            self._events.event("classifier_error", logging.WARNING,
+                               "feature extraction failed on %d parts (%s: %s): rejected as classifier_error", n,
+                               type(exc).__name__, exc)
             return scores, [f"classifier_error: features: {exc}"] * n
         ok = np.isfinite(F).all(axis=1)
         for i in np.flatnonzero(~ok):
@@ -255,8 +283,9 @@ class WalnutSorter:
             try:
                 s, zmax = self._decision(F[ok])
             except Exception as exc:  # noqa: BLE001 - any failure of the classifier fails safe
-                _log.warning("classifier failed on %d parts (%s: %s): rejected as classifier_error", int(ok.sum()),
-                             type(exc).__name__, exc)
+                self._events.event("classifier_error", logging.WARNING,
+                                   "classifier failed on %d parts (%s: %s): rejected as classifier_error",
+                                   int(ok.sum()), type(exc).__name__, exc)
                 for i in np.flatnonzero(ok):
                     reasons[i] = f"classifier_error: {type(exc).__name__}: {exc}"
                 return scores, reasons
@@ -324,8 +353,9 @@ class WalnutSorter:
             # no encoder count: the block cannot be placed on the belt; the next good block's
             # tick gap covers its lines (whole bank fired over them)
             self.stats["unplaced_blocks"] = self.stats.get("unplaced_blocks", 0) + 1
-            _log.warning("block without an encoder count (%s): not placed; the next block's tick gap is fired over",
-                         type(block).__name__)
+            self._events.event("unplaced_block", logging.WARNING,
+                               "block without an encoder count (%s): not placed; the next block's tick gap is "
+                               "fired over", type(block).__name__)
             self.processing_seconds += time.perf_counter() - w0
             return []
         try:
@@ -339,8 +369,9 @@ class WalnutSorter:
                 t_est = block.tick1 / self.clock.rate
             block = LineBlock(block.tick0, block.image, t_est, block.index)
             self.stats["timestamps_extrapolated"] = self.stats.get("timestamps_extrapolated", 0) + 1
-            _log.info("block at tick %d has no valid timestamp: extrapolated from the encoder (%.6f s)",
-                      int(block.tick0), t_est)
+            self._events.event("timestamp_extrapolated", logging.INFO,
+                               "block at tick %d has no valid timestamp: extrapolated from the encoder (%.6f s)",
+                               int(block.tick0), t_est)
         rate = self.clock.update(block.tick1, float(block.t_end_s)) if t_ok else self.clock.rate
         try:
             segments, bad = self.segmenter.push(block)
@@ -349,8 +380,9 @@ class WalnutSorter:
             segments = self.segmenter.flush()
             self.segmenter.next_tick = int(block.tick0) + n
             bad = [BadRegion(int(block.tick0), int(block.tick0) + n - 1, f"bad_block: {type(exc).__name__}: {exc}")]
-            _log.warning("block at tick %d broke segmentation (%s: %s): its %d lines become a bad region",
-                         int(block.tick0), type(exc).__name__, exc, n)
+            self._events.event("segmentation_error", logging.WARNING,
+                               "block at tick %d broke segmentation (%s: %s): its %d lines become a bad region",
+                               int(block.tick0), type(exc).__name__, exc, n)
         w_seg = time.perf_counter()
         decisions, commands = self._decide(segments, bad, block, w0, w_seg, rate)
         w1 = time.perf_counter()
@@ -374,6 +406,7 @@ class WalnutSorter:
             self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
                                "decisions_logged": self.decisions_logged})
             self.audit.flush()
+        self._events.end_block()            # end of stream: close every open run of events
         if not self._quiet:
             _log.info("sorting finished: %d objects, %d rejected (%s), %d late, %d unejectable, %d blocks",
                       self.stats["objects"], self.stats["rejected"], dict(self.reject_reasons), self.stats["late"],
@@ -458,8 +491,9 @@ class WalnutSorter:
                     # even the provisional command could not be sent in time
                     self.stats["unejectable"] += 1
                     verdict = "unejectable"      # the classifier's verdict stays in the reason
-                    _log.warning("object %d detected at tick %.0f, after its open tick %d: unejectable (%s)",
-                                 fid, k_detect, cmd.open_tick, why)
+                    self._events.event("unejectable", logging.WARNING,
+                                       "object %d detected at tick %.0f, after its open tick %d: unejectable (%s)",
+                                       fid, k_detect, cmd.open_tick, why)
                 elif c.late_policy == "reject":
                     out_cmd = FireCommand(fid, cmd.nozzle0, cmd.nozzle1, cmd.open_tick, cmd.close_tick, k_detect,
                                           "late" if why == "meat" else why)
@@ -467,8 +501,9 @@ class WalnutSorter:
                 elif verdict == "reject":
                     verdict, why = "accept", f"late ({why})"
                 if verdict != "unejectable":
-                    _log.info("object %d decided at tick %.0f, after its open tick %d: %s (late, policy %r)",
-                              fid, k_decide, cmd.open_tick, verdict, c.late_policy)
+                    self._events.event("late", logging.WARNING,
+                                       "object %d decided at tick %.0f, after its open tick %d: %s (late, policy %r)",
+                                       fid, k_decide, cmd.open_tick, verdict, c.late_policy)
             elif verdict == "reject":
                 out_cmd = cmd
             if out_cmd is not None:
@@ -489,8 +524,8 @@ class WalnutSorter:
             else:
                 commands.append(cmd)
                 self.stats["region_rejects"] += 1
-            _log.warning("ticks %d-%d fired over by the whole bank (%s)%s", br.tick0, br.tick1, br.reason,
-                         ": too late, unejectable" if cmd.late else "")
+            self._events.event("region_reject", logging.WARNING, "ticks %d-%d fired over by the whole bank (%s)%s",
+                               br.tick0, br.tick1, br.reason, ": too late, unejectable" if cmd.late else "")
             self._log_region(br, cmd)
         self._busy_until = t_decide
         return decisions, commands
@@ -506,6 +541,7 @@ class WalnutSorter:
     def _finish_block(self, decisions: list[Decision], _dt: float) -> None:
         self.blocks += 1
         self.last_decisions = decisions
+        self._events.end_block()
         recs = []
         mm = self.mm_per_px
         for d in decisions:
