@@ -17,7 +17,11 @@ File format (``save``/``load``): one skops file (``.skops``), format
 types (:data:`TRUSTED_TYPES`); anything else in the file is refused before
 anything is built (skops never unpickles).  The file records the model's
 :attr:`~WalnutModel.sha256`, checked on loading: an edited or damaged file is
-refused.  :attr:`WalnutModel.sha256` is a hash of the model's content (names,
+refused.  The file also records the SVM's numeric ``gamma`` under ``"gamma"``
+(needed when the SVC's own parameter is ``"scale"`` or ``"auto"``); a version 2
+file without that key is read with the SVC's numeric ``gamma`` (same model,
+same hash), and readers that do not know the key ignore it.
+:attr:`WalnutModel.sha256` is a hash of the model's content (names,
 parameters and arrays in a canonical byte layout), identical before saving and
 after loading, for audit logs.
 """
