@@ -94,7 +94,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
 
         with Progress(console=err, transient=True, disable=as_json) as prog:
             task = prog.add_task("training the default model", total=None)
-            model, mpath = default_model(seed=0, progress=lambda n: prog.advance(task, n),
+            model, mpath = default_model(seed=0, progress=lambda done, total: prog.update(task, completed=done,
+                                                                                           total=total),
                                          log=lambda m: err.print(m))
         err.print(f"default model {mpath} ({model.sha256[:12]}...): features {', '.join(model.feature_names)}")
 
@@ -103,7 +104,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    with AuditLog(ap, fsync=False) as audit:
+    with AuditLog(ap, fsync="background") as audit:
         if live and not as_json:
             with Dashboard(err) as dash:
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
@@ -115,7 +116,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                           TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                 task = prog.add_task("sorting (blocks)", total=n_blocks)
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+                                        audit=audit,
+                                        progress=lambda done, total: prog.update(task, completed=done, total=total))
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"

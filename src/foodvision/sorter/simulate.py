@@ -50,6 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from foodvision._progress import Progress, report
 from foodvision.io.observers import ObserverSet
 from foodvision.sim.walnut_line import FragmentTruth, Jet, LineConfig, SimulatedLine
 from foodvision.sorter.pipeline import SorterConfig, WalnutSorter
@@ -268,7 +269,8 @@ class Accountant:
 def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineConfig | None = None,
                   sorter_config: SorterConfig | None = None, audit: Any = None,
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
-                  bank_overrides: dict | None = None, observers: Any = None) -> dict[str, Any]:
+                  bank_overrides: dict | None = None, progress: Progress | None = None,
+                  observers: Any = None) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -285,11 +287,16 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         Decision log.
     on_block : callable, optional
         Called after every block with the sorter and the running accounting
-        (progress bars, the live dashboard).
+        (the live dashboard).
     bank_overrides : dict, optional
         Change the nozzle bank the *sorter* is configured with (e.g. a wrong
         ``valve_latency_s``), to study mis-configuration; the line's physical
         valves keep theirs.
+    progress : callable, optional
+        ``progress(done, total)`` (:mod:`foodvision._progress`) after every
+        block of the feeder's ``seconds``: blocks done and
+        ``ceil(seconds * line rate / block lines)``.  The run-out blocks that
+        follow (belt running on, feeder stopped) are not counted.
     observers : iterable of LineObserver, optional
         Told of the run's start, every block's decisions, fire commands and running
         counts, and the final summary (:mod:`foodvision.io.observers`); a failing
@@ -298,7 +305,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     Returns
     -------
     dict
-        The JSON summary (keys of issue 8, see ``docs/sorter.md``).
+        The JSON summary (its keys are listed in ``docs/sorter.md``, "Accounting").
     """
     if not float(seconds) > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
@@ -326,7 +333,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
             break
         i += 1
         block = line.next_block()
-        if block is None:
+        if block is None:                 # a dropped block: nothing to process
+            if i <= n_blocks:
+                report(progress, i, n_blocks)
             continue
         last_block = block
         cmds = sorter.process(block)
@@ -342,6 +351,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
                         "reject_reasons": dict(sorter.reject_reasons), **acc.counts})
         if on_block is not None:
             on_block(sorter, acc.counts)
+        if i <= n_blocks:
+            report(progress, i, n_blocks)
     cmds = sorter.finish(last_block)
     if obs:
         obs.decisions(sorter.last_decisions)

@@ -27,21 +27,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from foodvision._validation import check_image_uint8
 from foodvision.texture import _kernels
-from foodvision.texture._fragment import Fragment, prepare
-from foodvision.texture._names import FEATURE_FAMILIES
+from foodvision.texture._fragment import Fragment, check_mask, prepare
 
 __all__ = ["lbp_var_features", "riu2_labels"]
-
-_LBP_NAMES = FEATURE_FAMILIES["lbp_var"][:10]
-_VAR_NAMES = FEATURE_FAMILIES["lbp_var"][10:]
-
-
-def _plan(want: frozenset[str]) -> tuple[bool, bool] | None:
-    """(do_lbp, do_var) for the requested names, or None when the family is not needed."""
-    do_lbp = any(n in want for n in _LBP_NAMES)
-    do_var = any(n in want for n in _VAR_NAMES)
-    return (do_lbp, do_var) if (do_lbp or do_var) else None
 
 
 def _values(frag: Fragment, plan: tuple[bool, bool]) -> np.ndarray:
@@ -88,9 +78,6 @@ def riu2_labels(image, mask=None) -> np.ndarray:
     labels : (H, W) int8 ndarray
         For display and for comparison with ``skimage.feature.local_binary_pattern``.
     """
-    from foodvision._validation import check_image_uint8
-    from foodvision.texture._fragment import check_mask
-
     img = check_image_uint8(image).astype(np.int16)
     m = np.ones(img.shape, dtype=bool) if mask is None else check_mask(mask, img.shape)
     h, w = img.shape
