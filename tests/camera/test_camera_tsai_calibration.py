@@ -132,7 +132,7 @@ def test_degenerate_parallel_target_warns(eye_x):
 
 
 def test_eq_4_20_residual_jacobian_matches_finite_differences():
-    from foodvision.camera.tsai import _tsai_residuals
+    from foodvision.camera.tsai_calibration import _tsai_residuals
     cam = random_ccd(np.random.default_rng(8))
     P = visible_grid(cam, pitch=40.0)
     px = cam.project(P) + np.random.default_rng(9).normal(0, 0.5, (len(P), 2))
@@ -194,7 +194,7 @@ def test_bad_inputs():
 
 
 def test_ty_magnitude_eq_4_12_and_vanishing_case():
-    from foodvision.camera.tsai import _ty_magnitude
+    from foodvision.camera.tsai_calibration import _ty_magnitude
     R = TsaiCamera.from_euler(PULNIX, 12, 0, 0.4, -0.3, 1.2, [0, 0, 1], 0, 0).R
     for Ty in (0.5, 3.0, 250.0):
         r1p, r2p, r4p, r5p = R[0, 0] / Ty, R[0, 1] / Ty, R[1, 0] / Ty, R[1, 1] / Ty

@@ -2,7 +2,11 @@
 
 * :class:`TsaiCamera` / :class:`SensorConstants`: Tsai's CCD model with one
   radial distortion term (section 4.2), project / unproject onto the laser
-  plane / analytic Jacobians.
+  plane / analytic Jacobians (:mod:`~foodvision.camera.tsai_model`);
+  :func:`calibrate_tsai` (:mod:`~foodvision.camera.tsai_calibration`) and
+  :func:`undetermined_parameters`, what the points leave undetermined.
+* :class:`CalibrationError` / :class:`CalibrationWarning`: what a
+  calibration raises and warns (:mod:`~foodvision.camera.errors`).
 * :class:`LineScanCamera`: the 1-D X-ray line-scan camera of section 4.3 and
   the fan-beam path length of eq. 4.33-4.34.
 * :func:`build_ccd_xray_luts`: LUT_POSITION, LUT_PATH and a height LUT for
@@ -14,15 +18,17 @@ Frames, units and pixel origin: ``docs/conventions.md``; the API:
 ``docs/camera.md``.
 """
 
+from foodvision.camera.errors import CalibrationError, CalibrationWarning
 from foodvision.camera.linescan import LINESCAN_PARAM_NAMES, LineScanCalibration, LineScanCamera, calibrate_linescan
 from foodvision.camera.lut import CcdXrayLuts, build_ccd_xray_luts
 from foodvision.camera.stats import error_statistics, find_outliers, flatten_errors
-from foodvision.camera.tsai import (TSAI_PARAM_NAMES, CalibrationError, SensorConstants, TsaiCalibration, TsaiCamera,
-                                   calibrate_tsai)
+from foodvision.camera.tsai_calibration import TsaiCalibration, calibrate_tsai
+from foodvision.camera.tsai_diagnostics import undetermined_parameters
+from foodvision.camera.tsai_model import TSAI_PARAM_NAMES, SensorConstants, TsaiCamera
 
 __all__ = [
-    "SensorConstants", "TsaiCamera", "TSAI_PARAM_NAMES", "CalibrationError",
-    "TsaiCalibration", "calibrate_tsai",
+    "SensorConstants", "TsaiCamera", "TSAI_PARAM_NAMES", "CalibrationError", "CalibrationWarning",
+    "TsaiCalibration", "calibrate_tsai", "undetermined_parameters",
     "LineScanCamera", "LINESCAN_PARAM_NAMES", "LineScanCalibration", "calibrate_linescan",
     "CcdXrayLuts", "build_ccd_xray_luts",
     "error_statistics", "flatten_errors", "find_outliers",

@@ -13,6 +13,7 @@ file is kept unless ``--force``.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import click
@@ -53,8 +54,8 @@ def read_points(path: str | Path, ncols: int, what: str) -> np.ndarray:
 
 
 def _emit_json(d: dict) -> None:
-    from foodvision.io.calibration import _clean
-    click.echo(json.dumps(_clean(d), indent=2, allow_nan=False))
+    from foodvision.io.jsonfile import to_jsonable
+    click.echo(json.dumps(to_jsonable(d), indent=2, allow_nan=False))
 
 
 def errors_table(title: str, errors: dict, digits: int = 4):
@@ -143,11 +144,13 @@ def calib() -> None:
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 def tsai_cmd(points, ncx, nfx, dx, dy, cx, cy, sx, objective, as_json, out, name, force) -> None:
     """Tsai coplanar calibration from POINTS (one 'xw yw zw Xf Yf' a line)."""
-    from foodvision.camera import CalibrationError, SensorConstants, calibrate_tsai
+    from foodvision.camera import CalibrationError, CalibrationWarning, SensorConstants, calibrate_tsai
     data = read_points(points, 5, "'xw yw zw Xf Yf' point")
     try:
         sensor = SensorConstants(dx=dx, dy=dy, ncx=ncx, nfx=nfx, sx=sx)
-        result = calibrate_tsai(data[:, :3], data[:, 3:], sensor, cx, cy, objective=objective)
+        with warnings.catch_warnings():  # printed below (and in --json "warnings")
+            warnings.simplefilter("ignore", CalibrationWarning)
+            result = calibrate_tsai(data[:, :3], data[:, 3:], sensor, cx, cy, objective=objective)
     except (CalibrationError, ValueError, TypeError) as exc:
         raise click.ClickException(str(exc)) from None
     d = _save_and_describe(result, points, out, name, force)
@@ -178,10 +181,12 @@ def tsai_cmd(points, ncx, nfx, dx, dy, cx, cy, sx, objective, as_json, out, name
 @click.option("--force", is_flag=True, help="Overwrite an existing --out file.")
 def linescan_cmd(points, pixel_mm, as_json, out, name, force) -> None:
     """X-ray line-scan calibration from POINTS (one 'Xw Yw u' a line)."""
-    from foodvision.camera import CalibrationError, calibrate_linescan
+    from foodvision.camera import CalibrationError, CalibrationWarning, calibrate_linescan
     data = read_points(points, 3, "'Xw Yw u' pin")
     try:
-        result = calibrate_linescan(data[:, :2], data[:, 2], pixel_mm=pixel_mm)
+        with warnings.catch_warnings():  # printed below (and in --json "warnings")
+            warnings.simplefilter("ignore", CalibrationWarning)
+            result = calibrate_linescan(data[:, :2], data[:, 2], pixel_mm=pixel_mm)
     except (CalibrationError, ValueError, TypeError) as exc:
         raise click.ClickException(str(exc)) from None
     d = _save_and_describe(result, points, out, name, force)

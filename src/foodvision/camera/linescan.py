@@ -29,19 +29,23 @@ projective cameras). doi:10.1017/CBO9780511811685
 
 from __future__ import annotations
 
+import logging
 import math
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from foodvision._validation import as_float_array, check_positive, check_same_length
+from foodvision.camera._solver import guard_nonfinite, invalid_residuals, solve_lm, stopped_early
+from foodvision.camera.errors import CalibrationError, CalibrationWarning
 from foodvision.camera.stats import (covariance_from_jacobian, error_statistics, find_outliers, flatten_errors,
                                     input_hash)
-from foodvision.camera.tsai import CalibrationError
 
 __all__ = ["LineScanCamera", "LineScanCalibration", "calibrate_linescan", "LINESCAN_PARAM_NAMES"]
+
+logger = logging.getLogger(__name__)
 
 #: parameter order of :meth:`LineScanCamera.project_jacobian` and the covariance.
 LINESCAN_PARAM_NAMES = ("f", "u0", "theta", "tx", "ty")
@@ -495,20 +499,14 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000,
     cam_lin = _params_from_h(H, pixel_mm)
 
     def fun(p, jac=False):
-        cam = LineScanCamera.from_params(p, pixel_mm) if p[0] != 0 else None
-        if cam is None:
-            r = np.full(n, 1e6)
-            return (r, np.zeros((n, 5))) if jac else r
-        uh, J, _ = cam.project_jacobian(P)
-        r = uh - uu
-        bad = ~np.isfinite(r)
-        r[bad] = 1e6
-        J[bad] = 0.0
+        if p[0] == 0:
+            return invalid_residuals(n, 5, jac)
+        uh, J, _ = LineScanCamera.from_params(p, pixel_mm).project_jacobian(P)
+        r, J = guard_nonfinite(uh - uu, J)
         return (r, J) if jac else r
 
-    res = least_squares(lambda p: fun(p), cam_lin.params, jac=lambda p: fun(p, True)[1], method="lm",
-                        x_scale="jac", max_nfev=max_nfev, xtol=1e-15, ftol=1e-15, gtol=1e-15)
-    if res.status == 0:
+    res = solve_lm(fun, cam_lin.params, max_nfev)
+    if stopped_early(res):
         warns.append(f"LM refinement stopped without converging: {res.message}")
     cam = LineScanCamera.from_params(res.x, pixel_mm)
     r, J = fun(cam.params, True)
@@ -547,6 +545,9 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000,
     outliers, _ = find_outliers(dist, 1)
     if outliers:
         warns.append(f"{len(outliers)} pin(s) beyond 3 robust sigmas: {outliers[:10]}")
+    for w in warns:
+        warnings.warn(w, CalibrationWarning, stacklevel=2)
+    logger.info("line-scan calibration: %d pins, RMS %.4f px, condition %.3g", n, errors["px"]["rms"], cond)
     return LineScanCalibration(
         camera=cam, camera_linear=cam_lin, H_dlt=H, std=std, covariance=cov, correlation=corr, errors=errors,
         residuals_px=r, sigma_px=float(math.sqrt(sigma2)), outliers=outliers, warnings=warns, condition=cond,

@@ -17,7 +17,7 @@ import numpy as np
 from foodvision._validation import as_float_array
 from foodvision.camera import _kernels as K
 from foodvision.camera.linescan import LineScanCamera
-from foodvision.camera.tsai import TsaiCamera
+from foodvision.camera.tsai_model import TsaiCamera
 
 __all__ = ["CcdXrayLuts", "build_ccd_xray_luts", "build_ccd_xray_luts_numpy"]
 

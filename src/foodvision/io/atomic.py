@@ -19,6 +19,8 @@ from typing import IO, Any
 
 import numpy as np
 
+from foodvision.io.jsonfile import to_jsonable
+
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default", "new_run_dir",
            "atomic_write_npz"]
 
@@ -95,15 +97,15 @@ def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, Any], *, overwri
     np.savez_compressed(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite)
 
+
 def json_default(obj: Any) -> Any:
-    """``json.dumps`` fallback for numpy scalars, arrays and paths."""
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
+    """``json.dumps`` fallback (``default=``) for numpy scalars and arrays, paths and dataclasses.
+
+    :func:`foodvision.io.jsonfile.to_jsonable` with non-finite floats kept, so
+    that ``json.dumps(..., allow_nan=False)`` still refuses them; other types
+    raise :class:`TypeError` as ``json`` expects.
+    """
+    return to_jsonable(obj, nonfinite="keep")
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any, *, overwrite: bool = False, indent: int = 2) -> Path:

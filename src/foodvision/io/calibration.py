@@ -34,6 +34,7 @@ import numpy as np
 
 from foodvision import __version__
 from foodvision.io.atomic import atomic_write_json
+from foodvision.io.jsonfile import to_jsonable
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "CalibrationFileError", "CalibrationRecord", "calibration_to_dict",
            "calibration_from_dict", "validate_calibration", "save_calibration", "load_calibration"]
@@ -95,21 +96,6 @@ class CalibrationRecord:
     meta: dict = field(default_factory=dict)
 
 
-def _clean(obj: Any) -> Any:
-    """numpy -> Python, non-finite floats -> None (JSON has no NaN)."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def calibration_to_dict(calibration: Any, *, name: str | None = None, extra: dict | None = None) -> dict:
     """The file object for a calibration result or a bare camera.
 
@@ -147,7 +133,7 @@ def calibration_to_dict(calibration: Any, *, name: str | None = None, extra: dic
         d["sensor"] = cam.sensor.to_dict()
     d.update({"parameters": cam.to_dict(), "std": std, "covariance": cov, "errors": errors,
               "input_hash": ihash, "warnings": warns, "extra": dict(extra or {})})
-    return _clean(d)
+    return to_jsonable(d)
 
 
 def _is_num(v: Any) -> bool:

@@ -11,9 +11,8 @@ __all__ = ["run", "print_tables"]
 
 
 def _jsonable(o):
-    import numpy as np
-
-    return np.asarray(o).tolist()
+    from foodvision.io.jsonfile import to_jsonable
+    return to_jsonable(o, nonfinite="keep")
 
 
 def print_tables(console, errors: dict, combined_by_camera: dict | None = None) -> None:

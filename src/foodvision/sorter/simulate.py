@@ -401,15 +401,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
 
 
 def _json_clean(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _json_clean(x) for k, x in v.items()}
-    if isinstance(v, list):
-        return [_json_clean(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if np.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
+    from foodvision.io.jsonfile import to_jsonable
+    return to_jsonable(v, nonfinite="null")
 
 
 #: out-of-fold shell-recall targets of the re-thresholded table
