@@ -4,7 +4,11 @@
   radial distortion term (section 4.2), project / unproject onto the laser
   plane / analytic Jacobians (:mod:`~foodvision.camera.tsai_model`);
   :func:`calibrate_tsai` (:mod:`~foodvision.camera.tsai_calibration`) and
-  :func:`undetermined_parameters`, what the points leave undetermined.
+  :func:`undetermined_parameters`, what the points leave undetermined;
+  :func:`select_tsai_model`, the model the points support
+  (:mod:`~foodvision.camera.tsai_select`).
+* :mod:`foodvision.camera.interop`: export to OpenCV, ROS, HALCON and the
+  line-scan camera's own format; import from OpenCV.
 * :class:`CalibrationError` / :class:`CalibrationWarning`: what a
   calibration raises and warns (:mod:`~foodvision.camera.errors`).
 * :class:`LineScanCamera`: the 1-D X-ray line-scan camera of section 4.3 and
@@ -25,10 +29,11 @@ from foodvision.camera.stats import error_statistics, find_outliers, flatten_err
 from foodvision.camera.tsai_calibration import TsaiCalibration, calibrate_tsai
 from foodvision.camera.tsai_diagnostics import undetermined_parameters
 from foodvision.camera.tsai_model import TSAI_PARAM_NAMES, SensorConstants, TsaiCamera
+from foodvision.camera.tsai_select import TSAI_MODELS, select_tsai_model
 
 __all__ = [
     "SensorConstants", "TsaiCamera", "TSAI_PARAM_NAMES", "CalibrationError", "CalibrationWarning",
-    "TsaiCalibration", "calibrate_tsai", "undetermined_parameters",
+    "TsaiCalibration", "calibrate_tsai", "undetermined_parameters", "select_tsai_model", "TSAI_MODELS",
     "LineScanCamera", "LINESCAN_PARAM_NAMES", "LineScanCalibration", "calibrate_linescan",
     "CcdXrayLuts", "build_ccd_xray_luts",
     "error_statistics", "flatten_errors", "find_outliers",

@@ -47,6 +47,7 @@ from foodvision.camera import (CalibrationError, LineScanCalibration, LineScanCa
                                TsaiCalibration, TsaiCamera, build_ccd_xray_luts, calibrate_linescan, calibrate_tsai,
                                error_statistics)
 from foodvision.camera.stats import find_outliers
+from foodvision.camera.tsai_select import select_tsai_model
 from foodvision.io.atomic import atomic_write_json, atomic_write_npz
 from foodvision.io.jsonfile import read_json
 from foodvision.rig.dots import GridMatch, detect_dots, match_grid
@@ -257,7 +258,7 @@ def _sensor(pub: dict) -> SensorConstants:
 
 def calibrate_ccd_from_frame(frame: np.ndarray, model: dict, pub: dict, *, name: str = "?", tick: int = -1,
                              outlier_threshold: float = 3.5, max_outlier_fraction: float = 0.1,
-                             min_dots: int = 12) -> CcdResult:
+                             min_dots: int = 12, select_model: bool = True) -> CcdResult:
     """Detect, match and calibrate one CCD from its calibration frame, rejecting outliers.
 
     Parameters
@@ -273,6 +274,9 @@ def calibrate_ccd_from_frame(frame: np.ndarray, model: dict, pub: dict, *, name:
         Robust sigmas beyond which the worst point is dropped and the camera re-solved.
     max_outlier_fraction : float
         At most this fraction of the dots may be dropped.
+    select_model : bool, default True
+        After the outliers, choose between the full Tsai model and reduced ones
+        (:func:`foodvision.camera.tsai_select.select_tsai_model`).
 
     Returns
     -------
@@ -299,6 +303,9 @@ def calibrate_ccd_from_frame(frame: np.ndarray, model: dict, pub: dict, *, name:
                         "pixel": match.pixels[k].tolist(), "residual_px": float(cal.distances_px[worst]),
                         "robust_sigma_px": float(sigma)})
         keep = np.delete(keep, worst)
+    if select_model:
+        cal = select_tsai_model(world[keep], match.pixels[keep], sensor, pub["cx0"], pub["cy0"],
+                                image_size=(int(pub["width"]), int(pub["height"])) if "width" in pub else None)
     return CcdResult(name=name, tick=tick, match=match, calibration=cal, used=keep, dropped=dropped,
                      blobs_found=int(len(blobs.xy)))
 
