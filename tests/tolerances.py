@@ -40,6 +40,22 @@ TOL: dict[str, float] = {
     # belt-region test of the LUT kernel vs unproject_to_plane: both float64, another operation
     # order (~1e-12 mm apart); a point this close to a region boundary may fall either side.
     "lut_region_edge_mm": 1e-6,
+    # OpenCV export: cv2.projectPoints of the exported K, D, rvec, tvec vs TsaiCamera.project on Willson's
+    # points.  The plumb-bob fit over the whole frame is within 0.004 px of Tsai's mapping there.
+    "opencv_project_px": 1e-2,
+    # cv2.initUndistortRectifyMap (float32 maps) vs the exact Tsai undistortion map: the fit error
+    # (< 0.004 px) plus float32 rounding of coordinates up to ~600 px (6e-5 px) and OpenCV's
+    # float arithmetic; pixels whose source lies inside the frame.
+    "opencv_undistort_map_px": 2e-2,
+    # round trip OpenCV -> Tsai (calib import) of a Tsai export: the two distortion fits in series.
+    "opencv_import_px": 1e-2,
+    # HALCON division model vs Tsai's: one term each, they differ at second order (k^2 r^4): the
+    # fitted kappa leaves up to ~0.4 px at the corners of Willson's frame; the fit must not be worse
+    # than this nor than the first-order kappa = -kappa1 it starts from.
+    "halcon_fit_px": 0.5,
+    # model selection on a sparse central target: the chosen model's RMS error over the frame must
+    # be below the full model's (ratio), and never above it by more than noise on held-out points.
+    "select_frame_gain": 0.8,
     # --- rig twin and calibration from images --------------------------------------
     # issue 3 "done when": table 4.3's combined CCD-to-X-ray RMS, and calibrated vs true mapping over the belt.
     "rig_combined_rms_mm": 0.20,
