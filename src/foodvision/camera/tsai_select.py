@@ -15,11 +15,13 @@ errors:
   it misses something.
 * over the frame: for image points spread over the whole frame (on the
   target plane), the predicted mean squared error of each model is its
-  variance (``J Sigma J^T`` from its covariance) plus its squared bias,
-  estimated from its difference ``b`` to the full model as
-  ``|b|^2 - (V_full - V_model)`` (the difference of nested estimates has
-  the difference of their covariances; clipped at 0).  The full model has no
-  bias term.
+  variance plus its squared bias.  The variance is the grouped jackknife of
+  the cross-validation fits' projections, ``(K - 1)/K sum_i |p_i - p_mean|^2``
+  (it sees the instability of parameters the points do not determine, where a
+  linearised covariance does not); the bias is estimated from the model's
+  difference ``b`` to the full model as ``|b|^2 - (V_full - V_model)`` (the
+  difference of nested estimates has the difference of their variances;
+  clipped at 0).  The full model has no bias term.
 
 Among the models not refused, the one with the lowest predicted frame error
 is chosen.  So the choice is never worse on held-out points than the full
@@ -135,6 +137,11 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
     done = 0
     fits: dict[str, TsaiCalibration] = {}
     sq: dict[str, np.ndarray] = {}
+    fvar: dict[str, float] = {}
+    if image_size is None:
+        image_size = (int(round(sensor.nfx)), int(round(2 * cy0 + 1)))
+    w, h = int(image_size[0]), int(image_size[1])
+    Pf = None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CalibrationWarning)
         for name in models:
@@ -148,33 +155,36 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
             finally:
                 done += 1
                 report(progress, done, total)
+            if Pf is None:
+                # frame points: pixels over the whole frame back-projected onto the target plane by the full camera
+                gc, gr = np.meshgrid(np.linspace(0, w - 1, 15), np.linspace(0, h - 1, 15))
+                xy = fits["full"].camera.unproject_to_plane(np.column_stack([gc.ravel(), gr.ravel()]))
+                Pf = np.column_stack([xy, np.zeros(len(xy))])[np.isfinite(xy).all(axis=1)]
             e2 = np.full(n, np.nan)
+            frame_preds = []
             for test in folds:
                 train = np.setdiff1d(np.arange(n), test)
                 try:
                     cal = calibrate_tsai(P[train], px[train], sensor, cx0, cy0, objective=objective, fixed=fixed)
                     pred = cal.camera.project(P[test])
                     e2[test] = np.sum((pred - px[test]) ** 2, axis=1)
+                    frame_preds.append(cal.camera.project(Pf))
                 except CalibrationError:
                     pass  # this fold cannot be fitted: the model is not supported by the points
                 done += 1
                 report(progress, done, total)
             sq[name] = np.where(np.isfinite(e2), e2, np.inf)
+            # grouped-jackknife variance of the projection over the frame, (k - 1)/k sum (pred_i - mean)^2
+            if len(frame_preds) >= 2 and len(Pf):
+                F = np.stack(frame_preds)
+                dev = np.sum((F - np.nanmean(F, axis=0)) ** 2, axis=2)
+                v = (len(F) - 1) / len(F) * np.nansum(dev, axis=0)
+                fvar[name] = float(np.nanmean(v)) if np.isfinite(v).any() else math.inf
+            else:
+                fvar[name] = math.inf
     full = sq["full"]
-    # frame points: pixels over the whole frame back-projected onto the target plane by the full camera
     cam_f = fits["full"].camera
-    if image_size is None:
-        image_size = (int(round(sensor.nfx)), int(round(2 * cy0 + 1)))
-    w, h = int(image_size[0]), int(image_size[1])
-    gc, gr = np.meshgrid(np.linspace(0, w - 1, 15), np.linspace(0, h - 1, 15))
-    xy = cam_f.unproject_to_plane(np.column_stack([gc.ravel(), gr.ravel()]))
-    Pf = np.column_stack([xy, np.zeros(len(xy))])[np.isfinite(xy).all(axis=1)]
-
-    def frame_var(cal: TsaiCalibration) -> float:
-        _, J, _ = cal.camera.project_jacobian(Pf)
-        return max(float(np.nanmean(np.einsum("nip,pq,niq->n", J, cal.covariance, J))), 0.0)
-
-    v_full = frame_var(fits["full"]) if len(Pf) else 0.0
+    v_full = fvar["full"]
     pf_full = cam_f.project(Pf)
     mse_full = float(np.mean(full)) if np.all(np.isfinite(full)) else math.inf
     table = {}
@@ -188,22 +198,22 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
         if name == "full" or not len(Pf):
             pred, bias2 = v_full, 0.0
         else:
-            v = frame_var(fits[name])
+            v = fvar[name]
             b2 = float(np.nanmean(np.sum((fits[name].camera.project(Pf) - pf_full) ** 2, axis=1)))
-            bias2 = max(b2 - (v_full - v), 0.0)
+            bias2 = max(b2 - (v_full - v), 0.0) if math.isfinite(v_full) else b2
             pred = v + bias2
         table[name] = {"fixed": list(TSAI_MODELS[name]), "n_params": 10 - len(TSAI_MODELS[name]),
                        "cv_rms_px": math.sqrt(mse) if math.isfinite(mse) else None,
                        "cv_se_px2": se if math.isfinite(se) else None,
                        "fit_rms_px": fits[name].errors["px"]["rms"],
                        "frame_pred_rms_px": math.sqrt(pred) if math.isfinite(pred) else None,
-                       "frame_bias_rms_px": math.sqrt(bias2)}
+                       "frame_bias_rms_px": math.sqrt(bias2) if math.isfinite(bias2) else None}
         if name == "full":
             continue
         if not (math.isfinite(mse) and math.isfinite(mse_full)) or mse - mse_full > margin * se:
             refused.append(name)
             continue
-        if math.isfinite(pred) and pred < best_pred:
+        if math.isfinite(pred) and not pred >= best_pred:
             best, best_pred = name, pred
     full_rms = table["full"]["cv_rms_px"]
     if best == "full":
