@@ -11,7 +11,7 @@ import yaml
 from click.testing import CliRunner
 
 from conftest import SHARED
-from foodvision.camera import LineScanCamera, SensorConstants, TsaiCamera, calibrate_tsai
+from foodvision.camera import LineScanCamera, SensorConstants, calibrate_tsai
 from foodvision.camera import interop
 from foodvision.cli import main
 from foodvision.io.atomic import atomic_write_text

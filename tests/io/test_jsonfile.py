@@ -1,6 +1,13 @@
+import dataclasses
+import json
+import math
+from pathlib import Path, PurePosixPath
+
+import numpy as np
 import pytest
 
-from foodvision.io.jsonfile import read_json
+from foodvision.io.atomic import atomic_write_json, json_default
+from foodvision.io.jsonfile import read_json, to_jsonable
 
 
 def test_read_json_names_the_file_and_what_it_should_be(tmp_path):
@@ -18,16 +25,6 @@ def test_read_json_names_the_file_and_what_it_should_be(tmp_path):
 
 
 # ----------------------------------------------------------------------------- to_jsonable
-
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import math  # noqa: E402
-from pathlib import Path, PurePosixPath  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from foodvision.io.atomic import atomic_write_json, json_default  # noqa: E402
-from foodvision.io.jsonfile import to_jsonable  # noqa: E402
 
 
 @dataclasses.dataclass

@@ -199,7 +199,7 @@ def ros_camera_info_yaml(camera: TsaiCamera, image_size, *, name: str | None = N
     ocv = opencv_intrinsics(camera, image_size)
     K = ocv.camera_matrix
     P = np.column_stack([K, np.zeros(3)])
-    lines = [f"# foodvision Tsai calibration as ROS camera_info (plumb_bob fitted over the whole image)",
+    lines = ["# foodvision Tsai calibration as ROS camera_info (plumb_bob fitted over the whole image)",
              f"# fit_max_px: {ocv.fit_max_px!r}", f"# fit_rms_px: {ocv.fit_rms_px!r}",
              f"image_width: {ocv.image_size[0]}", f"image_height: {ocv.image_size[1]}",
              f"camera_name: {name or 'camera'}"]

@@ -403,7 +403,6 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     if not f > 0:
         raise CalibrationError(f"the linear estimate of f is not positive ({f:.4g}) even after Tsai's sign rule; "
                                "the data do not fit a camera in front of the target (check correspondences)")
-    T = np.array([Tx, Ty, Tz])
     steps["step5"] = {"f": f, "Tz": Tz, "R": R.tolist()}
 
     # (6) LM on f, Tz, kappa1 (eq. 4.19); kappa1 stays 0 when fixed

@@ -84,7 +84,7 @@ def undetermined_parameters(camera: TsaiCamera, std: dict, world_points, pixels,
         determine it).
     """
     fixed = set(fixed)
-    P = as_float_array(world_points, "world_points", shape=(None, 3))
+    as_float_array(world_points, "world_points", shape=(None, 3))
     px = as_float_array(pixels, "pixels", shape=(None, 2))
     s = camera.sensor
     corners = frame_corners(camera, image_size)

@@ -193,8 +193,10 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
     for name in fits:
         e2 = sq[name]
         mse = float(np.mean(e2)) if np.all(np.isfinite(e2)) else math.inf
-        diff = e2 - full
-        se = float(np.std(diff, ddof=1) / math.sqrt(n)) if np.all(np.isfinite(diff)) and n > 1 else math.inf
+        if np.all(np.isfinite(e2)) and np.all(np.isfinite(full)) and n > 1:
+            se = float(np.std(e2 - full, ddof=1) / math.sqrt(n))
+        else:
+            se = math.inf
         if name == "full" or not len(Pf):
             pred, bias2 = v_full, 0.0
         else:
