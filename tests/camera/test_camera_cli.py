@@ -71,3 +71,18 @@ def test_bad_point_files(tmp_path):
     f.write_text("# nothing\n\n")
     r = CliRunner().invoke(main, ["calib", "tsai", str(f), *TSAI_ARGS])
     assert r.exit_code != 0 and "no points found" in r.output
+
+
+def test_tsai_model_choice_is_reported_and_saved(tmp_path):
+    r = CliRunner().invoke(main, ["calib", "tsai", str(CC), *TSAI_ARGS, "--json", "--out", str(tmp_path / "c.json")])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert d["model_selection"]["chosen"] == "full" and d["fixed"] == [] and d["undetermined"] == []
+    saved = json.loads((tmp_path / "c.json").read_text())
+    assert saved["extra"]["model_selection"]["chosen"] == "full"
+    r = CliRunner().invoke(main, ["calib", "tsai", str(CC), *TSAI_ARGS, "--model", "fixed-centre", "--json"])
+    d2 = json.loads(r.output)
+    assert d2["fixed"] == ["cx", "cy"] and d2["cx"] == 258.0 and d2["cy"] == 204.0 and "model_selection" not in d2
+    assert d2["errors"]["rms_px"] > d["errors"]["rms_px"]
+    r = CliRunner().invoke(main, ["calib", "tsai", str(CC), *TSAI_ARGS])
+    assert r.exit_code == 0 and "model: full" in r.output

@@ -90,9 +90,12 @@ def _save_and_describe(result, points: str, out: str | None, name: str | None, f
     saved = None
     if out is not None:
         from foodvision.io.calibration import save_calibration
+        extra = {"points_file": str(points)}
+        sel = getattr(result, "model_selection", None)
+        if sel is not None:
+            extra["model_selection"] = {k: sel[k] for k in ("chosen", "fixed", "reason")}
         try:
-            saved = str(save_calibration(out, result, name=name, extra={"points_file": str(points)},
-                                         overwrite=force))
+            saved = str(save_calibration(out, result, name=name, extra=extra, overwrite=force))
         except (FileExistsError, FileNotFoundError) as exc:
             raise click.ClickException(str(exc)) from None
     d = result.to_dict()
