@@ -230,3 +230,31 @@ def test_cli_export_rig_cameras_and_import(willson, tmp_path):
     assert json.loads(r.output)["errors"]["rms_px"] <= TOL["willson_rms_px"] * (1 + TOL["willson_rms_rel"])
     r = run.invoke(main, ["calib", "tsai", str(pts), "--json"])
     assert r.exit_code != 0 and "--ncx" in r.output
+
+
+@pytest.mark.parametrize("k1", [-0.12, 0.05])
+def test_import_of_a_plain_opencv_camera_reports_its_fit_error_truthfully(k1):
+    """A camera calibrated in OpenCV (k1 only): Tsai's one term follows it to the reported fit error."""
+    K = np.array([[820.0, 0.0, 315.0], [0.0, 818.0, 244.0], [0.0, 0.0, 1.0]])
+    D = np.array([k1, 0.0, 0.0, 0.0, 0.0])
+    rvec, tvec = np.array([0.3, -0.2, 0.05]), np.array([-20.0, 10.0, 600.0])
+    sensor = SensorConstants(dx=0.0074, dy=0.0074, ncx=640, nfx=640)
+    cam, fit = interop.tsai_from_opencv(K, D, (640, 480), sensor, rvec, tvec)
+    assert cam.sensor.sx == pytest.approx(820.0 / 818.0) and cam.f == pytest.approx(818.0 * 0.0074)
+    # target points whose images fill the frame
+    px = interop.image_grid((640, 480), 15)
+    und = cv2.undistortPoints(px.reshape(-1, 1, 2), K, D, None, None, K).reshape(-1, 2)
+    cam0 = _pinhole_tsai(K, rvec, tvec, sensor)
+    P = np.column_stack([cam0.unproject_to_plane(und), np.zeros(len(und))])
+    ocv = cv2.projectPoints(P.reshape(-1, 1, 3), rvec, tvec, K, D)[0].reshape(-1, 2)
+    err = np.hypot(*(cam.project(P) - ocv).T)
+    assert err.max() <= fit["fit_max_px"] * 1.05 + 1e-6
+    assert fit["fit_rms_px"] <= fit["fit_max_px"]
+
+
+def _pinhole_tsai(K, rvec, tvec, sensor):
+    """The distortion-free Tsai camera of an OpenCV K, rvec, tvec (to place target points)."""
+    from foodvision.camera import TsaiCamera
+    f = K[1, 1] * sensor.dpy
+    s = SensorConstants(dx=sensor.dx, dy=sensor.dy, ncx=sensor.ncx, nfx=sensor.nfx, sx=K[0, 0] * sensor.dpx / f)
+    return TsaiCamera(s, f, 0.0, cv2.Rodrigues(rvec)[0], tvec, K[0, 2], K[1, 2])

@@ -448,6 +448,25 @@ def read_opencv(path: str | os.PathLike) -> dict[str, Any]:
             "rvec": None if rvec is None else rvec.ravel()[:3], "tvec": None if tvec is None else tvec.ravel()[:3]}
 
 
+def _undistort_normalised(px: np.ndarray, K: np.ndarray, D: np.ndarray, iters: int = 50) -> np.ndarray:
+    """Normalised undistorted points x' of distorted pixels under OpenCV's model, to 1e-9 px.
+
+    ``cv2.undistortPoints`` (a few fixed-point steps) starts; then steps along the pixel residual of
+    ``cv2.projectPoints`` until it vanishes (``undistortPoints`` alone leaves ~0.05 px at strong
+    distortion).
+    """
+    import cv2
+    x = cv2.undistortPoints(np.ascontiguousarray(px.reshape(-1, 1, 2)), K, D).reshape(-1, 2)
+    zero = np.zeros(3)
+    for _ in range(iters):
+        p = cv2.projectPoints(np.column_stack([x, np.ones(len(x))]).reshape(-1, 1, 3), zero, zero, K, D)[0]
+        r = p.reshape(-1, 2) - px
+        if np.nanmax(np.abs(r)) < 1e-9:
+            break
+        x = x - r / np.array([K[0, 0], K[1, 1]])
+    return x
+
+
 def tsai_from_opencv(camera_matrix, distortion, image_size, sensor: SensorConstants, rvec, tvec, *,
                      n_grid: int = 41) -> tuple[TsaiCamera, dict[str, float]]:
     """A Tsai camera equivalent to an OpenCV calibration: the start for a Tsai refinement or for LUTs.
@@ -458,7 +477,7 @@ def tsai_from_opencv(camera_matrix, distortion, image_size, sensor: SensorConsta
         OpenCV's K (zero skew).
     distortion : array_like, shape (n,)
         OpenCV's coefficients (any of its models; applied by
-        ``cv2.undistortPoints``).
+        ``cv2.undistortPoints`` refined against ``cv2.projectPoints``).
     image_size : (int, int)
         (width, height), px: the fit covers this frame.
     sensor : SensorConstants
@@ -467,6 +486,8 @@ def tsai_from_opencv(camera_matrix, distortion, image_size, sensor: SensorConsta
     rvec, tvec : array_like, shape (3,)
         Extrinsics (Rodrigues; mm, ``P_cam = R P_world + t``), e.g. from
         ``cv2.solvePnP`` on the target.
+    n_grid : int, default 41
+        The fit uses an ``n_grid x n_grid`` grid of pixels over the frame.
 
     Returns
     -------
@@ -488,7 +509,7 @@ def tsai_from_opencv(camera_matrix, distortion, image_size, sensor: SensorConsta
     sx = fx * sensor.dpx / f
     sens = SensorConstants(dx=sensor.dx, dy=sensor.dy, ncx=sensor.ncx, nfx=sensor.nfx, sx=sx)
     px = image_grid(size, n_grid)
-    und = cv2.undistortPoints(np.ascontiguousarray(px.reshape(-1, 1, 2)), K, D).reshape(-1, 2)  # normalised x'
+    und = _undistort_normalised(px, K, D)
     xd = sens.dpx * (px[:, 0] - cx) / sx
     yd = sens.dpy * (px[:, 1] - cy)
     rd2 = xd * xd + yd * yd
