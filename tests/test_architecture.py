@@ -19,12 +19,10 @@ STRICT = sorted([*(SRC / "camera").glob("*.py"), *(SRC / "texture").glob("*.py")
 PIPELINE_WITHOUT_SIM = sorted(p for pkg in ("xray", "rig") for p in (SRC / pkg).glob("*.py")
                               if p.name not in ("cli.py", "_demo.py"))
 
-#: Import cycles that exist today and are being removed; each is the set of the modules of one cycle.
-#: An entry here lets that exact cycle pass; a cycle that is gone must be removed from this list (see
-#: ``test_known_cycles_still_exist``), so that it cannot come back unnoticed.
-KNOWN_CYCLES: list[frozenset[str]] = [
-    frozenset({"foodvision.walnut.model", "foodvision.walnut.protocol"}),
-]
+#: Import cycles allowed while they are being removed; each is the set of the modules of one cycle.
+#: Empty: foodvision has no import cycle.  An entry here lets that exact cycle pass; a cycle that is
+#: gone must be removed from this list (see ``test_known_cycles_still_exist``).
+KNOWN_CYCLES: list[frozenset[str]] = []
 
 
 def _imports(path: Path) -> list[str]:
