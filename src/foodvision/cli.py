@@ -28,6 +28,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "texture": ("foodvision.texture.cli", "texture", "Rotation-invariant texture features."),
     "walnut": ("foodvision.cli", "walnut", "Backlit walnut data, evaluation protocol, model and sorter."),
     "audit": ("foodvision.io.cli", "audit", "Verify hash-chained audit logs."),
+    "archive": ("foodvision.archive.cli", "archive", "Re-inspect archived recordings, locally or on a Dask cluster."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
 }
 

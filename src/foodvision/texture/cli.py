@@ -20,40 +20,9 @@ import sys
 from pathlib import Path
 
 import click
-import numpy as np
 
-IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".pgm")
-
-
-def _expand(paths: tuple[str, ...]) -> list[Path]:
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            out.extend(sorted(q for q in p.rglob("*") if q.suffix.lower() in IMAGE_SUFFIXES))
-        else:
-            out.append(p)
-    return out
-
-
-def read_grey_uint8(path: Path) -> np.ndarray:
-    """Read an 8-bit grey image (TIFF via tifffile, others via Pillow); RGB is converted to grey."""
-    if path.suffix.lower() in (".tif", ".tiff"):
-        import tifffile
-
-        img = np.asarray(tifffile.imread(path))
-        if img.ndim == 3 and img.shape[-1] in (3, 4):
-            from skimage.color import rgb2gray
-            from skimage.util import img_as_ubyte
-
-            img = img_as_ubyte(rgb2gray(img[..., :3]))
-    else:
-        from PIL import Image
-
-        with Image.open(path) as im:
-            img = np.asarray(im.convert("L") if im.mode not in ("L", "I;16", "I") else im)
-    if img.dtype != np.uint8:
-        raise TypeError(f"{path.name}: expected an 8-bit grey image, got dtype {img.dtype}; convert it to 8 bits")
-    return img
+from foodvision.cluster.cli import client_from_options, cluster_options
+from foodvision.texture.files import IMAGE_SUFFIXES, expand_paths, read_grey_uint8  # noqa: F401 (public names)
 
 
 @click.group("texture")
@@ -72,16 +41,17 @@ def texture() -> None:
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Threads (-1: all cores).")
 @click.option("--force", is_flag=True, help="Replace an existing --out file.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout; no progress bar.")
+@cluster_options
 def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, features: str | None,
-                 n_jobs: int, force: bool, as_json: bool) -> None:
+                 n_jobs: int, force: bool, as_json: bool, scheduler: str | None, dask_workers: int | None) -> None:
     """Compute the texture features of PATHS (images or folders) into a CSV file."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    from foodvision.cluster.tasks import map_ordered
     from foodvision.io.atomic import atomic_write_text
-    from foodvision.texture import extract_batch
     from foodvision.texture._core import resolve_features
-    from foodvision.texture.background import otsu_foreground
+    from foodvision.texture.files import feature_rows
 
     if n_jobs == 0 or n_jobs < -1:
         raise click.BadParameter(f"must be a positive number of threads or -1 (all cores), got {n_jobs}",
@@ -94,45 +64,35 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
         names = resolve_features(subset).names
     except (TypeError, ValueError) as exc:
         raise click.BadParameter(str(exc), param_hint="--features") from None
-    files = _expand(paths)
+    files = expand_paths(paths)
     if not files:
         raise click.UsageError("no image files found in PATHS")
 
-    rows: list[list[str]] = []
-    n_bad = 0
     err = Console(stderr=True)
     progress = Progress(TextColumn("texture features"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                         console=err, disable=as_json, transient=False)
     chunk = 64
-    with progress:
+    chunks = [[str(f) for f in files[lo:lo + chunk]] for lo in range(0, len(files), chunk)]
+    rows: list[list[str]] = []
+    with client_from_options(scheduler, dask_workers, quiet=as_json) as client, progress:
         task = progress.add_task("features", total=len(files))
-        for lo in range(0, len(files), chunk):
-            batch = files[lo:lo + chunk]
-            images, masks, status = [], [], []
-            for f in batch:
-                try:
-                    img = read_grey_uint8(f)
-                    images.append(img)
-                    masks.append(otsu_foreground(img) if mask_from_background else None)
-                    status.append("ok")
-                except Exception as exc:  # unreadable file: flag the row, keep going
-                    images.append(np.zeros((3, 3), np.uint8))
-                    masks.append(None)
-                    status.append(f"error: {exc}")
-            values = extract_batch(images, masks, features=names, n_jobs=n_jobs, errors="nan")
-            for i, f in enumerate(batch):
-                if status[i] == "ok" and np.isnan(values[i]).all():
-                    # re-run alone to get the reason (bad fragment, e.g. no interior pixel)
-                    try:
-                        extract_batch([images[i]], [masks[i]], features=names)
-                    except (TypeError, ValueError) as exc:
-                        status[i] = f"error: {exc}"
-                if status[i] != "ok":
-                    n_bad += 1
-                    rows.append([str(f), status[i]] + [""] * len(names))
-                else:
-                    rows.append([str(f), "ok"] + [repr(float(v)) for v in values[i]])
-            progress.advance(task, len(batch))
+        if client is None:
+            for batch in chunks:
+                rows.extend(feature_rows(batch, names, mask_from_background, n_jobs))
+                progress.advance(task, len(batch))
+        else:
+            # images are read on the workers, by path; rows come back in input order
+            done_rows = [0]
+
+            def advance(done: int, total: int | None) -> None:
+                n = sum(len(c) for c in chunks[:done])
+                progress.advance(task, n - done_rows[0])
+                done_rows[0] = n
+
+            for part in map_ordered(client, feature_rows, chunks, shared=(names, mask_from_background, 1),
+                                    progress=advance, key="texture-features"):
+                rows.extend(part)
+    n_bad = sum(r[1] != "ok" for r in rows)
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

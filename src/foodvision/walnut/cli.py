@@ -17,6 +17,7 @@ from typing import Any, Callable
 
 import click
 
+from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.io.atomic import json_default
 
 
@@ -125,8 +126,10 @@ def _features(ds: Any, n_jobs: int, quiet: bool):
               help="Write the HTML report, figures, results.json and features.csv into this folder.")
 @click.option("--force", is_flag=True, help="Replace an existing report in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON on stdout, no progress bar.")
+@cluster_options
 def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_families: bool, c_grid: str | None,
-             g_grid: str | None, out: str | None, force: bool, as_json: bool) -> None:
+             g_grid: str | None, out: str | None, force: bool, as_json: bool, scheduler: str | None,
+             dask_workers: int | None) -> None:
     """Run the evaluation protocol of section 5.5 on a dataset folder (tables 5.3-5.5, fig. 5.8)."""
     from foodvision.walnut.protocol import DEFAULT_C_GRID, DEFAULT_G_GRID, ProtocolConfig
     from foodvision.walnut.protocol import evaluate as run_protocol
@@ -150,8 +153,9 @@ def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_fami
     cfg = ProtocolConfig(n_trials=trials, n_top=n_top, families=not no_families, C_grid=grids["--c-grid"],
                          g_grid=grids["--g-grid"])
     try:
-        with _progress("trials", trials, as_json) as adv:
-            res = run_protocol(F, ds.labels, config=cfg, seed=seed, n_jobs=n_jobs, progress=adv)
+        with client_from_options(scheduler, dask_workers, quiet=as_json) as client, \
+                _progress("trials", trials, as_json) as adv:
+            res = run_protocol(F, ds.labels, config=cfg, seed=seed, n_jobs=n_jobs, progress=adv, client=client)
     except ValueError as exc:
         _fail(str(exc))
     res["dataset"] = {"path": str(ds.root), "counts": ds.counts(), "mm_per_px": ds.mm_per_px,

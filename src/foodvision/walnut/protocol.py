@@ -439,9 +439,19 @@ def summarise(trials: list[dict[str, Any]], y: np.ndarray, feature_names: Sequen
     return out
 
 
+def _trial_task(seed: np.random.SeedSequence, F: np.ndarray, y: np.ndarray, config: ProtocolConfig,
+                feature_names: Sequence[str], families: dict[str, Sequence[str]] | None) -> dict[str, Any]:
+    """One trial as a cluster task, one BLAS thread (as a local worker)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        return run_trial(F, y, seed, config, feature_names, families)
+
+
 def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed: int = 0, n_jobs: int = 1,
              feature_names: Sequence[str] | None = None, families: dict[str, Sequence[str]] | None = None,
-             progress: Callable[[int], None] | None = None, keep_trials: bool = False) -> dict[str, Any]:
+             progress: Callable[[int], None] | None = None, keep_trials: bool = False,
+             client: Any = None) -> dict[str, Any]:
     """Run the protocol of section 5.5 on precomputed features.
 
     Parameters
@@ -464,6 +474,10 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
         Called with 1 after each finished trial.
     keep_trials : bool
         Also return the raw per-trial results under ``"trials"`` (not JSON-able).
+    client : distributed.Client, optional
+        Run one trial per task on this Dask cluster (``F`` and ``y`` sent once to
+        every worker); the result equals the local run with the same seed, value
+        for value.  ``n_jobs`` is then ignored.
 
     Returns
     -------
@@ -501,7 +515,20 @@ def evaluate(F: Any, labels: Any, *, config: ProtocolConfig | None = None, seed:
         raise ValueError(f"n_jobs must be a positive integer or -1, got {n_jobs!r}")
     seeds = np.random.SeedSequence(int(seed)).spawn(int(config.n_trials))
     trials: list[dict[str, Any]] = []
-    if n_jobs == 1:
+    if client is not None:
+        from foodvision.cluster.tasks import map_ordered
+
+        done = [0]
+
+        def tick(n_done: int, _total: int | None) -> None:
+            while done[0] < n_done:
+                done[0] += 1
+                if progress:
+                    progress(1)
+
+        trials = map_ordered(client, _trial_task, seeds, shared=(F, y, config, feature_names, families),
+                             progress=tick, key="protocol-trial")
+    elif n_jobs == 1:
         for s in seeds:
             trials.append(run_trial(F, y, s, config, feature_names, families))
             if progress:
