@@ -28,6 +28,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "texture": ("foodvision.texture.cli", "texture", "Rotation-invariant texture features."),
     "walnut": ("foodvision.cli", "walnut", "Backlit walnut data, evaluation protocol, model and sorter."),
     "audit": ("foodvision.io.cli", "audit", "Verify hash-chained audit logs."),
+    "camera": ("foodvision.acquire.cli", "camera", "Cameras of the GenICam stack: list, info."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
 }
 

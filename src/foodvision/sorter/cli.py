@@ -45,10 +45,18 @@ __all__ = ["sort"]
               help="What a decision that comes too late does.")
 @click.option("--live", is_flag=True, help="Show a live terminal dashboard (stderr).")
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Feature extraction threads.")
+@click.option("--camera", "camera_uri", default=None, metavar="URI",
+              help="Take the line blocks from this camera (pylon://SERIAL, pylon://emulator); with --simulate, the "
+                   "simulated conveyor's blocks go through the camera stack (an emulated device's image feed).")
+@click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
+              help="Camera lines per frame (one sorter block) with --camera.")
+@click.option("--trigger-source", default="Line1", show_default=True,
+              help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
-         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int) -> None:
+         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
+         lines_per_frame: int, trigger_source: str) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -68,9 +76,16 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     from foodvision.walnut.model import WalnutModel
 
     err = Console(stderr=True, quiet=as_json)
-    if not simulate:
-        raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor "
-                               "(no camera driver is part of this build)")
+    if not simulate and camera_uri is None:
+        raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor, or "
+                               "--camera URI for a camera (see 'foodvision camera list')")
+    if camera_uri is not None:
+        from foodvision.acquire.pylon import parse_uri
+
+        try:
+            parse_uri(camera_uri)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--camera") from None
     if audit_path is not None:
         ap = Path(audit_path)
         if ap.exists():
@@ -103,19 +118,52 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    with AuditLog(ap, fsync=False) as audit:
-        if live and not as_json:
-            with Dashboard(err) as dash:
-                summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=dash)
-        else:
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+    if camera_uri is not None and not simulate:
+        from foodvision.sorter.live import run_camera
 
-            with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                          TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
-                task = prog.add_task("sorting (blocks)", total=n_blocks)
-                summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+        with AuditLog(ap, fsync=False) as audit:
+            summary = run_camera(camera_uri, model, line_cfg, sorter_cfg, audit, seconds=seconds,
+                                 lines_per_frame=lines_per_frame, trigger_source=trigger_source)
+        _finish(summary, ap, run_dir, model_path, as_json)
+        return
+    camera_line = None
+    if camera_uri is not None:
+        from foodvision.acquire.settings import CameraConfigError
+        from foodvision.sim.camera_feed import CameraFedLine
+        from foodvision.sim.walnut_line import SimulatedLine
+
+        try:
+            camera_line = CameraFedLine(SimulatedLine(line_cfg, seed=seed), seconds, camera_uri)
+        except (CameraConfigError, ValueError) as exc:
+            raise click.UsageError(f"--camera: {exc}") from None
+    try:
+        with AuditLog(ap, fsync=False) as audit:
+            if live and not as_json:
+                with Dashboard(err) as dash:
+                    summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
+                                            audit=audit, on_block=dash, line=camera_line)
+            else:
+                from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+                with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                              TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
+                    task = prog.add_task("sorting (blocks)", total=n_blocks)
+                    summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
+                                            audit=audit, on_block=lambda s, c: prog.advance(task), line=camera_line)
+        if camera_line is not None:
+            summary["camera"] = camera_line.describe()["camera"]
+    finally:
+        if camera_line is not None:
+            camera_line.close()
+    _finish(summary, ap, run_dir, model_path, as_json)
+
+
+def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool) -> None:
+    from rich.console import Console
+
+    from foodvision.io.atomic import atomic_write_json
+    from foodvision.sorter.dashboard import accounting_table
+
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"
@@ -124,7 +172,12 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         click.echo(json.dumps(summary, default=str, allow_nan=True))
     else:
         out = Console()
-        out.print(accounting_table(summary))
+        if "shells" in summary:
+            out.print(accounting_table(summary))
+        else:
+            out.print(f"fragments {summary['fragments']} ({summary['fragments_per_s']:.0f}/s), rejected "
+                      f"{summary['rejected']}, region rejects {summary['region_rejects']}, late "
+                      f"{summary['late_decisions']}; camera {summary.get('source')}")
         out.print(f"audit log: {ap}  (check: foodvision audit verify {ap})")
         out.print(f"summary:   {run_dir / 'summary.json'}")
     sys.exit(0)

@@ -268,7 +268,8 @@ class Accountant:
 def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineConfig | None = None,
                   sorter_config: SorterConfig | None = None, audit: Any = None,
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
-                  bank_overrides: dict | None = None, observers: Any = None) -> dict[str, Any]:
+                  bank_overrides: dict | None = None, observers: Any = None,
+                  line: Any = None) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -290,6 +291,10 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         Change the nozzle bank the *sorter* is configured with (e.g. a wrong
         ``valve_latency_s``), to study mis-configuration; the line's physical
         valves keep theirs.
+    line : SimulatedLine-like, optional
+        The line to run (default: a new ``SimulatedLine(line_config, seed)``), e.g. a
+        :class:`foodvision.sim.camera_feed.CameraFedLine` whose blocks come through a
+        camera stack; ``line_config`` is then ignored.
     observers : iterable of LineObserver, optional
         Told of the run's start, every block's decisions, fire commands and running
         counts, and the final summary (:mod:`foodvision.io.observers`); a failing
@@ -302,7 +307,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     """
     if not float(seconds) > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
-    line = SimulatedLine(line_config or LineConfig(), seed=int(seed))
+    if line is None:
+        line = SimulatedLine(line_config or LineConfig(), seed=int(seed))
     cfg = line.config
     bank = cfg.nozzle_bank(**(bank_overrides or {}))
     sorter = WalnutSorter(model, bank, nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
