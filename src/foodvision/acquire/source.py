@@ -98,9 +98,16 @@ class CameraBlockSource:
         misses = 0
         index = 0
         delivered = 0
+        # software triggers are kept a few frames ahead of the grabs, so that the device
+        # exposes and transfers the next frame while this one is handed over
+        ahead = 0
+        depth = min(4, max(1, self.camera.buffers - 1))
         while not self._stop and (self.frames is None or self.requested < self.frames):
             if self.software_trigger:
-                self.camera.trigger(self.timeout_ms)
+                while ahead < depth and (self.frames is None or self.requested + ahead < self.frames):
+                    self.camera.trigger(self.timeout_ms)
+                    ahead += 1
+                ahead -= 1
             self.requested += 1
             raw = self.camera.grab(self.timeout_ms)
             if raw is None:

@@ -44,16 +44,23 @@ class CameraFedLine:
         benchmarks.
     prefetch : int
         Blocks acquired ahead of the sorter by the acquisition thread.
+    via : {"camera", "files"}
+        ``"files"`` reads the same frames straight from the feed folder (a recording of
+        them) instead of through the camera stack: the reference the camera path is
+        compared with.
     """
 
     def __init__(self, line: Any, seconds: float, camera_uri: str = "pylon://emulator", *,
-                 folder: str | os.PathLike | None = None, lose_frames: Any = (), prefetch: int = 8) -> None:
+                 folder: str | os.PathLike | None = None, lose_frames: Any = (), prefetch: int = 8,
+                 via: str = "camera") -> None:
         import tifffile
 
         from foodvision.acquire import CameraSettings
         from foodvision.acquire.pylon import PylonCamera
         from foodvision.acquire.source import CameraBlockSource
 
+        if via not in ("camera", "files"):
+            raise ValueError(f"via must be 'camera' or 'files', got {via!r}")
         if line.imaged_ticks != 0:
             raise ValueError("line must be fresh: nothing imaged yet")
         if line.config.bad_block_rate:
@@ -85,6 +92,15 @@ class CameraFedLine:
         self.n_blocks = len(self._imaged)
         self.render_seconds = line.render_seconds
         self.faults = line.faults
+        self.via = via
+        self._pending = None
+        self._k = 0
+        self._imaged_now = 0
+        if via == "files":
+            self.camera = None
+            self.source = None
+            self._it = (self._read(k) for k in range(self.n_blocks))
+            return
         self.camera = PylonCamera(camera_uri).open()
         self.camera.configure(CameraSettings(width=int(shape[1]), height=int(shape[0]), pixel_format="Mono8",
                                              exposure_us=max(self.camera.feature("ExposureTimeAbs").get("min", 100),
@@ -96,9 +112,15 @@ class CameraFedLine:
                                         clock=line.time_of_tick, prefetch=prefetch, lose_frames=lose_frames,
                                         first_block_id=0)
         self._it = iter(self.source)
-        self._pending = None
-        self._k = 0
-        self._imaged_now = 0
+
+    def _read(self, k: int):
+        import tifffile
+
+        from foodvision.sorter.stream import LineBlock
+
+        img = tifffile.imread(self.folder / f"block-{k:08d}.tiff")
+        tick0 = k * self.config.block_lines
+        return LineBlock(tick0, img, float(self.line.time_of_tick(tick0 + img.shape[0] - 1)), k)
 
     # the SimulatedLine members simulate_sort uses
     def stop_feeder(self) -> None:
@@ -142,11 +164,13 @@ class CameraFedLine:
         return self.line.execute(commands)
 
     def describe(self) -> dict[str, Any]:
-        return {**self.line.describe(), "camera": {**self.source.summary(), "device": self.camera.device,
-                                                   "lost_on_purpose": self.source.lost_on_purpose}}
+        if self.source is None:
+            return {**self.line.describe(), "camera": None}
+        return {**self.line.describe(), "camera": {**self.source.summary(), "device": self.camera.device}}
 
     def close(self) -> None:
-        self.camera.close()
+        if self.camera is not None:
+            self.camera.close()
         if self._own:
             shutil.rmtree(self.folder, ignore_errors=True)
 
