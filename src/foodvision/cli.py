@@ -29,6 +29,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "walnut": ("foodvision.cli", "walnut", "Backlit walnut data, evaluation protocol, model and sorter."),
     "audit": ("foodvision.io.cli", "audit", "Verify hash-chained audit logs."),
     "camera": ("foodvision.acquire.cli", "camera", "Cameras of the GenICam stack: list, info."),
+    "record": ("foodvision.acquire.cli", "record", "Record a line into an appendable shift store; describe one."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
 }
 

@@ -6,8 +6,9 @@ import json
 import sys
 
 import click
+import numpy as np
 
-__all__ = ["camera"]
+__all__ = ["camera", "record"]
 
 
 @click.group("camera")
@@ -66,3 +67,98 @@ def info_cmd(uri: str, as_json: bool) -> None:
         elif f.get("symbols"):
             lim = "  {" + ", ".join(f["symbols"]) + "}"
         click.echo(f"  {name:28s} {f['value']!s:>14s}{lim}{'' if f['writable'] else '  (read-only)'}")
+
+
+class _RecordGroup(click.Group):
+    """``record`` records when given no subcommand (``record --simulate walnut --out STORE``)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if args and args[0] in self.commands:
+            ctx.meta["record_sub"] = True
+        return super().parse_args(ctx, args)
+
+
+@click.group("record", cls=_RecordGroup, invoke_without_command=True)
+@click.option("--simulate", type=click.Choice(["walnut"]), default=None,
+              help="Record the simulated walnut conveyor (the twin) instead of a camera.")
+@click.option("--camera", "camera_uri", default=None, metavar="URI", help="Record this camera (pylon://...).")
+@click.option("--out", type=click.Path(file_okay=False), default=None, help="New shift store folder.")
+@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
+              help="Seconds of belt to record.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated line.")
+@click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
+              help="Camera lines per frame.")
+@click.option("--trigger-source", default="Line1", show_default=True,
+              help="Frame-start trigger of the camera; 'Software' for an emulated device.")
+@click.option("--chunk-lines", type=click.IntRange(min=1), default=512, show_default=True,
+              help="Lines per stored chunk (the most a crash can lose).")
+@click.option("--json", "as_json", is_flag=True, help="Print the store's description as JSON at the end.")
+@click.pass_context
+def record(ctx: click.Context, simulate: str | None, camera_uri: str | None, out: str | None, seconds: float,
+           seed: int, lines_per_frame: int, trigger_source: str, chunk_lines: int, as_json: bool) -> None:
+    """Record a line (a camera, or the simulated walnut conveyor) into an appendable shift store.
+
+    `foodvision record info STORE` describes a store; `foodvision walnut sort --recording STORE`
+    replays it, complete or not.
+    """
+    if ctx.invoked_subcommand is not None:
+        return
+    from foodvision.io.store import ShiftStore, ShiftStoreWriter, StoreError
+
+    if (simulate is None) == (camera_uri is None):
+        raise click.UsageError("give exactly one source: --simulate walnut or --camera URI")
+    if out is None:
+        raise click.UsageError("--out STORE is required")
+    try:
+        if simulate:
+            from foodvision.sim.walnut_line import LineConfig, SimulatedLine
+
+            cfg = LineConfig()
+            line = SimulatedLine(cfg, seed=seed)
+            meta = {"line": "walnut", "source": "simulated", "seed": seed, "line_rate_hz": cfg.line_rate_hz,
+                    "mm_per_px": cfg.mm_per_px, "line_config": cfg.to_dict()}
+            blocks = line.blocks(seconds)
+            width = cfg.width_px
+        else:
+            from foodvision.acquire.pylon import PylonCamera
+            from foodvision.acquire.settings import CameraSettings
+            from foodvision.acquire.source import CameraBlockSource
+            from foodvision.sim.walnut_line import LineConfig
+
+            cfg = LineConfig()
+            cam = PylonCamera(camera_uri).open()
+            ctx.call_on_close(cam.close)
+            cam.configure(CameraSettings(width=cfg.width_px, height=lines_per_frame, trigger_source=trigger_source))
+            cam.start()
+            n_frames = int(-(-seconds * cfg.line_rate_hz // lines_per_frame))
+            src = CameraBlockSource(cam, frames=n_frames, software_trigger=trigger_source == "Software", prefetch=8)
+            blocks = iter(src)
+            width = cfg.width_px
+            meta = {"line": "walnut", "source": camera_uri, "line_rate_hz": cfg.line_rate_hz,
+                    "mm_per_px": cfg.mm_per_px, "device": cam.device}
+        with ShiftStoreWriter(out, width, chunk_lines=chunk_lines, meta=meta) as w:
+            for b in blocks:
+                w.append(b.image, np.arange(b.tick0, b.tick0 + b.n_lines, dtype=np.int64))
+    except (StoreError, FileExistsError, FileNotFoundError, ValueError) as exc:
+        raise click.ClickException(str(exc)) from None
+    d = ShiftStore(out).describe()
+    click.echo(json.dumps(d) if as_json else f"recorded {d['lines']} lines into {out} ({d['format']})")
+
+
+@record.command("info")
+@click.argument("store", type=click.Path(exists=True, file_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def record_info(store: str, as_json: bool) -> None:
+    """Describe a shift store: lines safely stored, complete or not, format."""
+    from foodvision.io.store import ShiftStore, StoreError
+
+    try:
+        d = ShiftStore(store).describe()
+    except StoreError as exc:
+        click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    if as_json:
+        click.echo(json.dumps(d))
+    else:
+        click.echo(f"{store}: {d['lines']} lines x {d['width']} ({d['dtype']}), {d['chunks']} chunks, "
+                   f"{'complete' if d['complete'] else 'INCOMPLETE (writer did not close)'}; {d['format']}")

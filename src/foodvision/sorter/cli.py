@@ -48,6 +48,8 @@ __all__ = ["sort"]
 @click.option("--camera", "camera_uri", default=None, metavar="URI",
               help="Take the line blocks from this camera (pylon://SERIAL, pylon://emulator); with --simulate, the "
                    "simulated conveyor's blocks go through the camera stack (an emulated device's image feed).")
+@click.option("--recording", "recording", type=click.Path(exists=True, file_okay=False), default=None,
+              help="Replay a shift store (foodvision record), complete or not: decisions and audit, no truth.")
 @click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
               help="Camera lines per frame (one sorter block) with --camera.")
 @click.option("--trigger-source", default="Line1", show_default=True,
@@ -56,7 +58,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
-         lines_per_frame: int, trigger_source: str) -> None:
+         recording: str | None, lines_per_frame: int, trigger_source: str) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -76,9 +78,19 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     from foodvision.walnut.model import WalnutModel
 
     err = Console(stderr=True, quiet=as_json)
-    if not simulate and camera_uri is None:
-        raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor, or "
-                               "--camera URI for a camera (see 'foodvision camera list')")
+    if not simulate and camera_uri is None and recording is None:
+        raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor, "
+                               "--camera URI for a camera (see 'foodvision camera list') or --recording STORE")
+    if recording is not None and (simulate or camera_uri is not None):
+        raise click.UsageError("--recording replays a store: give it without --simulate or --camera")
+    store = None
+    if recording is not None:
+        from foodvision.io.store import ShiftStore, StoreError
+
+        try:
+            store = ShiftStore(recording)
+        except StoreError as exc:
+            raise click.BadParameter(str(exc), param_hint="--recording") from None
     if camera_uri is not None:
         from foodvision.acquire.pylon import parse_uri
 
@@ -118,6 +130,18 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
+    if store is not None:
+        from foodvision.sorter.live import sort_stream
+
+        meta = store.meta
+        rate = float(meta.get("line_rate_hz") or line_cfg.line_rate_hz)
+        with AuditLog(ap, fsync=False) as audit:
+            summary = sort_stream(store.blocks(line_cfg.block_lines, line_rate_hz=rate), model,
+                                  line_cfg.nozzle_bank(), line_rate_hz=rate,
+                                  mm_per_px=float(meta.get("mm_per_px") or line_cfg.mm_per_px),
+                                  sorter_config=sorter_cfg, audit=audit, source_summary=store.describe)
+        _finish(summary, ap, run_dir, model_path, as_json)
+        return
     if camera_uri is not None and not simulate:
         from foodvision.sorter.live import run_camera
 
