@@ -48,6 +48,8 @@ __all__ = ["sort"]
 @click.option("--camera", "camera_uri", default=None, metavar="URI",
               help="Take the line blocks from this camera (pylon://SERIAL, pylon://emulator); with --simulate, the "
                    "simulated conveyor's blocks go through the camera stack (an emulated device's image feed).")
+@click.option("--line-config", "line_config_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Line configuration file (TOML, docs/line-config.md): camera, encoder, nozzles, model.")
 @click.option("--recording", "recording", type=click.Path(exists=True, file_okay=False), default=None,
               help="Replay a shift store (foodvision record), complete or not: decisions and audit, no truth.")
 @click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
@@ -58,7 +60,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
-         recording: str | None, lines_per_frame: int, trigger_source: str) -> None:
+         line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -78,6 +80,26 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     from foodvision.walnut.model import WalnutModel
 
     err = Console(stderr=True, quiet=as_json)
+    line_file = None
+    if line_config_path is not None:
+        from foodvision.io.lineconfig import LineConfigError, load_line_config
+
+        try:
+            line_file = load_line_config(line_config_path)
+            if line_file.line.kind != "walnut":
+                raise LineConfigError(f"{line_config_path}: line.kind is {line_file.line.kind!r}; walnut sort "
+                                      "needs a walnut line")
+            entry = line_file.camera("main" if "main" in line_file.cameras else None)
+        except LineConfigError as exc:
+            raise click.BadParameter(str(exc), param_hint="--line-config") from None
+        if camera_uri is None and not simulate and recording is None:
+            camera_uri = entry.uri
+        if model_path is None and line_file.model is not None:
+            model_path = str(line_file.model)
+        enc, noz = line_file.encoder, line_file.nozzles
+        speed = enc.nominal_speed_m_s
+        if noz is not None:
+            nozzle_distance_mm, valve_latency_ms = noz.distance_mm, noz.valve_latency_ms
     if not simulate and camera_uri is None and recording is None:
         raise click.UsageError("no line source given: pass --simulate to run on the simulated conveyor, "
                                "--camera URI for a camera (see 'foodvision camera list') or --recording STORE")
@@ -125,8 +147,16 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                                          log=lambda m: err.print(m))
         err.print(f"default model {mpath} ({model.sha256[:12]}...): features {', '.join(model.feature_names)}")
 
+    geometry = {}
+    if line_file is not None:
+        cam_entry = line_file.camera("main" if "main" in line_file.cameras else None)
+        geometry = {"mm_per_px": line_file.encoder.mm_per_count,
+                    "belt_width_mm": cam_entry.width * line_file.encoder.mm_per_count,
+                    "block_lines": cam_entry.lines_per_frame}
+        if line_file.nozzles is not None:
+            geometry["n_nozzles"] = line_file.nozzles.count
     line_cfg = LineConfig(arrival_rate_hz=arrival_rate, belt_speed_m_s=speed, valve_latency_s=valve_latency_ms / 1e3,
-                          nozzle_distance_mm=nozzle_distance_mm, bad_block_rate=bad_block_rate)
+                          nozzle_distance_mm=nozzle_distance_mm, bad_block_rate=bad_block_rate, **geometry)
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
@@ -145,9 +175,15 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     if camera_uri is not None and not simulate:
         from foodvision.sorter.live import run_camera
 
-        with AuditLog(ap, fsync=False) as audit:
-            summary = run_camera(camera_uri, model, line_cfg, sorter_cfg, audit, seconds=seconds,
-                                 lines_per_frame=lines_per_frame, trigger_source=trigger_source)
+        from foodvision.acquire.settings import CameraConfigError
+
+        try:
+            with AuditLog(ap, fsync=False) as audit:
+                summary = run_camera(camera_uri, model, line_cfg, sorter_cfg, audit, seconds=seconds,
+                                     lines_per_frame=lines_per_frame, trigger_source=trigger_source,
+                                     settings=cam_entry.settings() if line_file is not None else None)
+        except CameraConfigError as exc:
+            raise click.UsageError(f"--camera {camera_uri}: {exc}") from None
         _finish(summary, ap, run_dir, model_path, as_json)
         return
     camera_line = None

@@ -112,7 +112,7 @@ def sort_stream(blocks: Iterable[Any], model: Any, bank: Any, *, line_rate_hz: f
 
 def run_camera(uri: str, model: Any, line_config: Any, sorter_config: Any, audit: Any, *, seconds: float,
                lines_per_frame: int = 128, trigger_source: str | None = "Line1", observers: Any = None,
-               prefetch: int = 8) -> dict[str, Any]:
+               prefetch: int = 8, settings: Any = None) -> dict[str, Any]:
     """Sort ``seconds`` of belt from the camera at ``uri`` (configured from the line's geometry).
 
     The camera is configured with ``Width`` = the line's belt width in pixels, ``Height`` =
@@ -120,19 +120,23 @@ def run_camera(uri: str, model: Any, line_config: Any, sorter_config: Any, audit
     ``"Software"`` for an emulated device, triggered here), then acquired by a background
     thread (``prefetch`` frames ahead).  Lost frames are tick gaps: their belt regions
     are rejected.  The summary's ``source`` has the camera's frame, gap and lost-line counts.
+    ``settings`` (a :class:`~foodvision.acquire.CameraSettings`, e.g. from a line
+    configuration file) replaces the settings derived from the arguments.
     """
     from foodvision.acquire.pylon import PylonCamera
     from foodvision.acquire.settings import CameraSettings
     from foodvision.acquire.source import CameraBlockSource
 
     c = line_config
-    n_frames = int(-(-float(seconds) * c.line_rate_hz // int(lines_per_frame)))
+    if settings is None:
+        settings = CameraSettings(width=int(c.width_px), height=int(lines_per_frame), pixel_format="Mono8",
+                                  trigger_source=trigger_source)
+    n_frames = int(-(-float(seconds) * c.line_rate_hz // int(settings.height)))
     with PylonCamera(uri) as cam:
-        cam.configure(CameraSettings(width=int(c.width_px), height=int(lines_per_frame), pixel_format="Mono8",
-                                     trigger_source=trigger_source))
+        cam.configure(settings)
         cam.start()
         try:
-            src = CameraBlockSource(cam, frames=n_frames, software_trigger=trigger_source == "Software",
+            src = CameraBlockSource(cam, frames=n_frames, software_trigger=settings.trigger_source == "Software",
                                     prefetch=prefetch)
             return sort_stream(src, model, c.nozzle_bank(), line_rate_hz=c.line_rate_hz, mm_per_px=c.mm_per_px,
                                sorter_config=sorter_config, audit=audit, observers=observers,
