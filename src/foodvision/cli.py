@@ -10,6 +10,7 @@ rig      : the X-ray + laser rig: simulate, calibrate, inspect (issues 3, 4)
 texture  : rotation-invariant texture features (issue 5)
 walnut   : walnut data, protocol, model and sorter (issues 7, 8)
 audit    : hash-chained audit logs
+records  : the results database: query, lot reports, migrations
 demo     : the end-to-end demonstration on the embedded simulators
 """
 
@@ -28,6 +29,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "texture": ("foodvision.texture.cli", "texture", "Rotation-invariant texture features."),
     "walnut": ("foodvision.cli", "walnut", "Backlit walnut data, evaluation protocol, model and sorter."),
     "audit": ("foodvision.io.cli", "audit", "Verify hash-chained audit logs."),
+    "records": ("foodvision.records.cli", "records", "Production records: query and report the results database."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
 }
 

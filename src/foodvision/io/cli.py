@@ -18,13 +18,22 @@ def audit() -> None:
 @audit.command("verify")
 @click.argument("log", type=click.Path(exists=True, dir_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print the result as one JSON object.")
-def verify(log: str, as_json: bool) -> None:
+@click.option("--db", default=None, metavar="URL",
+              help="Also check that this results database holds exactly the log's decisions.")
+def verify(log: str, as_json: bool, db: str | None = None) -> None:
     """Check the hash chain of LOG; exit 1 if any line was altered, removed or inserted."""
     res = verify_audit_log(log)
+    rec = None
+    if db is not None:
+        from foodvision.records.verify import verify_records
+
+        rec = verify_records(log, db)
     if as_json:
-        click.echo(json.dumps(res.to_dict()))
+        click.echo(json.dumps({**res.to_dict(), **({"records": rec.to_dict()} if rec is not None else {})}))
     elif res.ok:
         click.echo(f"OK: {res.n_records} records, chain head {res.head[:16]}...")
     else:
         click.echo(f"BROKEN at line {res.first_bad_line}: {res.reason} ({res.n_records} records verified before it)")
-    sys.exit(0 if res.ok else 1)
+    if rec is not None and not as_json:
+        click.echo(rec.message())
+    sys.exit(0 if res.ok and (rec is None or rec.ok) else 1)

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
+from foodvision.records.options import db_options, records_line, records_observer
 
 __all__ = ["sort"]
 
@@ -45,10 +46,12 @@ __all__ = ["sort"]
               help="What a decision that comes too late does.")
 @click.option("--live", is_flag=True, help="Show a live terminal dashboard (stderr).")
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Feature extraction threads.")
+@db_options
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
-         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int) -> None:
+         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, db: str | None = None,
+         line_id: str | None = None, lot: str | None = None, product_code: str | None = None) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -82,6 +85,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
     run_dir = new_run_dir(Path(out_base))
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
+    rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
 
     if model_path is not None:
         try:
@@ -104,10 +108,12 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
     with AuditLog(ap, fsync=False) as audit:
+        if rec is not None:
+            rec.audit = audit          # the run's audit head goes with its records
         if live and not as_json:
             with Dashboard(err) as dash:
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=dash)
+                                        audit=audit, on_block=dash, observers=[rec] if rec else None)
         else:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -115,10 +121,13 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                           TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                 task = prog.add_task("sorting (blocks)", total=n_blocks)
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+                                        audit=audit, on_block=lambda s, c: prog.advance(task),
+                                        observers=[rec] if rec else None)
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"
+    if rec is not None:
+        summary["records"] = rec.close()
     atomic_write_json(run_dir / "summary.json", summary)
     if as_json:
         click.echo(json.dumps(summary, default=str, allow_nan=True))
@@ -127,4 +136,6 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         out.print(accounting_table(summary))
         out.print(f"audit log: {ap}  (check: foodvision audit verify {ap})")
         out.print(f"summary:   {run_dir / 'summary.json'}")
+        if rec is not None:
+            out.print(records_line(summary["records"]))
     sys.exit(0)

@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from foodvision.records.options import db_options, records_line, records_observer
+
 __all__ = ["inspect"]
 
 
@@ -54,7 +56,9 @@ def _table(console, s: dict) -> None:
 @click.option("--no-report", is_flag=True, help="Skip the HTML report.")
 @click.option("--force", is_flag=True, help="Replace existing results in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
-def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json):
+@db_options
+def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
+            db=None, line_id=None, lot=None, product_code=None):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -65,11 +69,16 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
     err = Console(stderr=True)
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    from pathlib import Path
+
+    rec = records_observer(db, Path(out) if out else Path(recording).with_name(Path(recording).name + "-inspection"),
+                           line_id=line_id, lot=lot, product_code=product_code, calibration_file=rig_json)
     try:
         with threadpool_limits(1):
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report)
+                                      segment=segment, force=force, report=not no_report,
+                                      observers=[rec] if rec else None)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -78,11 +87,18 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
                         prog.update(task, completed=done, total=total)
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                          segment=segment, force=force, progress=cb, report=not no_report)
+                                          segment=segment, force=force, progress=cb, report=not no_report,
+                                          observers=[rec] if rec else None)
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
         err.print(f"[red]error:[/red] {exc}")
+        if rec is not None:
+            rec.close()
         sys.exit(2)
+    if rec is not None:
+        s["records"] = rec.close()
     if as_json:
         click.echo(json.dumps(s, default=float))
     else:
         _table(Console(), s)
+        if rec is not None:
+            Console().print(records_line(s["records"]))
