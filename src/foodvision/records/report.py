@@ -149,16 +149,21 @@ def write_lot_report(engine: Any, lot: str, out: str | os.PathLike, *, n_worst: 
                for r in q["per_line"]])
     rep.heading("Over time")
     if over_time:
-        x = np.array([(int(r[0]) * b - (t0 or 0)) / 60_000 for r in over_time])
+        span = (t1 or 0) - (t0 or 0)
+        unit, ums = (("s", 1_000) if span < 600_000 else ("min", 60_000) if span < 36_000_000 else ("h", 3_600_000))
+        x = np.array([(int(r[0]) * b - (t0 or 0)) / ums for r in over_time])
         n = np.array([int(r[1]) for r in over_time])
         k = np.array([int(r[2] or 0) for r in over_time])
         fig, ax = plt.subplots(figsize=(7, 3.2))
-        ax.step(x, 100 * k / np.maximum(n, 1), where="post", color="tab:red", label="reject rate")
-        ax.set_xlabel(f"minutes from {iso_ms(t0)} (bins of {b / 1000:g} s)")
-        ax.set_ylabel("reject rate (%)")
         ax2 = ax.twinx()
-        ax2.bar(x, n, width=b / 60_000, align="edge", alpha=0.2, color="tab:blue", label="decisions")
+        ax2.bar(x, n, width=b / ums, align="edge", alpha=0.2, color="tab:blue", label="decisions")
         ax2.set_ylabel("decisions per bin")
+        ax.step(np.append(x, x[-1] + b / ums), 100 * np.append(k, k[-1]) / np.maximum(np.append(n, n[-1]), 1),
+                where="post", color="tab:red", label="reject rate")
+        ax.set_zorder(ax2.get_zorder() + 1)
+        ax.patch.set_visible(False)
+        ax.set_xlabel(f"{unit} from {iso_ms(t0)} (bins of {b / 1000:g} s)")
+        ax.set_ylabel("reject rate (%)")
         rep.figure(fig, "reject_rate", f"Reject rate over time (red) and decisions per {b / 1000:g} s bin (blue).")
     rejects = [r for r in q["by_reason"] if r["decision"] == "reject"]
     if rejects:
