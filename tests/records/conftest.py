@@ -18,10 +18,9 @@ import tempfile
 import uuid
 from pathlib import Path
 
+import numpy as np
 import pytest
-
-pytest.importorskip("sqlalchemy")
-pytest.importorskip("alembic")
+from threadpoolctl import threadpool_limits
 
 
 def _pg_bin() -> Path | None:
@@ -104,7 +103,6 @@ def pg_server():
         if os.environ.get("CI"):
             pytest.fail(msg + " (CI must have them: .ci/run installs them)")
         pytest.skip(msg)
-    pytest.importorskip("psycopg")
     srv = PgServer(bindir)
     try:
         yield srv
@@ -140,3 +138,22 @@ def model_path(model, tmp_path_factory):
     p = tmp_path_factory.mktemp("model") / "m.skops"
     model.save(p)
     return p
+
+
+@pytest.fixture(scope="session")
+def recording(tmp_path_factory):
+    """Two fillets of the default rig, contaminated: at least one reject, with crops."""
+    from foodvision.io.recording import RecordingWriter
+    from foodvision.sim.poultry import simulate_fillets
+    from foodvision.sim.rig import default_rig
+    from foodvision.sim.twin import RigTwin
+
+    rig = default_rig()
+    twin = RigTwin(rig, seed=3)
+    rec = tmp_path_factory.mktemp("poultry") / "REC"
+    w = RecordingWriter(rec, rig.public(), None)
+    with threadpool_limits(1):
+        simulate_fillets(w, twin, 2, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 1.0})
+    w.write_json("truth.json", twin.truth())
+    w.close()
+    return rec

@@ -15,25 +15,6 @@ from foodvision.records.schema import decisions, runs
 from foodvision.records.verify import log_decisions, verify_records
 
 
-@pytest.fixture(scope="session")
-def recording(tmp_path_factory):
-    """Two fillets of the default rig, contaminated: at least one reject, with crops."""
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("poultry") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 2, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 1.0})
-    w.write_json("truth.json", twin.truth())
-    w.close()
-    return rec
-
-
 def _db_rows(url, run_id):
     eng = create_engine(url)
     try:

@@ -199,7 +199,7 @@ def write_lot_report(engine: Any, lot: str, out: str | os.PathLike, *, n_worst: 
             rep.paragraph(f"run {r.run_id[:8]} item {r.item_id}: image {p} is no longer there.")
             continue
         fig = _crop_figure(p, r, f"run {r.run_id[:8]}, product {r.item_id}: {r.reason}, score {r.score:.2f}")
-        rep.figure(fig, f"reject_{r.run_id[:8]}_{int(r.item_id):05d}",
+        rep.figure(fig, f"worst_{r.run_id[:8]}_{int(r.item_id):05d}",
                    f"run {r.run_id[:8]}, product {r.item_id}, tick {r.encoder_tick}: {r.reason} (score {r.score:.2f}); "
                    "detections in cyan.")
         drawn += 1
