@@ -1,0 +1,96 @@
+"""The sorter's throughput with the results database (``walnut sort --db``) against without.
+
+Run:  python benchmarks/bench_records.py [--seconds 3] [--repeats 3] [--model M.skops] [--db URL]
+
+On the default simulated line (200 fragments/s, 1 m/s), in the same process, runs
+``simulate_sort`` with its audit log (as ``walnut sort`` does) alternately without and with a
+:class:`~foodvision.records.observer.RecordsObserver` (default: a fresh SQLite file per run;
+``--db postgresql://...`` for a server, one fresh database per run is not made: rows of
+earlier runs stay).  Prints, as medians over the repeats:
+
+* the sorter's throughput (the summary's ``fragments_per_s``: fragments per second of the
+  sorter's processing time) with and without the database, and their ratio;
+* the line thread's throughput (fragments per wall second of the run minus the simulator's
+  rendering time: sorter, accounting and observer calls), and its ratio;
+* how long the writer took after the run to finish (off the line's path) and how many
+  rows it wrote.
+
+Goal: both ratios >= 0.95.  Wall times on a shared machine are noisy; the runs alternate so
+that load changes hit both sides alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def _one(model, seconds: float, seed: int, db: str | None, tmp: Path, k: int) -> dict:
+    from foodvision.io.audit import AuditLog
+    from foodvision.sorter.simulate import simulate_sort
+
+    run = tmp / f"run-{k:03d}"
+    run.mkdir()
+    obs = None
+    with AuditLog(run / "audit.jsonl", fsync=False) as audit:
+        if db is not None:
+            from foodvision.records.observer import RecordsObserver
+
+            url = db if "://" in db else str(run / "results.sqlite")
+            obs = RecordsObserver(url, run / "records-spool.jsonl", lot_id="BENCH", audit=audit, output_dir=run)
+        s = simulate_sort(seconds, seed, model, audit=audit, observers=[obs] if obs else None)
+    out = {"fragments": s["fragments"], "sorter_fps": s["fragments_per_s"],
+           "line_fps": s["fragments"] / max(s["wall_seconds"] - s["render_seconds"], 1e-9)}
+    if obs is not None:
+        t0 = time.perf_counter()
+        st = obs.close()
+        out.update(close_s=time.perf_counter() - t0, written=st["written"], spooled=st["spooled"])
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="belt seconds per run")
+    ap.add_argument("--repeats", type=int, default=3, help="runs with and without the database")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", default=None, help="trained model (default: the cached default model)")
+    ap.add_argument("--db", default="sqlite", help="'sqlite' (a fresh file per run) or a postgresql:// URL")
+    a = ap.parse_args()
+    from foodvision.walnut.model import WalnutModel
+
+    if a.model:
+        model = WalnutModel.load(a.model)
+    else:
+        from foodvision.sorter.training import default_model
+
+        model, _ = default_model(seed=0, log=lambda m: print(m, file=sys.stderr))
+    db = None if a.db == "sqlite" else a.db
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        _one(model, 0.3, a.seed, None, tmp, 0)            # warm-up: compiled kernels, caches
+        res: dict[str, list[dict]] = {"without": [], "with": []}
+        k = 1
+        for r in range(a.repeats):
+            order = ("without", "with") if r % 2 == 0 else ("with", "without")
+            for mode in order:
+                res[mode].append(_one(model, a.seconds, a.seed, (db or "sqlite") if mode == "with" else None, tmp, k))
+                k += 1
+    med = {m: {key: statistics.median(x[key] for x in v) for key in v[0] if key != "fragments"} for m, v in res.items()}
+    frag = res["with"][0]["fragments"]
+    print(f"default line, {a.seconds:g} s of belt ({frag} fragments) x {a.repeats} repeats, database: "
+          f"{'SQLite file' if db is None else 'PostgreSQL'}")
+    print(f"sorter fragments/s     without {med['without']['sorter_fps']:9.1f}   with {med['with']['sorter_fps']:9.1f}"
+          f"   ratio {med['with']['sorter_fps'] / med['without']['sorter_fps']:.3f}  (goal >= 0.95)")
+    print(f"line-thread fragments/s without {med['without']['line_fps']:8.1f}   with {med['with']['line_fps']:9.1f}"
+          f"   ratio {med['with']['line_fps'] / med['without']['line_fps']:.3f}  (goal >= 0.95)")
+    print(f"writer after the run: {med['with']['close_s']:.3f} s to finish; rows written per run "
+          f"{[x['written'] for x in res['with']]}, spooled {[x['spooled'] for x in res['with']]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
