@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import atexit
 import time
 import uuid
 from pathlib import Path
@@ -67,6 +68,7 @@ class RecordsObserver(LineObserver):
 
         self.run_id = str(meta.get("run_id") or uuid.uuid4())
         self.writer.start()
+        atexit.register(self.writer.close)    # a run that dies still writes or spools what it queued
         self.writer.submit("run_start", {
             "run_id": self.run_id, "line": str(meta.get("line", "unknown")), "line_id": self.line_id,
             "lot_id": self.lot_id, "product_code": self.product_code, "started_ms": _now_ms(),
@@ -90,4 +92,5 @@ class RecordsObserver(LineObserver):
         from foodvision.records.database import redact
 
         st = self.writer.close()
+        atexit.unregister(self.writer.close)
         return {"db": redact(self.writer.url), "run_id": self.run_id, "decisions": self.decisions_seen, **st}
