@@ -12,6 +12,10 @@ earlier runs stay).  Prints, as medians over the repeats:
   sorter's processing time) with and without the database, and their ratio;
 * the line thread's throughput (fragments per wall second of the run minus the simulator's
   rendering time: sorter, accounting and observer calls), and its ratio;
+* the median of the per-repeat ratios (the two runs of a repeat are neighbours in time);
+* the writer thread's CPU time during a run, as a share of the process's CPU time and of the
+  sorter's processing time (CPU time hardly depends on the machine's load: a bound on what
+  the writer can take from the line thread);
 * how long the writer took after the run to finish (off the line's path) and how many
   rows it wrote.
 
@@ -36,6 +40,7 @@ def _one(model, seconds: float, seed: int, db: str | None, tmp: Path, k: int) ->
     run = tmp / f"run-{k:03d}"
     run.mkdir()
     obs = None
+    cpu0 = time.process_time()
     with AuditLog(run / "audit.jsonl", fsync=False) as audit:
         if db is not None:
             from foodvision.records.observer import RecordsObserver
@@ -48,7 +53,9 @@ def _one(model, seconds: float, seed: int, db: str | None, tmp: Path, k: int) ->
     if obs is not None:
         t0 = time.perf_counter()
         st = obs.close()
-        out.update(close_s=time.perf_counter() - t0, written=st["written"], spooled=st["spooled"])
+        out.update(close_s=time.perf_counter() - t0, written=st["written"], spooled=st["spooled"],
+                   writer_cpu_share=st["writer_cpu_s"] / max(time.process_time() - cpu0, 1e-9),
+                   writer_vs_sorter=st["writer_cpu_s"] / max(s["processing_seconds"], 1e-9))
     return out
 
 
@@ -80,6 +87,9 @@ def main() -> int:
                 res[mode].append(_one(model, a.seconds, a.seed, (db or "sqlite") if mode == "with" else None, tmp, k))
                 k += 1
     med = {m: {key: statistics.median(x[key] for x in v) for key in v[0] if key != "fragments"} for m, v in res.items()}
+    # ratios of the two runs of each repeat (neighbours in time: less exposed to load drifts than the medians)
+    pair = {key: statistics.median(w[key] / o[key] for w, o in zip(res["with"], res["without"]))
+            for key in ("sorter_fps", "line_fps")}
     frag = res["with"][0]["fragments"]
     print(f"default line, {a.seconds:g} s of belt ({frag} fragments) x {a.repeats} repeats, database: "
           f"{'SQLite file' if db is None else 'PostgreSQL'}")
@@ -87,6 +97,10 @@ def main() -> int:
           f"   ratio {med['with']['sorter_fps'] / med['without']['sorter_fps']:.3f}  (goal >= 0.95)")
     print(f"line-thread fragments/s without {med['without']['line_fps']:8.1f}   with {med['with']['line_fps']:9.1f}"
           f"   ratio {med['with']['line_fps'] / med['without']['line_fps']:.3f}  (goal >= 0.95)")
+    print(f"median of the per-repeat ratios: sorter {pair['sorter_fps']:.3f}, line thread {pair['line_fps']:.3f}")
+    print(f"writer thread's CPU time: {100 * med['with']['writer_cpu_share']:.2f} % of the process's, "
+          f"{100 * med['with']['writer_vs_sorter']:.2f} % of the sorter's processing time "
+          "(load-independent: a bound on what it can take from the line)")
     print(f"writer after the run: {med['with']['close_s']:.3f} s to finish; rows written per run "
           f"{[x['written'] for x in res['with']]}, spooled {[x['spooled'] for x in res['with']]}")
     return 0

@@ -115,3 +115,11 @@ def test_records_migrate_and_sync(tmp_path):
     assert "7 decision rows" in r.output and not sp.path.exists()
     q = json.loads(_run(["records", "query", "--db", db, "--json"]).output)
     assert q["decisions"] == 7
+
+
+def test_records_is_a_command_group_of_foodvision():
+    r = _run(["--help"])
+    assert "records" in r.output
+    r = _run(["records", "--help"])
+    for c in ("query", "report", "migrate", "sync"):
+        assert c in r.output

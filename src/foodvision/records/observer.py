@@ -62,13 +62,15 @@ class RecordsObserver(LineObserver):
         self.output_dir = str(Path(output_dir).resolve()) if output_dir is not None else None
         self.run_id: str | None = None
         self.decisions_seen = 0
+        # connect and check the schema now, before the line starts (bounded by the writer's timeouts)
+        self.writer.start()
+        self.writer.wait_ready(self.writer.timeout_s * 3)
+        atexit.register(self.writer.close)    # a run that dies still writes or spools what it queued
 
     def run_start(self, meta: dict[str, Any]) -> None:
         from foodvision import __version__
 
         self.run_id = str(meta.get("run_id") or uuid.uuid4())
-        self.writer.start()
-        atexit.register(self.writer.close)    # a run that dies still writes or spools what it queued
         self.writer.submit("run_start", {
             "run_id": self.run_id, "line": str(meta.get("line", "unknown")), "line_id": self.line_id,
             "lot_id": self.lot_id, "product_code": self.product_code, "started_ms": _now_ms(),

@@ -164,6 +164,7 @@ class RecordsWriter:
         self._queued_rows = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
+        self._prepared = threading.Event()
         self._thread: threading.Thread | None = None
         self._engine = None
         self._ready = False
@@ -177,6 +178,8 @@ class RecordsWriter:
         self.failures = 0
         self.last_error: str | None = None
         self.run_id: str | None = None
+        #: CPU seconds the writer thread used after connecting (its share of the interpreter, for the benchmark)
+        self.cpu_seconds = 0.0
 
     # ------------------------------------------------------------------ line thread
     def start(self) -> RecordsWriter:
@@ -185,6 +188,13 @@ class RecordsWriter:
             self._thread = threading.Thread(target=self._run, name="records-writer", daemon=True)
             self._thread.start()
         return self
+
+    def wait_ready(self, timeout: float | None = None) -> bool:
+        """Wait (at most ``timeout`` s) until the writer has connected and checked the schema, or failed to;
+        True if the database is ready.  Call it before the line starts so that connecting and migrating
+        happen before the first block, not during the run."""
+        self._prepared.wait(timeout)
+        return self._ready
 
     def submit(self, op: str, payload: Any, convert: Callable[..., dict] | None = None, t_ms: int | None = None) -> None:
         """Queue one operation; returns at once.
@@ -218,14 +228,27 @@ class RecordsWriter:
 
     def stats(self) -> dict[str, Any]:
         """``written``, ``spooled``, ``pending`` (rows still in the spool), ``spool`` (its path while it
-        exists, else None), ``failures``, ``last_error``."""
+        exists, else None), ``failures``, ``last_error``, ``writer_cpu_s`` (CPU seconds of the writer thread)."""
         pending = self.spool.rows() if self.spool else 0
         return {"written": self.written, "spooled": self.spooled, "pending": pending,
                 "spool": str(self.spool.path) if self.spool else None, "failures": self.failures,
-                "last_error": self.last_error}
+                "last_error": self.last_error, "writer_cpu_s": round(self.cpu_seconds, 4)}
 
     # ------------------------------------------------------------------ writer thread
     def _run(self) -> None:
+        try:
+            self._prepare()
+        except Exception as exc:  # noqa: BLE001 - down at the start: spool until it answers
+            self._down(exc)
+        finally:
+            self._prepared.set()
+        cpu0 = time.thread_time()         # the run's share: connecting and migrating came before
+        try:
+            self._loop()
+        finally:
+            self.cpu_seconds = time.thread_time() - cpu0
+
+    def _loop(self) -> None:
         while True:
             self._wake.wait(self.flush_interval_s)
             self._wake.clear()
@@ -306,15 +329,19 @@ class RecordsWriter:
             self._engine.dispose()        # drop broken connections
         logger.warning("records: database unavailable (%s), spooling to %s", self.last_error, self.spool.path)
 
-    def _write(self, ops: list[dict[str, Any]]) -> int:
-        from foodvision.records.database import check_current, create_engine, upgrade
+    def _prepare(self) -> None:
+        """Connect and bring the schema to the current version (once)."""
+        from foodvision.records.database import check_current, create_engine, schema_revision, upgrade
+        from foodvision.records.schema import SCHEMA_REVISIONS, SCHEMA_VERSION
 
         if self._engine is None:
             self._engine = create_engine(self.url, timeout_s=self.timeout_s)
         if not self._ready:
-            if self.migrate:
+            if self.migrate and schema_revision(self._engine) != SCHEMA_REVISIONS[SCHEMA_VERSION]:
                 upgrade(self._engine)
-            else:
-                check_current(self._engine)
+            check_current(self._engine)
             self._ready = True
+
+    def _write(self, ops: list[dict[str, Any]]) -> int:
+        self._prepare()
         return write_ops(self._engine, ops)
