@@ -157,3 +157,23 @@ def test_writer_parameters_are_validated(tmp_path):
     w.close()
     with pytest.raises(RuntimeError, match="closed"):
         w.submit("run_start", _run_row())
+
+
+def test_a_database_down_when_the_run_starts_is_caught_up_later(pg_server, pg_url, tmp_path):
+    from foodvision.records.observer import RecordsObserver
+
+    pg_server.stop()
+    try:
+        obs = RecordsObserver(pg_url, tmp_path / "spool.jsonl", lot_id="L", timeout_s=1.0, flush_interval_s=0.05,
+                              retry_s=0.1, retry_max_s=0.3, close_timeout_s=30.0)
+        assert not obs.writer.wait_ready(0)          # it tried, before the line started, and failed
+        obs.run_start({"line": "poultry"})
+        obs.decisions([_product(i) for i in range(12)])
+        _wait(lambda: obs.writer.spooled == 12)
+    finally:
+        pg_server.start()
+    obs.run_end({"audit": {"head": "12" * 32}})
+    st = obs.close()
+    assert st["written"] == st["decisions"] == 12 and st["spooled"] == 12 and st["pending"] == 0
+    ids, run = _rows(pg_url)
+    assert ids == list(range(12)) and run[0]["audit_head"] == "12" * 32 and run[0]["lot_id"] == "L"
