@@ -10,6 +10,7 @@ rig      : the X-ray + laser rig: simulate, calibrate, inspect (issues 3, 4)
 texture  : rotation-invariant texture features (issue 5)
 walnut   : walnut data, protocol, model and sorter (issues 7, 8)
 audit    : hash-chained audit logs
+records  : the results database: query, lot reports, migrations
 demo     : the end-to-end demonstration on the embedded simulators
 """
 
@@ -31,6 +32,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "archive": ("foodvision.archive.cli", "archive", "Re-inspect archived recordings, locally or on a Dask cluster."),
     "camera": ("foodvision.acquire.cli", "camera", "Cameras of the GenICam stack: list, info."),
     "record": ("foodvision.acquire.cli", "record", "Record a line into an appendable shift store; describe one."),
+    "records": ("foodvision.records.cli", "records", "Production records: query and report the results database."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
 }
 

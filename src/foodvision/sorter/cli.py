@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
+from foodvision.records.options import db_options, records_line, records_observer
 
 __all__ = ["sort"]
 
@@ -56,11 +57,14 @@ __all__ = ["sort"]
               help="Camera lines per frame (one sorter block) with --camera.")
 @click.option("--trigger-source", default="Line1", show_default=True,
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
+@db_options
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
-         line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str) -> None:
+         line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
+         db: str | None = None, line_id: str | None = None, lot: str | None = None,
+         product_code: str | None = None) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -131,6 +135,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
     run_dir = new_run_dir(Path(out_base))
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
+    rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
 
     if model_path is not None:
         try:
@@ -161,34 +166,9 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    if store is not None:
-        from foodvision.sorter.live import sort_stream
-
-        meta = store.meta
-        rate = float(meta.get("line_rate_hz") or line_cfg.line_rate_hz)
-        with AuditLog(ap, fsync="background") as audit:
-            summary = sort_stream(store.blocks(line_cfg.block_lines, line_rate_hz=rate), model,
-                                  line_cfg.nozzle_bank(), line_rate_hz=rate,
-                                  mm_per_px=float(meta.get("mm_per_px") or line_cfg.mm_per_px),
-                                  sorter_config=sorter_cfg, audit=audit, source_summary=store.describe)
-        _finish(summary, ap, run_dir, model_path, as_json)
-        return
-    if camera_uri is not None and not simulate:
-        from foodvision.sorter.live import run_camera
-
-        from foodvision.acquire.settings import CameraConfigError
-
-        try:
-            with AuditLog(ap, fsync="background") as audit:
-                summary = run_camera(camera_uri, model, line_cfg, sorter_cfg, audit, seconds=seconds,
-                                     lines_per_frame=lines_per_frame, trigger_source=trigger_source,
-                                     settings=cam_entry.settings() if line_file is not None else None)
-        except CameraConfigError as exc:
-            raise click.UsageError(f"--camera {camera_uri}: {exc}") from None
-        _finish(summary, ap, run_dir, model_path, as_json)
-        return
+    observers = [rec] if rec is not None else []
     camera_line = None
-    if camera_uri is not None:
+    if camera_uri is not None and simulate:
         from foodvision.acquire.settings import CameraConfigError
         from foodvision.sim.camera_feed import CameraFedLine
         from foodvision.sim.walnut_line import SimulatedLine
@@ -199,10 +179,33 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             raise click.UsageError(f"--camera: {exc}") from None
     try:
         with AuditLog(ap, fsync="background") as audit:
-            if live and not as_json:
+            if rec is not None:
+                rec.audit = audit          # the run's audit head goes with its records
+            if store is not None:
+                from foodvision.sorter.live import sort_stream
+
+                meta = store.meta
+                rate = float(meta.get("line_rate_hz") or line_cfg.line_rate_hz)
+                summary = sort_stream(store.blocks(line_cfg.block_lines, line_rate_hz=rate), model,
+                                      line_cfg.nozzle_bank(), line_rate_hz=rate,
+                                      mm_per_px=float(meta.get("mm_per_px") or line_cfg.mm_per_px),
+                                      sorter_config=sorter_cfg, audit=audit, observers=observers,
+                                      source_summary=store.describe)
+            elif camera_uri is not None and not simulate:
+                from foodvision.acquire.settings import CameraConfigError
+                from foodvision.sorter.live import run_camera
+
+                try:
+                    summary = run_camera(camera_uri, model, line_cfg, sorter_cfg, audit, seconds=seconds,
+                                         lines_per_frame=lines_per_frame, trigger_source=trigger_source,
+                                         settings=cam_entry.settings() if line_file is not None else None,
+                                         observers=observers)
+                except CameraConfigError as exc:
+                    raise click.UsageError(f"--camera {camera_uri}: {exc}") from None
+            elif live and not as_json:
                 with Dashboard(err) as dash:
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                            audit=audit, on_block=dash, line=camera_line)
+                                            audit=audit, on_block=dash, line=camera_line, observers=observers)
             else:
                 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -210,7 +213,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                               TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                     task = prog.add_task("sorting (blocks)", total=n_blocks)
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                            audit=audit, line=camera_line,
+                                            audit=audit, line=camera_line, observers=observers,
                                             progress=lambda done, total: prog.update(task, completed=done,
                                                                                      total=total))
         if camera_line is not None:
@@ -218,10 +221,10 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     finally:
         if camera_line is not None:
             camera_line.close()
-    _finish(summary, ap, run_dir, model_path, as_json)
+    _finish(summary, ap, run_dir, model_path, as_json, rec)
 
 
-def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool) -> None:
+def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool, rec) -> None:
     from rich.console import Console
 
     from foodvision.io.atomic import atomic_write_json
@@ -230,6 +233,8 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"
+    if rec is not None:
+        summary["records"] = rec.close()
     atomic_write_json(run_dir / "summary.json", summary)
     if as_json:
         click.echo(json.dumps(summary, default=str, allow_nan=True))
@@ -243,4 +248,6 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
                       f"{summary['late_decisions']}; camera {summary.get('source')}")
         out.print(f"audit log: {ap}  (check: foodvision audit verify {ap})")
         out.print(f"summary:   {run_dir / 'summary.json'}")
+        if rec is not None:
+            out.print(records_line(summary["records"]))
     sys.exit(0)
