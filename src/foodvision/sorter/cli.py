@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
+from foodvision.plc.cli import plc_option
 
 __all__ = ["sort"]
 
@@ -45,10 +46,11 @@ __all__ = ["sort"]
               help="What a decision that comes too late does.")
 @click.option("--live", is_flag=True, help="Show a live terminal dashboard (stderr).")
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Feature extraction threads.")
+@plc_option
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
-         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int) -> None:
+         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, plc_uri: str | None = None) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -103,11 +105,13 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    with AuditLog(ap, fsync=False) as audit:
+    from foodvision.plc.loop import plc_actuator
+
+    with AuditLog(ap, fsync=False) as audit, plc_actuator(plc_uri, audit, err) as actuator:
         if live and not as_json:
             with Dashboard(err) as dash:
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=dash)
+                                        audit=audit, on_block=dash, actuator=actuator)
         else:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -115,7 +119,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                           TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                 task = prog.add_task("sorting (blocks)", total=n_blocks)
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+                                        audit=audit, on_block=lambda s, c: prog.advance(task), actuator=actuator)
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"

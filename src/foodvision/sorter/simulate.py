@@ -268,7 +268,8 @@ class Accountant:
 def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineConfig | None = None,
                   sorter_config: SorterConfig | None = None, audit: Any = None,
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
-                  bank_overrides: dict | None = None, observers: Any = None) -> dict[str, Any]:
+                  bank_overrides: dict | None = None, observers: Any = None,
+                  actuator: Callable[[SimulatedLine], Any] | None = None) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -294,6 +295,13 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         Told of the run's start, every block's decisions, fire commands and running
         counts, and the final summary (:mod:`foodvision.io.observers`); a failing
         observer is logged and never stops the line.
+    actuator : callable, optional
+        ``actuator(line)`` returns the object that executes the fire commands
+        instead of the line's own valves (e.g. through a PLC,
+        :class:`foodvision.plc.loop.WalnutPlcActuator`): its ``execute(cmds)``
+        returns the jets actuated so far, ``finish()`` the rest,
+        ``extra_carry_ticks`` how much later the accounting may settle, and
+        ``summary()`` the summary's ``plc`` block.
 
     Returns
     -------
@@ -313,6 +321,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     acc.thr_in_use = sorter.threshold_
     n_blocks = int(np.ceil(float(seconds) * cfg.line_rate_hz / cfg.block_lines))
     carry = sorter.segmenter.max_object_lines + 2 * cfg.block_lines + 200
+    act = actuator(line) if actuator is not None else None
+    execute = act.execute if act is not None else line.execute
+    carry += int(getattr(act, "extra_carry_ticks", 0))
     obs = ObserverSet(observers)
     obs.run_start({"line": "walnut", "seed": int(seed), "model_sha256": sorter.model_sha256,
                    "threshold": sorter.threshold_, "line_rate_hz": cfg.line_rate_hz})
@@ -331,7 +342,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         last_block = block
         cmds = sorter.process(block)
         acc.add_decisions(sorter.last_decisions)
-        acc.add_jets(line.execute(cmds))
+        acc.add_jets(execute(cmds))
         acc.add_truth(line.take_truth(before_tick=line.imaged_ticks))
         acc.settle(line.imaged_ticks - carry)
         if obs:
@@ -347,7 +358,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         obs.decisions(sorter.last_decisions)
         obs.commands(cmds)
     acc.add_decisions(sorter.last_decisions)
-    acc.add_jets(line.execute(cmds))
+    acc.add_jets(execute(cmds))
+    if act is not None:
+        acc.add_jets(act.finish())
     acc.add_truth(line.take_truth())
     acc.finish()
     wall = time.perf_counter() - wall0
@@ -414,6 +427,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "seed": int(seed),
         "line": line.describe(),
     }
+    if act is not None:
+        summary["plc"] = act.summary()
     summary = _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
     obs.run_end(summary)
     return summary

@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from foodvision.plc.cli import plc_option
+
 __all__ = ["inspect"]
 
 
@@ -54,7 +56,11 @@ def _table(console, s: dict) -> None:
 @click.option("--no-report", is_flag=True, help="Skip the HTML report.")
 @click.option("--force", is_flag=True, help="Replace existing results in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
-def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json):
+@plc_option
+@click.option("--simulate", "simulate_plc", is_flag=True,
+              help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
+def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
+            plc_uri=None, simulate_plc=False):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -65,11 +71,14 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
     err = Console(stderr=True)
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    from foodvision.plc.loop import plc_observer
+
     try:
-        with threadpool_limits(1):
+        with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs:
+            obs = [plc_obs] if plc_obs is not None else None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report)
+                                      segment=segment, force=force, report=not no_report, observers=obs)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -78,7 +87,10 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
                         prog.update(task, completed=done, total=total)
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                          segment=segment, force=force, progress=cb, report=not no_report)
+                                          segment=segment, force=force, progress=cb, report=not no_report,
+                                          observers=obs)
+            if plc_obs is not None:
+                s["plc"] = plc_obs.summary()
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
         err.print(f"[red]error:[/red] {exc}")
         sys.exit(2)

@@ -1,0 +1,356 @@
+"""The whole loop in simulation: the twin's belt, the real protocol stack, the PLC simulator.
+
+:class:`WalnutPlcActuator` replaces the simulated line's valves
+(:meth:`foodvision.sim.walnut_line.SimulatedLine.execute`) in
+:func:`foodvision.sorter.simulate.simulate_sort` (its ``actuator`` argument):
+for every block it
+
+1. drives the PLC's encoder to the belt's count (the simulated belt's encoder
+   is the PLC's counter);
+2. turns the sorter's fire commands into :class:`~foodvision.plc.actions.AirJet`
+   actions and hands them to the :class:`~foodvision.plc.link.PlcLink`;
+3. waits (bounded) until the link has settled them (lockstep: the simulated
+   belt does not run ahead of the network; when the link is down it does not
+   wait);
+4. returns, for the accounting, the jets the PLC simulator **actuated** up to
+   the belt's count, and the fail-safe fallback (the dump gate over the
+   region: every nozzle over the action's ticks) for every action that could
+   not reach the PLC in time;
+5. appends the link's records (each command with what the PLC acknowledged)
+   to the sorter's audit log.
+
+:class:`PoultryPlcObserver` does the same for the poultry inspector through
+the observer interface (:mod:`foodvision.io.observers`): every rejected
+product becomes a :class:`~foodvision.plc.actions.ProductReject` at the
+reject gate (``gate_distance_ticks`` downstream); a product whose reject
+cannot reach the PLC in time is stopped (fail-safe) and counted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from collections.abc import Iterator
+from typing import Any
+
+from foodvision.io.observers import LineObserver
+from foodvision.plc.actions import AirJet, ProductReject
+
+__all__ = ["WalnutPlcActuator", "PoultryPlcObserver", "PlcSession", "plc_actuator", "plc_observer"]
+
+
+class PlcSession:
+    """A link to a PLC at ``uri``, optionally with a PLC simulator served in this process.
+
+    Parameters
+    ----------
+    uri : str
+        ``opc.tcp://HOST:PORT`` or ``modbus+tcp://HOST:PORT``.
+    simulate : bool
+        Serve a PLC simulator at ``uri`` in this process (port 0: a free port)
+        and let the simulated belt drive its encoder.
+    margin_ticks : int
+        Required encoder margin at arrival.
+    timeout_s : float
+        Per-request timeout of the transport.
+    """
+
+    def __init__(self, uri: str, *, simulate: bool = False, margin_ticks: int = 0, timeout_s: float = 1.0,
+                 backoff_s: float = 0.05, backoff_max_s: float = 1.0) -> None:
+        from foodvision.plc.link import PlcLink, connect_transport, parse_plc_uri
+
+        proto, host, port = parse_plc_uri(uri)
+        self.simulator = None
+        if simulate:
+            from foodvision.plc.simulator import PlcCore, PlcSimulator
+
+            self.simulator = PlcSimulator(proto, host, port, core=PlcCore()).start()
+            port = self.simulator.port
+        scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
+        self.uri = f"{scheme}://{host}:{port}"
+        self.transport = connect_transport(self.uri, timeout_s=timeout_s)
+        core = self.simulator.core if self.simulator is not None else None
+        self.link = PlcLink(self.transport, count_fn=(lambda: core.count) if core is not None else None,
+                            margin_ticks=margin_ticks, backoff_s=backoff_s, backoff_max_s=backoff_max_s)
+
+    @property
+    def core(self) -> Any:
+        return self.simulator.core if self.simulator is not None else None
+
+    def drive(self, tick: float, rate: float = 0.0) -> None:
+        """Drive the simulator's encoder (no-op against a real PLC: it has its own encoder)."""
+        if self.simulator is not None:
+            self.simulator.core.drive(tick, rate)
+
+    def close(self) -> None:
+        """Close the link (sending what is queued first) and stop the simulator."""
+        try:
+            self.link.close()
+        finally:
+            if self.simulator is not None:
+                self.simulator.stop()
+
+
+def _region_jet(line: Any, cmd: Any, reason: str) -> Any:
+    """The dump gate's air (every nozzle) over a failed command's ticks, at the nominal valve latency."""
+    from foodvision.sim.walnut_line import Jet
+    from foodvision.sorter.ejector import FireCommand
+
+    c = line.config
+    bank = c.nozzle_bank()
+    on = float(line.tick_at_time(line.time_of_tick(cmd.open_tick) + c.valve_latency_s))
+    off = float(line.tick_at_time(line.time_of_tick(cmd.close_tick) + c.valve_latency_s))
+    fc = FireCommand(-1, 0, bank.n_nozzles - 1, cmd.open_tick, cmd.close_tick, cmd.issued_tick, f"fail_safe: {reason}")
+    return Jet(fc, on, off, bank.nozzle_span(0)[0], bank.nozzle_span(bank.n_nozzles - 1)[1], True)
+
+
+class WalnutPlcActuator:
+    """The simulated line's valves driven through the PLC (see the module docstring).
+
+    Parameters
+    ----------
+    session : PlcSession
+        With ``simulate=True`` (the accounting reads what the simulator actuated).
+    line : SimulatedLine
+    audit : AuditLog, optional
+        The sorter's audit log; each command's outcome is appended to it.
+    sync_timeout_s : float
+        Longest wait per block for the link to settle the block's commands.
+    fallback : {"dump_gate"}
+        Fail-safe for an air jet that cannot reach the PLC in time.
+    """
+
+    def __init__(self, session: PlcSession, line: Any, *, audit: Any = None, sync_timeout_s: float = 2.0,
+                 fallback: str = "dump_gate") -> None:
+        if session.core is None:
+            raise ValueError("WalnutPlcActuator needs a PlcSession with simulate=True: the accounting of the "
+                             "simulated belt reads what the PLC simulator actuated")
+        if fallback != "dump_gate":
+            raise ValueError(f"fallback must be 'dump_gate', got {fallback!r}")
+        self.session, self.line, self.audit = session, line, audit
+        self.link = session.link
+        self.sync_timeout_s = float(sync_timeout_s)
+        self.fallback = fallback
+        self._cmd: dict[int, Any] = {}
+        self._buffer: list[Any] = []
+        self.fallback_jets = 0
+        self.actuated = 0
+        self.audit_records = 0
+        #: the accounting must wait this much longer: jets now come when the PLC actuates them
+        self.extra_carry_ticks = line.config.nozzle_distance_ticks + 2 * line.config.block_lines
+
+    def _belt(self, cmds: list[Any]) -> int:
+        t = float(self.line.imaged_ticks)
+        for c in cmds:
+            t = max(t, float(c.issued_tick))
+        return int(t)
+
+    def execute(self, cmds: list[Any]) -> list[Any]:
+        """Send one block's fire commands through the PLC; return the jets actuated (and fallbacks) so far."""
+        tick = self._belt(cmds)
+        self.session.drive(tick)          # stepped: the simulated belt, not wall time, moves the encoder
+        for c in cmds:
+            a = AirJet(self.link.new_id(), int(c.nozzle0), int(c.nozzle1), max(int(c.open_tick), 0),
+                       max(int(c.close_tick), max(int(c.open_tick), 0)), int(c.fragment_id),
+                       str(c.reason).split(":")[0])
+            self._cmd[a.action_id] = c
+            self.link.submit(a)
+        if cmds:
+            self.link.flush(self.sync_timeout_s)
+        return self._collect(tick)
+
+    def _collect(self, tick: float) -> list[Any]:
+        core = self.session.core
+        self._buffer.extend(core.take_actuated())
+        due = sorted((r for r in self._buffer if r.action_count <= tick), key=lambda r: (r.action_count,
+                                                                                         r.action.action_id))
+        self._buffer = [r for r in self._buffer if r.action_count > tick]
+        jets = []
+        for r in due:
+            c = self._cmd.pop(r.action.action_id, None)
+            if c is None or not isinstance(r.action, AirJet):
+                continue
+            cmd = dataclasses.replace(c, issued_tick=float(r.arrival_count))
+            jets.extend(self.line.execute([cmd]))
+            self.actuated += 1
+        for a, why in sorted(self.link.take_failed(), key=lambda f: (f[0].action_count, f[0].action_id)):
+            c = self._cmd.pop(a.action_id, None)
+            if c is None:
+                continue
+            jets.append(_region_jet(self.line, c, why))
+            self.fallback_jets += 1
+        recs = self.link.take_records()
+        if recs and self.audit is not None:
+            self.audit.extend(recs)
+            self.audit_records += len(recs)
+        return jets
+
+    def finish(self) -> list[Any]:
+        """The belt runs on until every command sent has been actuated or handled fail-safe."""
+        self.link.flush(max(self.sync_timeout_s, 5.0))
+        end = max([c.close_tick for c in self._cmd.values()], default=self.line.imaged_ticks) + 1
+        self.session.drive(end, 0.0)
+        self.link.flush(max(self.sync_timeout_s, 5.0))
+        return self._collect(end)
+
+    def summary(self) -> dict[str, Any]:
+        s = self.link.summary()
+        core = self.session.core
+        s.update(uri=self.session.uri, actuated=self.actuated, fallback=self.fallback,
+                 fallback_region_rejects=self.fallback_jets, audit_records=self.audit_records,
+                 plc_epoch=core.epoch, unaccounted=len(self._cmd))
+        return s
+
+
+class PoultryPlcObserver(LineObserver):
+    """Product rejects of the poultry inspector to the PLC (see the module docstring).
+
+    Parameters
+    ----------
+    session : PlcSession
+    gate_distance_ticks : int
+        X-ray line to reject gate, encoder ticks (2500 = 1 m at 0.4 mm).
+    audit_path : path-like, optional
+        Hash-chained log of every command and what the PLC acknowledged
+        (opened at the run's start).
+    ticks_per_s : float
+        Rate at which the simulator's encoder runs on between two drives,
+        ticks per second (0: it steps with the products' ticks).
+    sync_timeout_s : float
+    """
+
+    def __init__(self, session: PlcSession, *, gate_distance_ticks: int = 2500, audit_path: Any = None,
+                 ticks_per_s: float = 0.0, sync_timeout_s: float = 2.0) -> None:
+        if int(gate_distance_ticks) < 0:
+            raise ValueError(f"gate_distance_ticks must be >= 0, got {gate_distance_ticks!r}")
+        self.session, self.link = session, session.link
+        self.gate = int(gate_distance_ticks)
+        self.audit_path = audit_path
+        self.ticks_per_s = float(ticks_per_s)
+        self.sync_timeout_s = float(sync_timeout_s)
+        self._audit: Any = None
+        self._tick = 0
+        self._sent: dict[int, int] = {}
+        self.stopped: list[dict[str, Any]] = []
+        self.rejected_by_plc: list[int] = []
+        self.audit_records = 0
+
+    def run_start(self, meta: dict[str, Any]) -> None:
+        if self.audit_path is not None:
+            from pathlib import Path
+
+            from foodvision.io.audit import AuditLog
+
+            p = Path(self.audit_path)
+            if p.exists():
+                p.unlink()          # the run's folder was cleared by the inspection (--force)
+            self._audit = AuditLog(p, fsync=False)
+
+    def decisions(self, records: Any) -> None:
+        for p in records:
+            self._tick = max(self._tick, int(p["ticks"][1]))
+        self.session.drive(self._tick, self.ticks_per_s)
+
+    def commands(self, commands: Any) -> None:
+        for c in commands:
+            t0, t1 = int(c["ticks"][0]) + self.gate, int(c["ticks"][1]) + self.gate
+            reasons = c.get("reasons") or ["contaminant"]
+            a = ProductReject(self.link.new_id(), int(c["product"]), t0, t1, str(reasons[0]))
+            self._sent[a.action_id] = int(c["product"])
+            self.link.submit(a)
+        self.link.flush(self.sync_timeout_s)
+
+    def status(self, state: dict[str, Any]) -> None:
+        self._collect()
+
+    def _collect(self) -> None:
+        core = self.session.core
+        if core is not None:
+            for r in core.take_actuated():
+                if isinstance(r.action, ProductReject):
+                    self.rejected_by_plc.append(r.action.product_id)
+        for a, why in self.link.take_failed():
+            if isinstance(a, ProductReject):
+                self.stopped.append({"product": a.product_id, "reason": why, "ticks": [a.tick0, a.tick1]})
+        recs = self.link.take_records()
+        if recs and self._audit is not None:
+            self._audit.extend(recs)
+            self.audit_records += len(recs)
+
+    def run_end(self, summary: dict[str, Any]) -> None:
+        self.finish()
+
+    def finish(self) -> None:
+        """The belt runs on past the last reject; collect; close the audit log."""
+        self.link.flush(max(self.sync_timeout_s, 5.0))
+        end = self._tick + self.gate + 10_000
+        self.session.drive(end, 0.0)
+        self.link.flush(max(self.sync_timeout_s, 5.0))
+        self._collect()
+        if self._audit is not None:
+            self._audit.close()
+            self._audit = None
+
+    def summary(self) -> dict[str, Any]:
+        s = self.link.summary()
+        s.update(uri=self.session.uri, products_rejected_by_plc=len(set(self.rejected_by_plc)),
+                 products_stopped=len(self.stopped), stopped=self.stopped[:50], audit_records=self.audit_records,
+                 audit_log=None if self.audit_path is None else str(self.audit_path),
+                 gate_distance_ticks=self.gate)
+        return s
+
+
+@contextlib.contextmanager
+def plc_actuator(uri: str | None, audit: Any = None, console: Any = None) -> Iterator[Any]:
+    """``actuator`` for :func:`~foodvision.sorter.simulate.simulate_sort` from ``walnut sort --simulate --plc URI``.
+
+    Yields None without a URI; otherwise serves a PLC simulator at ``uri`` (the
+    line is simulated), links to it and closes both at the end.
+    """
+    if uri is None:
+        yield None
+        return
+    try:
+        session = PlcSession(uri, simulate=True)
+    except ImportError as exc:
+        from foodvision.plc.cli import missing_extra
+
+        raise missing_extra(exc) from None
+    if console is not None:
+        console.print(f"PLC simulator at {session.uri} ({session.link.protocol})")
+    try:
+        yield lambda line: WalnutPlcActuator(session, line, audit=audit)
+    finally:
+        session.close()
+
+
+@contextlib.contextmanager
+def plc_observer(uri: str | None, simulate: bool, recording: Any, out: Any, belt_speed_m_s: float,
+                 pitch_mm: float = 0.4) -> Iterator[Any]:
+    """The :class:`PoultryPlcObserver` of ``rig inspect --plc URI [--simulate]`` (None without a URI).
+
+    Its audit log is ``plc_audit.jsonl`` in the inspection's output folder.
+    """
+    from pathlib import Path
+
+    if uri is None:
+        if simulate:
+            import click
+
+            raise click.UsageError("--simulate needs --plc URI: it serves the PLC simulator at that address")
+        yield None
+        return
+    try:
+        session = PlcSession(uri, simulate=simulate)
+    except ImportError as exc:
+        from foodvision.plc.cli import missing_extra
+
+        raise missing_extra(exc) from None
+    rec = Path(recording)
+    folder = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
+    # the encoder steps with the recording's ticks (the replay is not paced to the belt)
+    obs = PoultryPlcObserver(session, audit_path=folder / "plc_audit.jsonl")
+    try:
+        yield obs
+    finally:
+        session.close()
