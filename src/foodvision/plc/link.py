@@ -126,6 +126,7 @@ class PlcLink:
         self._last_ack_count = 0
         self._contact_count = 0
         self.connected = False
+        self._attempts = 0
         self.closing = False
         self.max_records = int(max_records)
         self.records_dropped = 0
@@ -177,8 +178,19 @@ class PlcLink:
                 self._idle.wait(min(left, 0.05))
             return self._busy == 0
 
+    def settle(self, timeout: float = 5.0) -> bool:
+        """Wait until every queued action is settled (sent, or failed safe when its deadline passed), or ``timeout``."""
+        end = time.monotonic() + float(timeout)
+        with self._idle:
+            while self._busy > 0:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._idle.wait(min(left, 0.05))
+            return True
+
     def _disconnected_long(self) -> bool:
-        return not self.connected and self._epoch is not None
+        return not self.connected and (self._epoch is not None or self._attempts > 0)
 
     def take_records(self) -> list[dict[str, Any]]:
         """Audit records since the previous call (one per action outcome, plus link events)."""
@@ -306,6 +318,7 @@ class PlcLink:
             epoch = int(self.transport.connect())
         except (ConnectionError, OSError) as exc:
             self.last_error = str(exc)
+            self._attempts += 1
             return False
         with self._lock:
             first = self._epoch is None

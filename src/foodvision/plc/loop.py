@@ -134,6 +134,7 @@ class WalnutPlcActuator:
         self._cmd: dict[int, Any] = {}
         self._buffer: list[Any] = []
         self.fallback_jets = 0
+        self.submitted = 0
         self.actuated = 0
         self.audit_records = 0
         #: the accounting must wait this much longer: jets now come when the PLC actuates them
@@ -154,6 +155,7 @@ class WalnutPlcActuator:
                        max(int(c.close_tick), max(int(c.open_tick), 0)), int(c.fragment_id),
                        str(c.reason).split(":")[0])
             self._cmd[a.action_id] = c
+            self.submitted += 1
             self.link.submit(a)
         if cmds:
             self.link.flush(self.sync_timeout_s)
@@ -190,13 +192,13 @@ class WalnutPlcActuator:
         self.link.flush(max(self.sync_timeout_s, 5.0))
         end = max([c.close_tick for c in self._cmd.values()], default=self.line.imaged_ticks) + 1
         self.session.drive(end, 0.0)
-        self.link.flush(max(self.sync_timeout_s, 5.0))
+        self.link.settle(self.link.backoff_max_s * 2 + max(self.sync_timeout_s, 5.0))
         return self._collect(end)
 
     def summary(self) -> dict[str, Any]:
         s = self.link.summary()
         core = self.session.core
-        s.update(uri=self.session.uri, actuated=self.actuated, fallback=self.fallback,
+        s.update(uri=self.session.uri, submitted=self.submitted, actuated=self.actuated, fallback=self.fallback,
                  fallback_region_rejects=self.fallback_jets, audit_records=self.audit_records,
                  plc_epoch=core.epoch, unaccounted=len(self._cmd))
         return s
@@ -234,6 +236,11 @@ class PoultryPlcObserver(LineObserver):
         self.stopped: list[dict[str, Any]] = []
         self.rejected_by_plc: list[int] = []
         self.audit_records = 0
+
+    @property
+    def tick(self) -> int:
+        """The last encoder tick inspected."""
+        return self._tick
 
     def run_start(self, meta: dict[str, Any]) -> None:
         if self.audit_path is not None:
@@ -284,8 +291,9 @@ class PoultryPlcObserver(LineObserver):
         """The belt runs on past the last reject; collect; close the audit log."""
         self.link.flush(max(self.sync_timeout_s, 5.0))
         end = self._tick + self.gate + 10_000
+        self._tick = end                      # the belt runs on: what is still queued either goes or expires
         self.session.drive(end, 0.0)
-        self.link.flush(max(self.sync_timeout_s, 5.0))
+        self.link.settle(self.link.backoff_max_s * 2 + max(self.sync_timeout_s, 5.0))
         self._collect()
         if self._audit is not None:
             self._audit.close()
@@ -350,6 +358,8 @@ def plc_observer(uri: str | None, simulate: bool, recording: Any, out: Any, belt
     folder = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
     # the encoder steps with the recording's ticks (the replay is not paced to the belt)
     obs = PoultryPlcObserver(session, audit_path=folder / "plc_audit.jsonl")
+    if session.simulator is None:
+        session.link.count_fn = lambda: obs.tick     # the vision side's encoder: the ticks it has inspected
     try:
         yield obs
     finally:
