@@ -26,6 +26,7 @@ SECTIONS: list[tuple[str, str, str]] = [
     ("inspection", "Thickness-compensated contaminant detection on the poultry line", "foodvision.xray._demo"),
     ("walnut", "Backlit walnut: texture features, SVM-RFE and the protocol of section 5.5", "foodvision.walnut._demo"),
     ("sorter", "Real-time walnut sorter on the simulated line", "foodvision.sorter._demo"),
+    ("plc", "Rejects to the PLC over Modbus TCP and OPC UA (PLC simulator)", "foodvision.plc._demo"),
 ]
 
 

@@ -133,6 +133,8 @@ class PlcLink:
         self.stats = {"sent": 0, "acknowledged": 0, "late": 0, "lost": 0, "failed_safe": 0, "reconnects": 0,
                       "duplicates": 0, "resent": 0, "send_errors": 0, "plc_restarts": 0}
         self.latency_s: list[float] = []      # submit -> acknowledgement, wall seconds (bounded)
+        #: action id -> wall time (``time.perf_counter``) of its submission (bounded like the records)
+        self.submit_times: dict[int, float] = {}
         self.margins: list[int] = []          # action count - arrival count, ticks (bounded)
         self.last_error = ""
         self.line_status = {"state": "running", "reason": ""}
@@ -156,10 +158,13 @@ class PlcLink:
 
     def submit(self, action: Action) -> bool:
         """Queue one action; never blocks.  False if the queue was full (the action is handled fail-safe)."""
+        t = time.perf_counter()
         with self._lock:
             self._busy += 1
+            if len(self.submit_times) < self.max_records:
+                self.submit_times[action.action_id] = t
         try:
-            self._q.put_nowait((action, time.perf_counter()))
+            self._q.put_nowait((action, t))
             return True
         except queue.Full:
             with self._lock:

@@ -142,8 +142,13 @@ class OpcUaTransport:
 
     def connect(self) -> int:
         """Open a session; return the PLC's epoch.  Raises ``ConnectionError`` when unreachable."""
+        import logging
+
         from asyncua import Client, ua
 
+        quiet = logging.getLogger("asyncua")
+        if quiet.level == logging.NOTSET:      # its warnings about the simulator's None security are expected
+            quiet.setLevel(logging.ERROR)
         self.close()
 
         async def go() -> int:

@@ -1,0 +1,167 @@
+"""The PLC in the loop: decision-to-PLC-arrival latency, encoder margin at arrival, sorter throughput.
+
+Run:  python benchmarks/bench_plc.py [--seconds 3] [--seed 0] [--protocols modbus opcua]
+
+On loopback, at the default walnut line (1 m/s = 5000 ticks/s, 200 fragments/s,
+10 ms valves = 50 ticks), in the same run:
+
+1. **Throughput.**  The sorter on the simulated line with its own valves (the
+   plain line: ``SimulatedLine.execute``) and then with every fire command
+   going through the link, the real protocol stack and the PLC simulator, whose
+   actuations the accounting uses.  Prints fragments/s of the sorter's
+   processing (the link runs in its own thread: its cost shows as contention)
+   and end to end (fragments over the wall time of the whole loop, including
+   the lockstep waits for acknowledgements), and the ratios with / without
+   (goal >= 0.9).  The accounting must be identical.
+2. **Latency.**  Decision (the command handed to the link) to arrival at the
+   PLC simulator's server, wall ms, p50 / p99, from the whole-loop runs.
+3. **Encoder margin at arrival, real time.**  A free-running PLC simulator
+   whose encoder advances at 5000 ticks/s of wall time; the fire commands of
+   run 1 are replayed at their decision times, each stamped with its action
+   count = encoder now + the slack the sorter left it (open tick - decision
+   tick).  The margin is the action count minus the PLC's own count at
+   arrival; p99 is the margin that 99 % of commands exceed (goal >= 2 x the
+   valve latency = 100 ticks).
+
+Wall times on a shared machine are noisy; figures measured under load say so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--protocols", nargs="+", default=["modbus", "opcua"], choices=["modbus", "opcua"])
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="Rounds; each runs every configuration once, in a rotated order (after one warm-up run).")
+    args = ap.parse_args(argv)
+
+    from foodvision.io.observers import LineObserver
+    from foodvision.plc.actions import AirJet
+    from foodvision.plc.link import PlcLink, connect_transport
+    from foodvision.plc.loop import PlcSession, WalnutPlcActuator
+    from foodvision.plc.simulator import PlcCore, PlcSimulator
+    from foodvision.sim.walnut_line import LineConfig
+    from foodvision.sorter.simulate import simulate_sort
+    from foodvision.sorter.training import default_model
+
+    cfg = LineConfig()
+    rate = cfg.line_rate_hz
+    valve_ticks = cfg.valve_latency_s * rate
+    model, _ = default_model(seed=0)
+
+    class Commands(LineObserver):
+        def __init__(self):
+            self.cmds = []
+
+        def commands(self, commands):
+            self.cmds.extend(commands)
+
+    keys = ("fragments", "shells", "shell_escapes", "meats", "meat_lost", "jets", "mistimed_rejects")
+    col = Commands()
+    runs: dict = {"plain": []}
+    simulate_sort(min(args.seconds, 1.0), args.seed, model, line_config=cfg)      # warm-up, not measured
+    configs = ["plain", *args.protocols]
+    for rep in range(args.repeats):
+        order = configs[rep % len(configs):] + configs[:rep % len(configs)]
+        for proto in order:
+            if proto == "plain":
+                runs["plain"].append(simulate_sort(args.seconds, args.seed, model, line_config=cfg,
+                                                   observers=[col] if rep == 0 else None))
+                continue
+            scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
+            sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True)
+            try:
+                s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
+                                  actuator=lambda line: WalnutPlcActuator(sess, line))
+                sub = sess.link.submit_times
+                s["_lat"] = [(r.wall_s - sub[r.action_id]) * 1e3 for r in sess.core.arrivals
+                             if r.kind == 1 and r.action_id in sub]
+                s["_stepped"] = [r.action_count - r.arrival_count for r in sess.core.arrivals if r.kind == 1]
+            finally:
+                sess.close()
+            runs.setdefault(proto, []).append(s)
+    plain = runs["plain"][0]
+    f_plain = float(np.median([s["fragments_per_s"] for s in runs["plain"]]))
+    e_plain = float(np.median([s["fragments"] / s["wall_seconds"] for s in runs["plain"]]))
+    print(f"default walnut line: {cfg.belt_speed_m_s} m/s = {rate:.0f} ticks/s, {cfg.arrival_rate_hz:.0f} fragments/s, "
+          f"valve latency {cfg.valve_latency_s * 1e3:.0f} ms = {valve_ticks:.0f} ticks; {args.seconds} s of belt")
+    print(f"plain line : {plain['fragments']} fragments, {plain['jets']} jets; sorter {f_plain:.0f} fragments/s, "
+          f"end to end {e_plain:.0f} fragments/s (medians of {args.repeats} runs, interleaved with the PLC runs)")
+    out: dict = {"plain": {"fragments_per_s": f_plain, "end_to_end_fragments_per_s": e_plain}}
+    for proto in args.protocols:
+        s = runs[proto][0]
+        lat = np.concatenate([np.asarray(r["_lat"]) for r in runs[proto]])
+        stepped = np.concatenate([np.asarray(r["_stepped"]) for r in runs[proto]])
+        same = all(r[k] == q[k] for k in keys for r in runs[proto] for q in runs["plain"])
+        f = float(np.median([r["fragments_per_s"] for r in runs[proto]]))
+        e = float(np.median([r["fragments"] / r["wall_seconds"] for r in runs[proto]]))
+        # paired ratios (run i with the PLC over plain run i of the same round)
+        pr = [r["fragments_per_s"] / q["fragments_per_s"] for r, q in zip(runs[proto], runs["plain"])]
+        print(f"{proto:7s} PLC: {s['plc']['acknowledged']}/{s['plc']['submitted']} acknowledged, "
+              f"{s['plc']['actuated']} actuated, {s['plc']['failed_safe']} failed safe; accounting "
+              f"{'identical' if same else 'DIFFERENT'}; sorter {f:.0f} fragments/s (ratio of medians "
+              f"{f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
+              f"end to end {e:.0f} fragments/s (ratio {e / e_plain:.3f})")
+        print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms"
+              f" (n={lat.size}); margin at arrival on the simulated belt's encoder: p99 "
+              f"{np.percentile(stepped, 1):.0f} ticks")
+        out[proto] = {"fragments_per_s": f, "throughput_ratio": f / f_plain, "end_to_end_ratio": e / e_plain,
+                      "throughput_ratio_per_round": pr,
+                      "accounting_identical": same, "latency_ms_p50": float(np.percentile(lat, 50)),
+                      "latency_ms_p99": float(np.percentile(lat, 99)),
+                      "stepped_margin_ticks_p99": float(np.percentile(stepped, 1))}
+
+    # ---- 3. real-time encoder: replay the commands at their decision times
+    cmds = sorted(col.cmds, key=lambda c: c.issued_tick)
+    for proto in args.protocols:
+        core = PlcCore(line_rate=rate)
+        at_submit: dict = {}
+        with PlcSimulator(proto, core=core) as sim:
+            link = PlcLink(connect_transport(sim.uri), count_fn=lambda: core.count)
+            try:
+                link.flush(10)
+                time.sleep(0.5)                       # connected before the belt starts
+                t0 = time.perf_counter()
+                c0 = core.count
+                for c in cmds:
+                    due = t0 + (c.issued_tick - cmds[0].issued_tick) / rate
+                    while time.perf_counter() < due:
+                        time.sleep(max(0.0, min(0.002, due - time.perf_counter())))
+                    slack = int(c.open_tick - c.issued_tick)
+                    now = core.count
+                    a = AirJet(link.new_id(), int(c.nozzle0), int(c.nozzle1), now + slack,
+                               now + slack + int(c.close_tick - c.open_tick))
+                    at_submit[a.action_id] = (now, slack)
+                    link.submit(a)
+                link.flush(30)
+            finally:
+                link.close()
+        arr = [r for r in core.arrivals if r.kind == 1]
+        m = np.array([r.action_count - r.arrival_count for r in arr])
+        slack = np.array([at_submit[r.action_id][1] for r in arr])
+        cost = np.array([r.arrival_count - at_submit[r.action_id][0] for r in arr])   # encoder ticks in transit
+        late = int(np.sum(m < 0))
+        p99 = float(np.percentile(m, 1))
+        print(f"{proto:7s} real-time encoder ({(core.count - c0) / rate:.1f} s, n={m.size}): margin at decision (the "
+              f"sorter's slack) p50 {np.percentile(slack, 50):.0f}, p99 {np.percentile(slack, 1):.0f}; ticks in "
+              f"transit p50 {np.percentile(cost, 50):.0f}, p99 {np.percentile(cost, 99):.0f}; margin at arrival p50 "
+              f"{np.percentile(m, 50):.0f}, p99 {p99:.0f} ticks (goal >= 2 x valve latency = {2 * valve_ticks:.0f}: "
+              f"{'met' if p99 >= 2 * valve_ticks else 'NOT met'}; {p99 / valve_ticks:.1f} x valve latency); "
+              f"late {late}")
+        out[proto].update(realtime_margin_ticks_p50=float(np.percentile(m, 50)), realtime_margin_ticks_p99=p99,
+                          margin_over_valve_latency=p99 / valve_ticks, realtime_late=late,
+                          slack_ticks_p99=float(np.percentile(slack, 1)),
+                          transit_ticks_p99=float(np.percentile(cost, 99)))
+    return out
+
+
+if __name__ == "__main__":
+    main()
