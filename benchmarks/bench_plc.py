@@ -100,14 +100,17 @@ def main(argv: list[str] | None = None) -> dict:
         s = runs[proto][0]
         lat = np.concatenate([np.asarray(r["_lat"]) for r in runs[proto]])
         stepped = np.concatenate([np.asarray(r["_stepped"]) for r in runs[proto]])
-        same = all(r[k] == q[k] for k in keys for r in runs[proto] for q in runs["plain"])
+        # the accounting of a seed is the plain line's unless the sorter itself was late (its timing is measured)
+        same = all(any(all(r[k] == q[k] for k in keys) for q in runs["plain"]) for r in runs[proto])
+        late = [r["late_decisions"] for r in runs[proto]]
         f = float(np.median([r["fragments_per_s"] for r in runs[proto]]))
         e = float(np.median([r["fragments"] / r["wall_seconds"] for r in runs[proto]]))
         # paired ratios (run i with the PLC over plain run i of the same round)
         pr = [r["fragments_per_s"] / q["fragments_per_s"] for r, q in zip(runs[proto], runs["plain"])]
         print(f"{proto:7s} PLC: {s['plc']['acknowledged']}/{s['plc']['submitted']} acknowledged, "
               f"{s['plc']['actuated']} actuated, {s['plc']['failed_safe']} failed safe; accounting "
-              f"{'identical' if same else 'DIFFERENT'}; sorter {f:.0f} fragments/s (ratio of medians "
+              f"{'identical to a plain run' if same else 'not identical to any plain run'} (sorter's late decisions "
+              f"{late}, plain {[q['late_decisions'] for q in runs['plain']]}); sorter {f:.0f} fragments/s (ratio of medians "
               f"{f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
               f"end to end {e:.0f} fragments/s (ratio {e / e_plain:.3f})")
         print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms"
