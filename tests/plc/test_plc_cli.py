@@ -25,7 +25,8 @@ def test_walnut_sort_through_the_plc_simulator(model_path, tmp_path, scheme):
     from foodvision.sorter.cli import sort
 
     res = CliRunner().invoke(sort, ["--simulate", "--seconds", "0.5", "--seed", "2", "--model", str(model_path),
-                                    "--json", "--out", str(tmp_path), "--plc", f"{scheme}://127.0.0.1:0"])
+                                    "--json", "--out", str(tmp_path), "--plc", f"{scheme}://127.0.0.1:0",
+                                    "--nozzle-distance-mm", "600"])
     assert res.exit_code == 0, res.output
     s = json.loads(res.output.strip().splitlines()[-1])
     p = s["plc"]

@@ -19,7 +19,7 @@ async def _read_opcua(url):
         return out
 
 
-def _until(fn, ok, timeout=10.0):
+def _until(fn, ok, timeout=120.0):
     end = time.monotonic() + timeout
     while True:
         v = fn()

@@ -29,13 +29,17 @@ def run(console: Any, out: Path, seed: int, quick: bool) -> dict:
     rows: dict[str, dict] = {"plain valves": simulate_sort(seconds, seed, model)}
     for proto, scheme in (("modbus", "modbus+tcp"), ("opcua", "opc.tcp")):
         sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True, timeout_s=0.5, backoff_max_s=0.2)
-        blocks = {"n": 0}
+        blocks: dict[str, Any] = {"n": 0, "stop": None}
 
         def restart(sorter: Any, counts: dict, sess: PlcSession = sess, proto: str = proto) -> None:
+            # the PLC stops (once the link is up) for 8 blocks, then starts again
             blocks["n"] += 1
-            if proto == "modbus" and blocks["n"] == 8:
+            if proto != "modbus":
+                return
+            if blocks["stop"] is None and blocks["n"] >= 8 and sess.link.stats["acknowledged"] > 0:
                 sess.simulator.stop()
-            elif proto == "modbus" and blocks["n"] == 14:
+                blocks["stop"] = blocks["n"]
+            elif blocks["stop"] is not None and blocks["n"] == blocks["stop"] + 8:
                 sess.simulator.start()
 
         path = out / f"audit-{proto}.jsonl"
@@ -57,7 +61,7 @@ def run(console: Any, out: Path, seed: int, quick: bool) -> dict:
                   *(str(p.get(k, "-")) for k in ("sent", "acknowledged", "late", "failed_safe", "reconnects")),
                   f"{p['latency_ms_p99']:.2f}" if p.get("latency_ms_p99") is not None else "-")
     console.print(t)
-    result = {name: {k: s.get(k) for k in ("fragments", "shell_escapes", "meat_lost", "jets")} | (
+    result = {name: {k: s.get(k) for k in ("fragments", "shell_escapes", "meat_lost", "jets", "late_decisions")} | (
         {"plc": {k: s["plc"][k] for k in ("protocol", "sent", "acknowledged", "late", "failed_safe", "reconnects",
                                             "line_status", "audit_ok")}} if "plc" in s else {})
         for name, s in rows.items()}

@@ -14,7 +14,8 @@ __all__ = ["plc", "simulate", "plc_option", "missing_extra"]
 
 def missing_extra(exc: ImportError) -> click.ClickException:
     """The error for a missing optional dependency of the PLC link."""
-    return click.ClickException(f"the PLC link needs the optional dependencies asyncua and pymodbus ({exc}): "
+    return click.ClickException(str(exc) if "foodvision[plc]" in str(exc) else
+                                f"the PLC link needs the optional dependencies asyncua and pymodbus ({exc}): "
                                 "install them with  pip install 'foodvision[plc]'")
 
 
@@ -22,12 +23,14 @@ def check_uri(ctx: click.Context, param: click.Parameter, value: str | None) -> 
     """Click callback: validate ``--plc URI`` early."""
     if value is None:
         return None
-    from foodvision.plc.link import parse_plc_uri
+    from foodvision.plc.link import parse_plc_uri, require_stack
 
     try:
-        parse_plc_uri(value)
+        require_stack(parse_plc_uri(value)[0])
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from None
+    except ImportError as exc:
+        raise missing_extra(exc) from None
     return value
 
 

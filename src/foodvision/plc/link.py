@@ -42,7 +42,7 @@ from typing import Any, Callable
 from foodvision.plc.actions import Action, LineStatus
 from foodvision.plc.simulator import ARMED, DUPLICATE, LATE, STATUS_NAMES
 
-__all__ = ["PlcLink", "connect_transport", "parse_plc_uri"]
+__all__ = ["PlcLink", "connect_transport", "parse_plc_uri", "require_stack"]
 
 logger = logging.getLogger(__name__)
 
@@ -65,9 +65,22 @@ def parse_plc_uri(uri: str) -> tuple[str, str, int]:
     return proto, s.hostname, int(port)
 
 
+def require_stack(protocol: str) -> None:
+    """Import the protocol stack of ``protocol`` (``"opcua"``, ``"modbus"``) or raise an ``ImportError`` naming the extra."""
+    import importlib
+
+    mod = "asyncua" if protocol == "opcua" else "pymodbus"
+    try:
+        importlib.import_module(mod)
+    except ImportError as exc:
+        raise ImportError(f"the {protocol} link needs the package {mod}, not installed ({exc}): "
+                          "install it with  pip install 'foodvision[plc]'") from exc
+
+
 def connect_transport(uri: str, *, timeout_s: float = 1.0, opcua_nodes: Any = None, modbus_layout: Any = None) -> Any:
     """A transport (not yet connected) for ``uri``."""
     proto, host, port = parse_plc_uri(uri)
+    require_stack(proto)
     if proto == "opcua":
         from foodvision.plc.opcua import OpcUaTransport
 

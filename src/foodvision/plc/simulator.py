@@ -268,6 +268,9 @@ class PlcSimulator:
         """Start serving (a restart after :meth:`stop` reboots the PLC: new epoch)."""
         if self.running:
             return self
+        from foodvision.plc.link import require_stack
+
+        require_stack(self.protocol)
         self.core.boot()
         self._ready.clear()
         self._error = None
