@@ -63,3 +63,18 @@ def test_opcua_nodes_are_checked():
     assert OpcUaNodes(submit="ns=3;s=Line.Submit").submit == "ns=3;s=Line.Submit"
     with pytest.raises(ValueError, match="OpcUaNodes.submit"):
         OpcUaNodes(submit="not a node id")
+
+
+def test_a_missing_protocol_stack_names_the_extra(monkeypatch):
+    import sys
+
+    from click.testing import CliRunner
+
+    from foodvision.cli import main
+    from foodvision.plc.link import require_stack
+
+    monkeypatch.setitem(sys.modules, "pymodbus", None)
+    with pytest.raises(ImportError, match=r"foodvision\[plc\]"):
+        require_stack("modbus")
+    r = CliRunner().invoke(main, ["walnut", "sort", "--simulate", "--plc", "modbus+tcp://127.0.0.1:0"])
+    assert r.exit_code != 0 and "foodvision[plc]" in r.output

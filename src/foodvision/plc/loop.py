@@ -91,16 +91,17 @@ class PlcSession:
                 self.simulator.stop()
 
 
-def _region_jet(line: Any, cmd: Any, reason: str) -> Any:
-    """The dump gate's air (every nozzle) over a failed command's ticks, at the nominal valve latency."""
+def _region_jet(line: Any, cmd: Any, reason: str, margin: int = 0) -> Any:
+    """The dump gate over a failed command's ticks (widened by ``margin``): every nozzle, nominal latency."""
     from foodvision.sim.walnut_line import Jet
     from foodvision.sorter.ejector import FireCommand
 
     c = line.config
     bank = c.nozzle_bank()
-    on = float(line.tick_at_time(line.time_of_tick(cmd.open_tick) + c.valve_latency_s))
-    off = float(line.tick_at_time(line.time_of_tick(cmd.close_tick) + c.valve_latency_s))
-    fc = FireCommand(-1, 0, bank.n_nozzles - 1, cmd.open_tick, cmd.close_tick, cmd.issued_tick, f"fail_safe: {reason}")
+    t0, t1 = cmd.open_tick - margin, cmd.close_tick + margin
+    on = float(line.tick_at_time(line.time_of_tick(t0) + c.valve_latency_s))
+    off = float(line.tick_at_time(line.time_of_tick(t1) + c.valve_latency_s))
+    fc = FireCommand(-1, 0, bank.n_nozzles - 1, t0, t1, cmd.issued_tick, f"fail_safe: {reason}")
     return Jet(fc, on, off, bank.nozzle_span(0)[0], bank.nozzle_span(bank.n_nozzles - 1)[1], True)
 
 
@@ -116,17 +117,24 @@ class WalnutPlcActuator:
         The sorter's audit log; each command's outcome is appended to it.
     sync_timeout_s : float
         Longest wait per block for the link to settle the block's commands.
-    fallback : {"dump_gate"}
-        Fail-safe for an air jet that cannot reach the PLC in time.
+    fallback : {"dump_gate", "none"}
+        Fail-safe for an air jet that cannot reach the PLC in time: the dump
+        gate diverts the whole belt over the jet's ticks (widened by
+        ``dump_gate_margin_ticks``); ``"none"`` only counts it (to measure what
+        the fallback saves).
+    dump_gate_margin_ticks : int
     """
 
     def __init__(self, session: PlcSession, line: Any, *, audit: Any = None, sync_timeout_s: float = 2.0,
-                 fallback: str = "dump_gate") -> None:
+                 fallback: str = "dump_gate", dump_gate_margin_ticks: int = 0) -> None:
         if session.core is None:
             raise ValueError("WalnutPlcActuator needs a PlcSession with simulate=True: the accounting of the "
                              "simulated belt reads what the PLC simulator actuated")
-        if fallback != "dump_gate":
-            raise ValueError(f"fallback must be 'dump_gate', got {fallback!r}")
+        if fallback not in ("dump_gate", "none"):
+            raise ValueError(f"fallback must be 'dump_gate' or 'none', got {fallback!r}")
+        if int(dump_gate_margin_ticks) < 0:
+            raise ValueError(f"dump_gate_margin_ticks must be >= 0, got {dump_gate_margin_ticks!r}")
+        self.dump_gate_margin_ticks = int(dump_gate_margin_ticks)
         self.session, self.line, self.audit = session, line, audit
         self.link = session.link
         self.sync_timeout_s = float(sync_timeout_s)
@@ -134,6 +142,7 @@ class WalnutPlcActuator:
         self._cmd: dict[int, Any] = {}
         self._buffer: list[Any] = []
         self.fallback_jets = 0
+        self.failed = 0
         self.submitted = 0
         self.actuated = 0
         self.audit_records = 0
@@ -179,8 +188,10 @@ class WalnutPlcActuator:
             c = self._cmd.pop(a.action_id, None)
             if c is None:
                 continue
-            jets.append(_region_jet(self.line, c, why))
-            self.fallback_jets += 1
+            self.failed += 1
+            if self.fallback == "dump_gate":
+                jets.append(_region_jet(self.line, c, why, self.dump_gate_margin_ticks))
+                self.fallback_jets += 1
         recs = self.link.take_records()
         if recs and self.audit is not None:
             self.audit.extend(recs)
@@ -199,7 +210,8 @@ class WalnutPlcActuator:
         s = self.link.summary()
         core = self.session.core
         s.update(uri=self.session.uri, submitted=self.submitted, actuated=self.actuated, fallback=self.fallback,
-                 fallback_region_rejects=self.fallback_jets, audit_records=self.audit_records,
+                 fallback_region_rejects=self.fallback_jets, not_actuated=self.failed,
+                 audit_records=self.audit_records,
                  plc_epoch=core.epoch, unaccounted=len(self._cmd))
         return s
 
