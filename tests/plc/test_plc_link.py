@@ -122,3 +122,20 @@ def test_plc_restart_resends_what_was_armed_and_fails_safe_what_passed(plc_sim, 
     assert sorted(ids) == sorted([later.action_id, ahead.action_id]) and len(ids) == len(set(ids))
     assert all(r.epoch == 2 for r in core.actuated)
     assert s["line_status"]["state"] == "running"
+
+
+def test_a_restarted_vision_side_never_reuses_ids_the_plc_has_seen(plc_sim, transport_for):
+    core = plc_sim.core
+    core.drive(0)
+    ids = []
+    for _ in range(2):                       # the vision computer starts, sends, stops; starts again
+        link = PlcLink(transport_for(plc_sim), count_fn=lambda: core.count)
+        try:
+            a = AirJet(link.new_id(), 0, 1, 1_000, 1_020)
+            ids.append(a.action_id)
+            link.submit(a)
+            assert link.flush(30)
+        finally:
+            link.close()
+    assert ids[0] != ids[1]
+    assert [r.status for r in core.arrivals if r.kind == 1] == ["armed", "armed"]

@@ -110,11 +110,15 @@ class PlcLink:
     max_records : int
         Audit records held until :meth:`take_records` (older ones are counted
         in ``records_dropped``).
+    id_base : int, optional
+        High 31 bits of the action ids (default: random per link, so that the
+        ids of a restarted vision computer never collide with those a running
+        PLC has seen); the low 32 bits count.
     """
 
     def __init__(self, transport: Any, *, count_fn: Callable[[], int] | None = None, margin_ticks: int = 0,
                  queue_size: int = 4096, backoff_s: float = 0.05, backoff_max_s: float = 1.0,
-                 max_records: int = 100_000) -> None:
+                 max_records: int = 100_000, id_base: int | None = None) -> None:
         if int(margin_ticks) < 0:
             raise ValueError(f"margin_ticks must be >= 0, got {margin_ticks!r}")
         if int(queue_size) < 1:
@@ -134,7 +138,13 @@ class PlcLink:
         self._armed: dict[int, Action] = {}   # acknowledged in the current epoch, not yet past
         self._records: list[dict[str, Any]] = []
         self._failed: list[tuple[Action, str]] = []
-        self._next_id = 0
+        if id_base is None:
+            import secrets
+
+            id_base = 1 + secrets.randbelow((1 << 31) - 1)
+        if not 0 <= int(id_base) < (1 << 31):
+            raise ValueError(f"id_base must be in [0, 2**31), got {id_base!r}")
+        self._next_id = int(id_base) << 32
         self._epoch: int | None = None
         self._last_ack_count = 0
         self._contact_count = 0

@@ -98,7 +98,7 @@ class PlcCore:
         self._last = 0
         self.epoch = 1
         self._armed: dict[int, tuple[Any, int]] = {}
-        self._seen: dict[int, int] = {}
+        self._seen: dict[int, int] = {}          # id -> end count
         self.arrivals: list[ArrivalRecord] = []
         self.actuated: list[ActuationRecord] = []
         self._taken = 0
@@ -169,7 +169,9 @@ class PlcCore:
                 status = ARMED
                 self._armed[aid] = (act, c)
             if aid not in self._seen:
-                self._seen[aid] = status
+                self._seen[aid] = act.end_count
+                if len(self._seen) > 200_000:        # bounded memory: forget ids long past
+                    self._seen = {k: e for k, e in self._seen.items() if e >= c - 1_000_000 or k in self._armed}
             self.arrivals.append(ArrivalRecord(aid, act.kind, act.action_count, c, STATUS_NAMES[status],
                                                self.epoch, t))
             return status, c, self.epoch
