@@ -349,28 +349,32 @@ class PlcLink:
             self._attempts += 1
             return False
         with self._lock:
-            first = self._epoch is None
-            if not first:
-                self.stats["reconnects"] += 1
-                self._record({"type": "plc_link", "event": "reconnected", "protocol": self.protocol, "epoch": epoch,
-                              "count": int(self._safe_count())})
-            if not first and epoch != self._epoch:
-                # the PLC restarted: what it had armed is gone
-                self.stats["plc_restarts"] += 1
-                now = self._safe_count()
-                redo = []
-                for aid, act in sorted(self._armed.items(), key=lambda kv: kv[1].action_count):
-                    if act.action_count - self.margin_ticks >= now:
-                        redo.append(act)
-                    elif act.action_count > self._contact_count:
-                        self._fail(act, "lost", None)
-                self._armed.clear()
-                self._retry.extendleft(reversed(redo))
-                self._busy += len(redo)               # owed again until the restarted PLC acknowledges them
-                self.stats["resent"] += len(redo)
+            if self._epoch is not None:
+                self._reconnected(epoch)
             self._epoch = epoch
             self.connected = True
         return True
+
+    def _reconnected(self, epoch: int) -> None:
+        """A connection re-established (lock held); a new epoch means the PLC restarted and lost its armed actions."""
+        self.stats["reconnects"] += 1
+        self._record({"type": "plc_link", "event": "reconnected", "protocol": self.protocol, "epoch": epoch,
+                      "count": int(self._safe_count())})
+        if epoch == self._epoch:
+            return
+        self.stats["plc_restarts"] += 1
+        now = self._safe_count()
+        redo = []
+        for aid, act in sorted(self._armed.items(), key=lambda kv: kv[1].action_count):
+            if act.action_count - self.margin_ticks >= now:
+                redo.append(act)
+            elif act.action_count > self._contact_count:
+                self._fail(act, "lost", None)
+        self._armed.clear()
+        self._retry.extend(redo)
+        self._busy += len(redo)               # owed again until the restarted PLC acknowledges them
+        self.stats["resent"] += len(redo)
+        self._epoch = epoch
 
     def _expire_while_down(self) -> None:
         """While disconnected: queued actions whose deadline passes are lost (fail-safe)."""
@@ -441,11 +445,11 @@ class PlcLink:
         t_ack = time.perf_counter()
         with self._lock:
             self.stats["sent"] += 1
+            if self._epoch is not None and epoch != self._epoch:
+                # the transport re-opened its connection to a restarted PLC underneath: same rules as a reconnection
+                self._reconnected(epoch)
             self._last_ack_count = max(self._last_ack_count, int(arrival))
             self._contact_count = int(arrival)
-            if epoch != self._epoch and self._epoch is not None:
-                # restarted between connect and this send: treat as a reconnection
-                self._epoch = epoch
             name = STATUS_NAMES.get(status, "invalid")
             self._record({"type": "plc_command", "protocol": self.protocol, "action": action.to_dict(),
                           "status": name, "arrival_count": int(arrival), "epoch": int(epoch),
