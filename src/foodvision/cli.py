@@ -34,6 +34,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "record": ("foodvision.acquire.cli", "record", "Record a line into an appendable shift store; describe one."),
     "records": ("foodvision.records.cli", "records", "Production records: query and report the results database."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
+    "plc": ("foodvision.plc.cli", "plc", "PLC link: OPC UA / Modbus TCP simulator servers."),
 }
 
 

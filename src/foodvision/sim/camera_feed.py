@@ -122,6 +122,12 @@ class CameraFedLine:
         tick0 = k * self.config.block_lines
         return LineBlock(tick0, img, float(self.line.time_of_tick(tick0 + img.shape[0] - 1)), k)
 
+    def __getattr__(self, name: str) -> Any:
+        # the belt's physics (time_of_tick, tick_at_time, config...) are the simulated line's
+        if name.startswith("_") or name in ("line",):
+            raise AttributeError(name)
+        return getattr(self.line, name)
+
     # the SimulatedLine members simulate_sort uses
     def stop_feeder(self) -> None:
         pass

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
+from foodvision.plc.cli import plc_option
 from foodvision.records.options import db_options, records_line, records_observer
 
 __all__ = ["sort"]
@@ -58,13 +59,14 @@ __all__ = ["sort"]
 @click.option("--trigger-source", default="Line1", show_default=True,
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
 @db_options
+@plc_option
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
          line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
          db: str | None = None, line_id: str | None = None, lot: str | None = None,
-         product_code: str | None = None) -> None:
+         product_code: str | None = None, plc_uri: str | None = None) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -167,6 +169,10 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
     observers = [rec] if rec is not None else []
+    if plc_uri is not None and not simulate:
+        raise click.UsageError("--plc runs the whole loop on the simulated line: give it with --simulate")
+    from foodvision.plc.loop import plc_actuator
+
     camera_line = None
     if camera_uri is not None and simulate:
         from foodvision.acquire.settings import CameraConfigError
@@ -178,7 +184,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         except (CameraConfigError, ValueError) as exc:
             raise click.UsageError(f"--camera: {exc}") from None
     try:
-        with AuditLog(ap, fsync="background") as audit:
+        with AuditLog(ap, fsync="background") as audit, plc_actuator(plc_uri, audit, err) as actuator:
             if rec is not None:
                 rec.audit = audit          # the run's audit head goes with its records
             if store is not None:
@@ -205,7 +211,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             elif live and not as_json:
                 with Dashboard(err) as dash:
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                            audit=audit, on_block=dash, line=camera_line, observers=observers)
+                                            audit=audit, on_block=dash, line=camera_line, observers=observers,
+                                            actuator=actuator)
             else:
                 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -214,7 +221,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                     task = prog.add_task("sorting (blocks)", total=n_blocks)
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
                                             audit=audit, line=camera_line, observers=observers,
-                                            progress=lambda done, total: prog.update(task, completed=done,
+                                            actuator=actuator, progress=lambda done, total: prog.update(task, completed=done,
                                                                                      total=total))
         if camera_line is not None:
             summary["camera"] = camera_line.describe()["camera"]

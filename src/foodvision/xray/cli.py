@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from foodvision.plc.cli import plc_option
 from foodvision.records.options import db_options, records_line, records_observer
 
 __all__ = ["inspect"]
@@ -57,8 +58,11 @@ def _table(console, s: dict) -> None:
 @click.option("--force", is_flag=True, help="Replace existing results in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
 @db_options
+@plc_option
+@click.option("--simulate", "simulate_plc", is_flag=True,
+              help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None):
+            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -71,14 +75,16 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
     from pathlib import Path
 
+    from foodvision.plc.loop import plc_observer
+
     rec = records_observer(db, Path(out) if out else Path(recording).with_name(Path(recording).name + "-inspection"),
                            line_id=line_id, lot=lot, product_code=product_code, calibration_file=rig_json)
     try:
-        with threadpool_limits(1):
+        with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs:
+            obs = [o for o in (rec, plc_obs) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report,
-                                      observers=[rec] if rec else None)
+                                      segment=segment, force=force, report=not no_report, observers=obs)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -88,7 +94,9 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=[rec] if rec else None)
+                                          observers=obs)
+            if plc_obs is not None:
+                s["plc"] = plc_obs.summary()
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
         err.print(f"[red]error:[/red] {exc}")
         if rec is not None:
