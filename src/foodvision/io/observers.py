@@ -21,11 +21,21 @@ Events, in order, with the keyword arguments they receive:
 ``commands(commands)``
     line actions decided in one block (walnut :class:`~foodvision.sorter.ejector.FireCommand`
     objects; poultry product-reject dicts), before they are due.
+``reject_image(event)``
+    a rejected object's picture, for live views: a JSON-able dict (``line``, an ``id``, the
+    decision's figures) plus image arrays (walnut: ``image``, the fragment's grey crop,
+    uint8 (h, w)); poultry products are not sent here: their crops are files in
+    ``meta["crops_dir"]`` named by the product's ``crop``.  The arrays are the
+    observer's to keep: the pipeline does not reuse them.  Encode them off the line's
+    thread.
 ``status(state)``
     the running state after a block: a JSON-able dict of counters using the keys of the
     run's ``--json`` summary, plus ``state`` (``"running"``) and the belt position.
 ``run_end(summary)``
     once, with the run's final ``--json`` summary.
+
+Events added later are optional: an observer without the method (not derived from
+:class:`LineObserver`) is simply not told.
 """
 
 from __future__ import annotations
@@ -38,7 +48,7 @@ __all__ = ["LineObserver", "ObserverSet"]
 
 logger = logging.getLogger(__name__)
 
-_EVENTS = ("run_start", "decisions", "commands", "status", "run_end")
+_EVENTS = ("run_start", "decisions", "commands", "reject_image", "status", "run_end")
 
 
 class LineObserver:
@@ -51,6 +61,9 @@ class LineObserver:
         pass
 
     def commands(self, commands: Sequence[Any]) -> None:  # noqa: D102
+        pass
+
+    def reject_image(self, event: dict[str, Any]) -> None:  # noqa: D102
         pass
 
     def status(self, state: dict[str, Any]) -> None:  # noqa: D102
@@ -87,8 +100,11 @@ class ObserverSet:
     def _emit(self, event: str, arg: Any) -> None:
         for obs in list(self.observers):
             name = type(obs).__name__
+            fn = getattr(obs, event, None)
+            if fn is None:          # an optional event the observer does not implement
+                continue
             try:
-                getattr(obs, event)(arg)
+                fn(arg)
             except Exception:  # an observer must never stop the line
                 n = self.errors[name] = self.errors.get(name, 0) + 1
                 logger.exception("observer %s failed on %s (%d of %d allowed)", name, event, n, self.max_errors)
@@ -109,6 +125,10 @@ class ObserverSet:
         """Send one block's line actions to every observer."""
         if commands:
             self._emit("commands", commands)
+
+    def reject_image(self, event: dict[str, Any]) -> None:
+        """Send one rejected object's picture to every observer."""
+        self._emit("reject_image", event)
 
     def status(self, state: dict[str, Any]) -> None:
         """Send the running state to every observer."""

@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from typing import Any, Callable
 
 import numpy as np
@@ -316,6 +317,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     obs = ObserverSet(observers)
     obs.run_start({"line": "walnut", "seed": int(seed), "model_sha256": sorter.model_sha256,
                    "threshold": sorter.threshold_, "line_rate_hz": cfg.line_rate_hz})
+    recent = deque(maxlen=sorter.segmenter.max_object_lines // cfg.block_lines + 3)   # blocks for reject crops
     wall0 = time.perf_counter()
     last_block = None
     i = 0
@@ -335,8 +337,10 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         acc.add_truth(line.take_truth(before_tick=line.imaged_ticks))
         acc.settle(line.imaged_ticks - carry)
         if obs:
+            recent.append(block)
             obs.decisions(sorter.last_decisions)
             obs.commands(cmds)
+            _reject_images(obs, sorter, recent)
             obs.status({"state": "running", "tick": int(line.imaged_ticks), "fragments": sorter.stats["objects"],
                         "rejected": sorter.stats["rejected"], "accepted": sorter.stats["accepted"],
                         "reject_reasons": dict(sorter.reject_reasons), **acc.counts})
@@ -346,6 +350,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     if obs:
         obs.decisions(sorter.last_decisions)
         obs.commands(cmds)
+        _reject_images(obs, sorter, recent)
     acc.add_decisions(sorter.last_decisions)
     acc.add_jets(line.execute(cmds))
     acc.add_truth(line.take_truth())
@@ -417,6 +422,23 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     summary = _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
     obs.run_end(summary)
     return summary
+
+
+def _reject_images(obs: ObserverSet, sorter: WalnutSorter, blocks: deque) -> None:
+    """Tell the observers of the last block's rejects with their grey crops, cut from the recent blocks
+    (a copy of the object's rows and columns only; no encoding here: this runs on the line)."""
+    for d in sorter.last_decisions:
+        if d.decision != "reject":
+            continue
+        rows = [b.image[max(d.tick0 - b.tick0, 0):d.tick1 - b.tick0 + 1, d.col0:d.col1 + 1]
+                for b in blocks if b.tick0 <= d.tick1 and b.tick1 >= d.tick0]
+        if not rows:
+            continue
+        cmd = d.command
+        obs.reject_image({"line": "walnut", "id": int(d.fragment_id), "tick": int(round(d.centroid[0])),
+                          "col": round(float(d.centroid[1]), 1), "score": d.score, "threshold": sorter.threshold_,
+                          "reason": d.reason, "nozzles": None if cmd is None else [int(cmd.nozzle0), int(cmd.nozzle1)],
+                          "latency_ms": round(float(d.latency_ms), 3), "image": np.concatenate(rows)})
 
 
 def _json_clean(v: Any) -> Any:

@@ -150,7 +150,8 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     products = []
     obs = ObserverSet(observers)
     obs.run_start({"line": "poultry", "recording": str(rec), "n_ticks": seg.n_ticks, "pitch_mm": pitch,
-                   "belt_speed_m_s": belt_speed_m_s, "rig_sha256": rig.get("sha256")})
+                   "belt_speed_m_s": belt_speed_m_s, "rig_sha256": rig.get("sha256"),
+                   "crops_dir": str(out / "crops")})
     with AuditLog(audit_path, fsync=False) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
                          crops_dir=out / "crops")
