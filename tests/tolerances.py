@@ -212,4 +212,8 @@ TOL: dict[str, float] = {
     # flat-field under a 15 % illumination change: object areas within this fraction of those
     # at nominal light (the threshold is relative to the tracked backlight)
     "sorter.area_rel_drift": 0.05,
+    # --- web (live page) -------------------------------------------------------------
+    # a rate shown on the page has 4 significant digits (JavaScript toPrecision(4)): relative
+    # rounding error <= 5e-4; counts are compared exactly
+    "web.shown_rel": 1e-3,
 }

@@ -9,6 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
+from foodvision.web.cli import finish_live, serve_options
 
 __all__ = ["sort"]
 
@@ -45,10 +46,11 @@ __all__ = ["sort"]
               help="What a decision that comes too late does.")
 @click.option("--live", is_flag=True, help="Show a live terminal dashboard (stderr).")
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Feature extraction threads.")
+@serve_options
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
-         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int) -> None:
+         bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, **web) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -83,6 +85,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     run_dir = new_run_dir(Path(out_base))
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
 
+    mpath = None
     if model_path is not None:
         try:
             model = WalnutModel.load(model_path)
@@ -103,11 +106,12 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
+    page = _start_page(web, run_dir, model, model_path or mpath, err)
     with AuditLog(ap, fsync=False) as audit:
         if live and not as_json:
             with Dashboard(err) as dash:
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=dash)
+                                        audit=audit, on_block=dash, observers=[page and page.observer])
         else:
             from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -115,11 +119,13 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                           TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
                 task = prog.add_task("sorting (blocks)", total=n_blocks)
                 summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                        audit=audit, on_block=lambda s, c: prog.advance(task))
+                                        audit=audit, on_block=lambda s, c: prog.advance(task),
+                                        observers=[page and page.observer])
     summary["audit_log"] = str(ap)
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"
     atomic_write_json(run_dir / "summary.json", summary)
+    finish_live(page, web, echo=err.print)
     if as_json:
         click.echo(json.dumps(summary, default=str, allow_nan=True))
     else:
@@ -128,3 +134,16 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         out.print(f"audit log: {ap}  (check: foodvision audit verify {ap})")
         out.print(f"summary:   {run_dir / 'summary.json'}")
     sys.exit(0)
+
+
+def _start_page(web: dict, run_dir: Path, model, model_file, err):
+    """The live page of ``--serve`` (None without it)."""
+    from foodvision.web.cli import start_live
+    from foodvision.web.server import describe_asset
+
+    if not web.get("serve"):
+        return None
+    mf = Path(model_file) if model_file else None
+    report = mf.with_name(mf.stem + "_report") / "index.html" if mf else None
+    assets = {"model": describe_asset(mf, kind="model", sha256=model.sha256, report=report)}
+    return start_live(web, run_id=run_dir.name, assets=assets, echo=err.print)

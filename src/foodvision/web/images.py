@@ -139,7 +139,8 @@ class Strip:
         self.step = int(step)
         self.pieces: list[tuple[int, int, np.ndarray, list]] = []    # (tick0, u0, residual, boxes in belt px)
         self.last_tick = 0
-        self.width_px = 0
+        self.u_lo: int | None = None
+        self.u_hi = 0
         self.version = 0
 
     def add(self, crop: dict[str, Any], product: dict) -> None:
@@ -148,7 +149,8 @@ class Strip:
         boxes = [tuple(d["bbox"]) for d in product.get("detections") or []]
         self.pieces.append((t0, u0, R, boxes))
         self.last_tick = max(self.last_tick, t0 + R.shape[0])
-        self.width_px = max(self.width_px, u0 + R.shape[1])
+        self.u_lo = u0 if self.u_lo is None else min(self.u_lo, u0)
+        self.u_hi = max(self.u_hi, u0 + R.shape[1])
         lo = self.last_tick - self.window
         self.pieces = [p for p in self.pieces if p[0] + p[2].shape[0] > lo]
         self.version += 1
@@ -158,17 +160,19 @@ class Strip:
             return None
         s = self.step
         lo = self.last_tick - self.window
-        img = np.zeros((self.window // s, max(self.width_px, 1) // s + 1), np.float32)   # (tick, u)
+        ulo = int(self.u_lo or 0)
+        img = np.full((self.window // s, (self.u_hi - ulo) // s + 1), np.nan, np.float32)   # (tick, u): NaN = no product
         boxes = []
         for t0, u0, R, bx in self.pieces:
             sub = R[::s, ::s]
             r = (t0 - lo) // s
-            c = u0 // s
+            c = (u0 - ulo) // s
             r0 = max(r, 0)
             part = sub[r0 - r:img.shape[0] - r, :img.shape[1] - c]
-            img[r0:r0 + part.shape[0], c:c + part.shape[1]] = np.maximum(img[r0:r0 + part.shape[0],
-                                                                             c:c + part.shape[1]], part)
-            boxes += [((a0 - lo) // s, (a1 - lo) // s, b0 // s, b1 // s) for a0, a1, b0, b1 in bx]
+            img[r0:r0 + part.shape[0], c:c + part.shape[1]] = np.fmax(img[r0:r0 + part.shape[0],
+                                                                          c:c + part.shape[1]], part)
+            boxes += [((a0 - lo) // s, (a1 - lo) // s, (b0 - ulo) // s, (b1 - ulo) // s) for a0, a1, b0, b1 in bx]
         rgb = colourise(img, "magma", *RESIDUAL_RANGE)
+        rgb[np.isnan(img)] = (24, 24, 32)
         draw_boxes(rgb, [b for b in boxes if b[1] >= 0], pad=3)
-        return to_png(np.ascontiguousarray(rgb.transpose(1, 0, 2)[::-1]))     # time left to right
+        return to_png(np.ascontiguousarray(rgb.transpose(1, 0, 2)))     # time left to right, detector pixel down

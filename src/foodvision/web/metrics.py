@@ -87,7 +87,7 @@ def _collector(state: Any, clients: Any):
                     acc += int(c)
                     buckets.append((repr(b * lat["to_seconds"]) if b != float("inf") else "+Inf", acc))
                 h = HistogramMetricFamily(name, doc, labels=["line"])
-                h.add_metric([line], buckets, sum_value=None)
+                h.add_metric([line], buckets, sum_value=lat.get("sum_seconds") or 0.0)
                 yield h
             ch = state.channel
             c = CounterMetricFamily("foodvision_web_events", "Events offered to the live view.", labels=["line"])

@@ -64,6 +64,7 @@ class WebObserver(LineObserver):
 
     def _reset(self) -> None:
         self._lat = [0] * (len(LATENCY_BOUNDS_MS) + 1)
+        self._lat_sum = 0.0
         self._decisions = {"reject": 0, "accept": 0}
         self._reasons: dict[str, int] = {}
         self._last_t: float | None = None
@@ -98,6 +99,7 @@ class WebObserver(LineObserver):
                         self._reasons[k] = self._reasons.get(k, 0) + 1
                 if self._last_t is not None:
                     self._lat[bisect_left(INTERVAL_BOUNDS_S, t - self._last_t)] += 1
+                    self._lat_sum += t - self._last_t
                 self._last_t = t
                 self.channel.put(("product", p, t))
         else:
@@ -106,6 +108,7 @@ class WebObserver(LineObserver):
                 ms = getattr(d, "latency_ms", None)
                 if ms is not None and ms == ms:
                     lat[bisect_left(LATENCY_BOUNDS_MS, ms)] += 1
+                    self._lat_sum += ms / 1e3
 
     def reject_image(self, event: dict[str, Any]) -> None:
         self.channel.put(("reject", event, time.perf_counter()))
@@ -114,13 +117,14 @@ class WebObserver(LineObserver):
         snap = dict(state)
         snap["t"] = time.perf_counter()
         snap["latency_counts"] = list(self._lat)
+        snap["latency_sum_s"] = self._lat_sum
         if self._line == "poultry":
             snap["decisions_by_kind"] = dict(self._decisions)
             snap["reject_reasons"] = dict(self._reasons)
         self.channel.set("status", snap)
 
     def run_end(self, summary: dict[str, Any]) -> None:
-        self.channel.set("final_latency_counts", list(self._lat))
+        self.channel.set("final_latency_counts", (list(self._lat), self._lat_sum))
         if self._line == "poultry":
             self.channel.set("final_reasons", dict(self._reasons))
         self.channel.set("summary", summary)

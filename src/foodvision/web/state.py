@@ -140,7 +140,7 @@ class LiveState:
             self.summary = sm
             final = ch.latest("final_latency_counts")
             if final is not None:
-                self.status = {**self.status, "latency_counts": final}
+                self.status = {**self.status, "latency_counts": final[0], "latency_sum_s": final[1]}
             if self.line == "poultry" and ch.latest("final_reasons") is not None:
                 self.status = {**self.status, "reject_reasons": ch.latest("final_reasons")}
             self._check_failsafe(self.status.get("reject_reasons") or sm.get("reject_reasons") or {})
@@ -281,7 +281,8 @@ class LiveState:
     def latency(self) -> dict[str, Any]:
         b, label, to_s = self._bounds()
         counts = list(self.status.get("latency_counts") or [0] * (len(b) + 1))
-        return {"bounds": list(b), "counts": counts, "label": label, "to_seconds": to_s}
+        return {"bounds": list(b), "counts": counts, "label": label, "to_seconds": to_s,
+                "sum_seconds": self.status.get("latency_sum_s")}
 
     def _quantile(self, q: float) -> float | None:
         """Upper bound of the histogram bin holding quantile ``q`` (live estimate; the summary's is exact)."""

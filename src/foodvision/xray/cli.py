@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from foodvision.web.cli import finish_live, serve_options
+
 __all__ = ["inspect"]
 
 
@@ -54,7 +56,9 @@ def _table(console, s: dict) -> None:
 @click.option("--no-report", is_flag=True, help="Skip the HTML report.")
 @click.option("--force", is_flag=True, help="Replace existing results in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
-def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json):
+@serve_options
+def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
+            **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -65,11 +69,13 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
     err = Console(stderr=True)
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    page = _start_page(web, recording, rig_json, out, err)
     try:
         with threadpool_limits(1):
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report)
+                                      segment=segment, force=force, report=not no_report,
+                                      observers=[page and page.observer])
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -78,11 +84,32 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
                         prog.update(task, completed=done, total=total)
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                          segment=segment, force=force, progress=cb, report=not no_report)
+                                          segment=segment, force=force, progress=cb, report=not no_report,
+                                          observers=[page and page.observer])
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
         err.print(f"[red]error:[/red] {exc}")
+        if page is not None:
+            page.stop()
         sys.exit(2)
+    finish_live(page, web, echo=err.print)
     if as_json:
         click.echo(json.dumps(s, default=float))
     else:
         _table(Console(), s)
+
+
+def _start_page(web: dict, recording, rig_json, out, err):
+    """The live page of ``--serve`` (None without it)."""
+    from pathlib import Path
+
+    from foodvision.web.cli import start_live
+    from foodvision.web.server import describe_asset
+
+    if not web.get("serve"):
+        return None
+    rj = Path(rig_json)
+    assets = {"calibration": describe_asset(rj, kind="calibration", report=rj.with_name(rj.stem + "_report") /
+                                            "index.html")}
+    rec = Path(recording)
+    run_id = Path(out).name if out else rec.name + "-inspection"
+    return start_live(web, run_id=run_id, assets=assets, echo=err.print)

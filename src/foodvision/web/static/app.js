@@ -4,6 +4,7 @@
 (function () {
   var $ = function (id) { return document.getElementById(id); };
   var shownVersion = -1;
+  window.foodvisionFrames = 0;   // frames received over the live stream (read by tools and tests)
 
   function fmt(v, kind) {
     if (v === null || v === undefined) { return "\u2013"; }
@@ -131,7 +132,7 @@
 
   function connect() {
     var es = new EventSource("events");
-    es.addEventListener("frame", function (e) { render(JSON.parse(e.data)); });
+    es.addEventListener("frame", function (e) { window.foodvisionFrames += 1; render(JSON.parse(e.data)); });
     es.onopen = function () { $("conn").textContent = "live"; };
     es.onerror = function () { $("conn").textContent = "reconnecting\u2026"; };
   }
