@@ -1,16 +1,11 @@
 """Fixtures of the live-page tests: a small sorter model, a small contaminated fillet pass, a real browser."""
 
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
-
-#: where screenshots of the browser tests are kept (ignored by git)
-ARTIFACTS = Path(os.environ.get("FOODVISION_TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
-
 
 @pytest.fixture(scope="session")
 def model():
@@ -63,3 +58,10 @@ def browser(tmp_path):
         yield drv
     finally:
         drv.quit()
+
+
+@pytest.fixture(scope="session")
+def model_path(model, tmp_path_factory):
+    p = tmp_path_factory.mktemp("model") / "m.skops"
+    model.save(p)
+    return p

@@ -1,11 +1,17 @@
 """Helpers of the live-page tests: HTTP on 127.0.0.1 with timeouts, reading the page's figures."""
 
 import json
+import os
 import time
 import urllib.error
 import urllib.request
 
+from pathlib import Path
+
 from tolerances import TOL
+
+#: where screenshots of the browser tests are kept (ignored by git)
+ARTIFACTS = Path(os.environ.get("FOODVISION_TEST_ARTIFACTS", Path(__file__).resolve().parents[2] / "test-artifacts"))
 
 
 def get(url: str, headers: dict | None = None, timeout: float = 10.0, method: str = "GET"):

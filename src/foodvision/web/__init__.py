@@ -12,10 +12,15 @@ The server needs the ``web`` extra (``pip install 'foodvision[web]'``); this pac
 imports it only when a server is built.
 """
 
+import logging
+
 from foodvision.web.channel import LossyChannel
 from foodvision.web.observer import WebObserver
 
 __all__ = ["LossyChannel", "WebObserver", "LiveServer", "parse_bind", "check_bind"]
+
+# a library logs, the application decides where to (no stderr fallback for unconfigured logging)
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 
 def __getattr__(name: str):

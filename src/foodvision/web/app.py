@@ -122,6 +122,10 @@ def build_app(live: Any):
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
+        # imported before the line starts, not during it
+        import PIL.PngImagePlugin  # noqa: F401
+        import prometheus_client.exposition  # noqa: F401
+
         app.state.changed = changed()
         task = asyncio.create_task(pump_forever(app.state.changed))
         try:
@@ -143,7 +147,7 @@ def build_app(live: Any):
         return Response(body, media_type=ctype)
 
     async def image(request):
-        png = state.images.get(request.path_params["key"])
+        png = state.image_png(request.path_params["key"])
         if png is None:
             return Response(status_code=404)
         return Response(png, media_type="image/png", headers={"Cache-Control": "max-age=3600"})

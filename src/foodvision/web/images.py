@@ -63,17 +63,12 @@ def to_png(rgb: np.ndarray) -> bytes:
     return buf.getvalue()
 
 
-def _upscale(a: np.ndarray, target: int = 160) -> np.ndarray:
-    k = max(1, min(6, target // max(a.shape[0], a.shape[1], 1)))
-    return np.repeat(np.repeat(a, k, axis=0), k, axis=1) if k > 1 else a
-
-
 def walnut_reject_png(image: np.ndarray) -> bytes:
-    """PNG of a walnut fragment's grey crop (enlarged by whole pixels for the page)."""
+    """PNG of a walnut fragment's grey crop, at its own pixels (the page enlarges it)."""
     a = np.asarray(image)
     if a.ndim != 2 or a.size == 0:
         raise ValueError(f"image must be a non-empty 2-D grey crop, got shape {a.shape}")
-    return to_png(_upscale(np.clip(a, 0, 255).astype(np.uint8)))
+    return to_png(np.clip(a, 0, 255).astype(np.uint8))
 
 
 def draw_boxes(rgb: np.ndarray, boxes: list[tuple[int, int, int, int]], colour=BOX_RGB, pad: int = 2) -> np.ndarray:

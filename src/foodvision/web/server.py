@@ -148,7 +148,7 @@ class LiveServer:
     channel_size : int
         Capacity of the lossy event channel.
     pump_hz : float
-        How often the server reads the channel.
+        How often the server reads the channel (and the page may change), Hz.
 
     Attributes
     ----------
@@ -160,7 +160,7 @@ class LiveServer:
 
     def __init__(self, host: str = "127.0.0.1", port: int = 0, *, public: bool = False, token: str | None = None,
                  assets: dict[str, Any] | None = None, run_id: str | None = None, channel_size: int = 64,
-                 pump_hz: float = 10.0) -> None:
+                 pump_hz: float = 2.0) -> None:
         _require_web()
         if token is None and host not in LOCAL_HOSTS:
             token = os.environ.get(TOKEN_ENV) or None
@@ -205,6 +205,7 @@ class LiveServer:
         sock.listen(64)
         self.port = sock.getsockname()[1]
         config = uvicorn.Config(build_app(self), log_config=None, access_log=False, lifespan="on",
+                                http="h11", ws="none",
                                 timeout_graceful_shutdown=2, log_level="warning")
         self._server = uvicorn.Server(config)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [sock]},

@@ -65,12 +65,17 @@ class LiveState:
         what the line uses (shown on the page).
     n_rejects : int
         Rejects (with pictures) kept for the page.
+    max_new_rejects : int
+        Pictures encoded per reading of the channel, at most (the newest).
     """
 
-    def __init__(self, channel: LossyChannel, *, assets: dict[str, Any] | None = None, n_rejects: int = 8) -> None:
+    def __init__(self, channel: LossyChannel, *, assets: dict[str, Any] | None = None, n_rejects: int = 8,
+                 max_new_rejects: int = 1) -> None:
         self.channel = channel
         self.assets = {k: dict(v) for k, v in (assets or {}).items()}
         self.n_rejects = int(n_rejects)
+        #: pictures encoded per reading of the channel at most (the newest; older ones are skipped)
+        self.max_new_rejects = int(max_new_rejects)
         self.images: dict[str, bytes] = {}
         self.version = 0
         self._gen = 0
@@ -127,7 +132,7 @@ class LiveState:
         for kind, ev, _t in events:
             if kind == "product":
                 changed |= self._product(ev)
-        for _, ev, _t in rejects[-self.n_rejects:]:          # older ones would scroll off anyway
+        for _, ev, _t in rejects[-self.max_new_rejects:]:     # lossy: the page shows the newest
             changed |= self._walnut_reject(ev)
         st = ch.latest("status")
         if st is not None and st is not self.status:
@@ -182,26 +187,38 @@ class LiveState:
         self._n_img += 1
         return f"r{self._gen}-{self._n_img}"
 
-    def _keep_reject(self, rec: dict[str, Any], png: bytes) -> None:
+    def _keep_reject(self, rec: dict[str, Any], picture: Any) -> None:
+        """Keep a reject; ``picture`` is PNG bytes or a callable making them (encoded on first request)."""
         if len(self.rejects) == self.rejects.maxlen:
             self.images.pop(self.rejects[0]["image"].rsplit("/", 1)[-1].removesuffix(".png"), None)
         key = self._key()
-        self.images[key] = png
+        self.images[key] = picture
         rec["image"] = f"img/{key}.png"
         self.rejects.append(rec)
+
+    def image_png(self, key: str) -> bytes | None:
+        """PNG of a kept reject (None if it scrolled off); encoded once, when first asked for."""
+        pic = self.images.get(key)
+        if callable(pic):
+            try:
+                pic = pic()
+            except Exception:  # a bad picture must not stop the view
+                self._log(logging.ERROR, "could not encode the picture %s", key, exc_info=True)
+                pic = None
+            if key in self.images:
+                self.images[key] = pic
+        return pic
 
     def _walnut_reject(self, ev: dict[str, Any]) -> bool:
         from foodvision.web.images import walnut_reject_png
 
-        try:
-            png = walnut_reject_png(ev["image"])
-        except Exception:  # a bad picture must not stop the view
-            self._log(logging.ERROR, "could not encode the picture of reject %s", ev.get("id"), exc_info=True)
+        img = ev.get("image")
+        if not hasattr(img, "shape") or len(img.shape) != 2:
+            self._log(logging.ERROR, "reject %s came without a 2-D picture", ev.get("id"))
             return False
         rec = {k: v for k, v in ev.items() if k != "image"}
-        h, w = ev["image"].shape[:2]
-        rec["size_px"] = [int(h), int(w)]
-        self._keep_reject(rec, png)
+        rec["size_px"] = [int(img.shape[0]), int(img.shape[1])]
+        self._keep_reject(rec, lambda: walnut_reject_png(img))
         return True
 
     def _product(self, p: dict[str, Any]) -> bool:

@@ -94,6 +94,7 @@
       d.className = "reject";
       var img = document.createElement("img");
       img.src = r.image;
+      if (r.line === "walnut") { img.className = "small"; }   // crops at their own pixels: enlarge
       img.alt = "reject " + r.id;
       var c = document.createElement("figcaption");
       c.textContent = caption(r);
