@@ -8,22 +8,26 @@ line (200 fragments/s, 1 m/s), with the same seed:
 * **none**: ``simulate_sort`` with no observer;
 * **pages**: ``simulate_sort`` with the live server's observer and ``--pages`` clients on
   the live stream.  A client does what the page does: it reads every frame of
-  ``/events`` and fetches each new reject picture (``/img/...``), and scrapes ``/metrics``
-  once a second.
-  The clients run in a separate process (a plant's browsers are on other machines);
+  ``/events`` and fetches each new reject picture (``/img/...``); besides the pages, a
+  Prometheus scrapes ``/metrics`` every 5 s.
+  The clients run in a separate process at the lowest priority (a plant's browsers are on
+  other machines);
   ``--browser`` uses headless chromium pages instead (on this machine: their CPU
   competes with the line).
 
 Throughput is ``fragments_per_s`` of the run's summary (objects over the sorter's
 processing seconds), the figure the line is judged by; the wall-clock rate is printed
-too.  Prints the median of each and the ratio pages / none (goal: >= 0.95).  Timings on
-a shared machine are noisy: the runs alternate so that both see the same load.
+too.  Prints the median of each, the ratio pages / none of the medians (goal: >= 0.95) and
+the median of the paired ratios, and the web thread's share of the process's CPU time
+(independent of the machine's load).  Timings on a shared machine are noisy: the runs
+alternate (in alternating order) so that both kinds see the same load.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -34,7 +38,7 @@ _CLIENT = r"""
 import json, sys, threading, time, urllib.request
 base, n, t_end = sys.argv[1], int(sys.argv[2]), time.monotonic() + float(sys.argv[3])
 def client():
-    seen, last_scrape = set(), 0.0
+    seen = set()
     try:
         r = urllib.request.urlopen(base + "events", timeout=30)
         buf = b""
@@ -51,14 +55,20 @@ def client():
                             urllib.request.urlopen(base + rej["image"], timeout=10).read()
                         except Exception:
                             pass
-                if time.monotonic() - last_scrape > 1.0:       # a (fast) Prometheus scrape
-                    last_scrape = time.monotonic()
-                    urllib.request.urlopen(base + "metrics", timeout=10).read()
                 if f.get("finished"):
                     break
     except Exception as exc:
         print("client:", exc, file=sys.stderr)
-ts = [threading.Thread(target=client) for _ in range(n)]
+def prometheus():
+    while time.monotonic() < t_end:        # scrapes every 5 s (a usual Prometheus: 15 s)
+        try:
+            body = urllib.request.urlopen(base + "metrics", timeout=10).read()
+        except Exception:
+            return
+        if b'state="finished"} 1.0' in body:
+            return
+        time.sleep(5.0)
+ts = [threading.Thread(target=client) for _ in range(n)] + [threading.Thread(target=prometheus)]
 [t.start() for t in ts]
 [t.join() for t in ts]
 """
@@ -115,17 +125,22 @@ def main(argv=None) -> int:
     rates: dict[str, list[float]] = {"none": [], "pages": []}
     walls: dict[str, list[float]] = {"none": [], "pages": []}
     dropped, web_cpu, proc_cpu = [], [], []
-    for k in range(a.repeats):
+    def plain():
         s = _run(model, a.seconds, a.seed)
         rates["none"].append(s["fragments_per_s"])
         walls["none"].append(s["fragments"] / s["wall_seconds"])
+
+    for k in range(a.repeats):
+        if k % 2 == 0:              # alternate the order: none, pages / pages, none / ...
+            plain()
         with LiveServer() as live, tempfile.TemporaryDirectory() as tmp:
             procs, drivers = [], []
             if a.browser:
                 drivers = _browsers(live.url, a.pages, tmp)
             else:
+                # niced: on a plant the browsers are on other machines and take no CPU from the line
                 procs.append(subprocess.Popen([sys.executable, "-c", _CLIENT, live.url, str(a.pages),
-                                               str(a.seconds * 20 + 60)]))
+                                               str(a.seconds * 20 + 60)], preexec_fn=lambda: os.nice(19)))
             t_end = time.monotonic() + 30
             while live.clients < a.pages and time.monotonic() < t_end:
                 time.sleep(0.05)
@@ -147,6 +162,8 @@ def main(argv=None) -> int:
             dropped.append(json.loads(m)["channel"]["dropped"])
         rates["pages"].append(s["fragments_per_s"])
         walls["pages"].append(s["fragments"] / s["wall_seconds"])
+        if k % 2 == 1:
+            plain()
         print(f"run {k + 1}/{a.repeats}: none {rates['none'][-1]:.1f} fragments/s, {a.pages} pages "
               f"({clients} connected) {rates['pages'][-1]:.1f} fragments/s", flush=True)
     med = {k: statistics.median(v) for k, v in rates.items()}
@@ -161,7 +178,9 @@ def main(argv=None) -> int:
           "; of the whole process: " + ", ".join(f"{p:.2f}" for p in proc_cpu) +
           f" (web share, median {statistics.median(w / p for w, p in zip(web_cpu, proc_cpu)):.3f}: the load-"
           "independent cost of the pages)")
-    print(f"ratio pages / none = {ratio:.3f} (goal >= 0.95)")
+    paired = statistics.median(p / n for p, n in zip(rates["pages"], rates["none"]))
+    print(f"median of the paired ratios (each pages run over its neighbouring none run) = {paired:.3f}")
+    print(f"ratio pages / none (of the medians) = {ratio:.3f} (goal >= 0.95)")
     return 0
 
 

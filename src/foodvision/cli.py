@@ -11,6 +11,7 @@ texture  : rotation-invariant texture features (issue 5)
 walnut   : walnut data, protocol, model and sorter (issues 7, 8)
 audit    : hash-chained audit logs
 demo     : the end-to-end demonstration on the embedded simulators
+serve    : the live operator page of a finished run (``--serve`` serves a running one)
 """
 
 from __future__ import annotations

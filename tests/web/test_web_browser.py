@@ -4,7 +4,7 @@ import shutil
 
 from webtools import ARTIFACTS, assert_shown_equals, page_metrics, prometheus, summary_value, wait_for
 
-from foodvision.web.server import LiveServer
+from foodvision.web.server import LiveServer, describe_asset
 from foodvision.web.state import FIGURES
 
 _LOADED_IMGS = ("return Array.from(document.querySelectorAll(arguments[0])).filter(function (i) {"
@@ -34,11 +34,12 @@ def _screenshot(driver, tmp_path, name):
     return p
 
 
-def test_walnut_page_shows_the_runs_summary_and_its_rejects(model, browser, tmp_path):
+def test_walnut_page_shows_the_runs_summary_and_its_rejects(model, model_path, browser, tmp_path):
     from foodvision.io.audit import AuditLog
     from foodvision.sorter.simulate import simulate_sort
 
-    with LiveServer(run_id="walnut-browser") as live:
+    assets = {"model": describe_asset(model_path, kind="model", sha256=model.sha256)}
+    with LiveServer(run_id="walnut-browser", assets=assets) as live:
         _open(browser, live)
         with AuditLog(tmp_path / "audit.jsonl") as audit:
             summary = simulate_sort(3.0, 1, model, audit=audit, observers=[live.observer])
@@ -62,6 +63,7 @@ def test_walnut_page_shows_the_runs_summary_and_its_rejects(model, browser, tmp_
         # the model in use
         assert _js(browser, "return document.querySelector('#assets dd').getAttribute('data-sha256')") \
             == summary["model_sha256"]
+        assert model_path.name in _js(browser, "return document.querySelector('#assets dd').textContent")
         _screenshot(browser, tmp_path, "web-walnut.png")
         assert sum(live.state.latency()["counts"]) == summary["fragments"]
 
@@ -72,7 +74,11 @@ def test_poultry_page_shows_the_inspection_its_rejects_and_the_strip(fillet_reco
     from foodvision.xray.run import inspect_recording
 
     rec, rig = fillet_recording
-    with LiveServer(run_id="poultry-browser") as live:
+    report = tmp_path / "truth_report" / "index.html"        # a calibration report beside the rig file
+    report.parent.mkdir()
+    report.write_text("<html><body><h1>calibration report</h1></body></html>")
+    assets = {"calibration": describe_asset(rig, kind="calibration", report=report)}
+    with LiveServer(run_id="poultry-browser", assets=assets) as live:
         _open(browser, live)
         with threadpool_limits(1):
             summary = inspect_recording(rec, rig, tmp_path / "out", report=False, observers=[live.observer])
@@ -82,7 +88,7 @@ def test_poultry_page_shows_the_inspection_its_rejects_and_the_strip(fillet_reco
             if k in summary:
                 assert_shown_equals(shown[k], summary[k], k)
         assert shown["accepted"] == str(summary["products"] - summary["rejected"])
-        assert shown["tick"] == str(summary["n_ticks"] - 1) or int(shown["tick"]) <= summary["n_ticks"]
+        assert int(shown["tick"]) == live.state.status["tick"] <= summary["n_ticks"]
         assert summary["rejected"] >= 1
         n_img = min(summary["rejected"], live.state.n_rejects)
         assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#rejects img") == n_img, 30)
@@ -91,6 +97,12 @@ def test_poultry_page_shows_the_inspection_its_rejects_and_the_strip(fillet_reco
         assert w > 2 * h
         assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#strip") == 1, 30), "the compensated strip is shown"
         assert _js(browser, "return document.getElementById('strip-box').hidden") is False
+        dd = _js(browser, "return document.querySelector('#assets dd').textContent")
+        assert rig.name in dd and assets["calibration"]["sha256"][:16] in dd
+        browser.find_element("link text", "report").click()
+        assert wait_for(lambda: "calibration report" in browser.page_source, 15)
+        browser.back()
+        assert wait_for(lambda: _js(browser, "return document.body.getAttribute('data-finished')") == "true", 30)
         m = prometheus(live.url)
         assert m[("foodvision_poultry_products_total", (("line", "poultry"),))] == summary["products"]
         assert m[("foodvision_decisions_total", (("decision", "reject"), ("line", "poultry")))] == summary["rejected"]

@@ -67,3 +67,36 @@ def test_the_binding_rule():
         with pytest.raises(ValueError, match="access token"):
             check_bind(other, public=True)
         assert check_bind(other, public=True, token="t0k3n") is True
+
+
+def test_without_the_web_extra_the_error_names_it(monkeypatch):
+    import sys
+
+    from foodvision.web.server import LiveServer
+
+    monkeypatch.setitem(sys.modules, "uvicorn", None)      # as if not installed
+    with pytest.raises(ImportError, match=r"foodvision\[web\]"):
+        LiveServer()
+
+
+def test_the_observer_keeps_the_lines_figures_in_the_channel():
+    from foodvision.web.observer import LATENCY_BOUNDS_MS, WebObserver
+
+    class D:
+        def __init__(self, ms):
+            self.latency_ms = ms
+
+    ch = LossyChannel(4)
+    obs = WebObserver(ch, run_id="r1")
+    obs.run_start({"line": "walnut"})
+    assert ch.latest("run_start")[1]["run_id"] == "r1"
+    obs.decisions([D(0.1), D(3.0), D(float("nan")), D(5000.0)])
+    obs.status({"fragments": 4, "state": "running"})
+    st = ch.latest("status")
+    assert st["fragments"] == 4 and sum(st["latency_counts"]) == 3
+    assert st["latency_counts"][0] == 1 and st["latency_counts"][len(LATENCY_BOUNDS_MS)] == 1
+    for i in range(10):
+        obs.reject_image({"id": i})
+    assert [e[1]["id"] for e in ch.drain()] == [6, 7, 8, 9] and ch.dropped == 6
+    obs.run_end({"fragments": 4})
+    assert ch.latest("summary") == {"fragments": 4}

@@ -119,6 +119,7 @@ def build_app(live: Any):
             except Exception:
                 logger.exception("live view: error reading the line's channel", extra={"run_id": state.run_id})
             await asyncio.sleep(live.pump_interval)
+        ev.set()                # the streams see the server closing
 
     @contextlib.asynccontextmanager
     async def lifespan(app):
@@ -167,24 +168,20 @@ def build_app(live: Any):
             live.clients += 1
             logger.info("live stream %s from %s (%d connected)", "reconnected" if again else "opened", client,
                         live.clients, extra={"run_id": state.run_id})
-            sent, quiet = -1, 0.0
+            sent = -1
             try:
                 yield "retry: 2000\n\n"
                 while not live.closing:
                     if state.version != sent:
                         text = frame_text()
                         sent = cache["version"]
-                        quiet = 0.0
                         yield f"id: {sent}\nevent: frame\ndata: {text}\n\n"
                         continue
                     ev.clear()
-                    try:
-                        await asyncio.wait_for(ev.wait(), timeout=0.5)
+                    try:        # woken by a new frame only (each wake-up takes the GIL from the line)
+                        await asyncio.wait_for(ev.wait(), timeout=_HEARTBEAT_S)
                     except asyncio.TimeoutError:
-                        quiet += 0.5
-                        if quiet >= _HEARTBEAT_S:
-                            quiet = 0.0
-                            yield ": keep-alive\n\n"
+                        yield ": keep-alive\n\n"
             finally:
                 live.clients -= 1
                 logger.info("live stream from %s closed (%d connected)", client, live.clients,

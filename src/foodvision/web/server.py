@@ -128,6 +128,23 @@ def describe_asset(path: str | os.PathLike | None, *, kind: str, sha256: str | N
     return out
 
 
+def _quiet_server(uvicorn):
+    """uvicorn's server class, its housekeeping loop waking once a second instead of ten times.
+
+    The server shares the interpreter with the line: each wake-up of its thread takes the GIL
+    from the line's thread, so the server wakes only when there is work (a new frame, a
+    request) and once a second to check for shutdown.
+    """
+    import asyncio
+
+    class QuietServer(uvicorn.Server):
+        async def main_loop(self) -> None:
+            while not await self.on_tick(0):        # tick 0: uvicorn refreshes its Date header
+                await asyncio.sleep(1.0)
+
+    return QuietServer
+
+
 class LiveServer:
     """The operator's page of one line, served from a background thread.
 
@@ -207,7 +224,7 @@ class LiveServer:
         config = uvicorn.Config(build_app(self), log_config=None, access_log=False, lifespan="on",
                                 http="h11", ws="none",
                                 timeout_graceful_shutdown=2, log_level="warning")
-        self._server = uvicorn.Server(config)
+        self._server = _quiet_server(uvicorn)(config)
         self._thread = threading.Thread(target=self._server.run, kwargs={"sockets": [sock]},
                                         name="foodvision-web", daemon=True)
         self._thread.start()
