@@ -125,6 +125,7 @@
     histogram(f.latency);
     assets(f.assets || {});
     $("threshold").textContent = fmt(f.threshold, "rate");
+    $("threshold-box").hidden = f.threshold === null || f.threshold === undefined;
     $("dropped").textContent = String(f.channel.dropped);
     $("offered").textContent = String(f.channel.offered);
     if (f.strip) { $("strip-box").hidden = false; $("strip").src = f.strip; }
