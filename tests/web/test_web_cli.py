@@ -15,7 +15,8 @@ def test_walnut_sort_serves_the_page_and_keeps_its_json(model_path, tmp_path):
     res = CliRunner().invoke(main, ["walnut", "sort", "--simulate", "--seconds", "1", "--model", str(model_path),
                                     "--out", str(tmp_path / "runs"), "--json", "--serve", "127.0.0.1:0"])
     assert res.exit_code == 0, res.output
-    s = json.loads(res.stdout)
+    s = json.loads(res.stdout.strip().splitlines()[-1])      # stderr (the page's address) may be mixed in
+    assert "live page: http://127.0.0.1:" in res.output
     assert s["fragments"] > 0 and (tmp_path / "runs" / "run-001" / "summary.json").is_file()
     assert not [t for t in threading.enumerate() if t.name == "foodvision-web"], "the server stopped"
 
@@ -34,7 +35,7 @@ def test_serving_beyond_loopback_needs_the_flag_and_a_token(model_path, tmp_path
 def test_a_finished_walnut_run_is_served_from_its_folder(model_path, tmp_path):
     res = CliRunner().invoke(main, ["walnut", "sort", "--simulate", "--seconds", "1", "--model", str(model_path),
                                     "--out", str(tmp_path), "--json"])
-    s = json.loads(res.stdout)
+    s = json.loads(res.stdout.strip().splitlines()[-1])      # stderr (the page's address) may be mixed in
     run = tmp_path / "run-001"
     live = LiveServer(run_id=run.name)
     assert _replay(live, run) == "walnut"

@@ -45,6 +45,8 @@ def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[s
                echo=None):
     """Start the live server asked for by the ``--serve`` options (None without ``--serve``).
 
+    Its address is printed with ``echo`` (default: to stderr, so that ``--json`` keeps stdout).
+
     Raises
     ------
     click.UsageError
@@ -62,8 +64,7 @@ def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[s
         live.start()
     except (ValueError, ImportError, OSError) as exc:
         raise click.UsageError(f"--serve: {exc}") from None
-    if echo is not None:
-        echo(f"live page: {live.url}  (metrics: {live.url.split('?')[0]}metrics)")
+    (echo or (lambda m: click.echo(m, err=True)))(f"live page: {live.url}  (metrics: {live.url.split('?')[0]}metrics)")
     return live
 
 

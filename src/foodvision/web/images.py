@@ -156,7 +156,8 @@ class Strip:
         s = self.step
         lo = self.last_tick - self.window
         ulo = int(self.u_lo or 0)
-        img = np.full((self.window // s, (self.u_hi - ulo) // s + 1), np.nan, np.float32)   # (tick, u): NaN = no product
+        # (tick, u); NaN where no product is
+        img = np.full((self.window // s, (self.u_hi - ulo) // s + 1), np.nan, np.float32)
         boxes = []
         for t0, u0, R, bx in self.pieces:
             sub = R[::s, ::s]

@@ -335,7 +335,8 @@ class LiveState:
             "figures": self.figures(),
             "labels": [[k, lab, kind] for k, lab, kind in FIGURES.get(self.line or "", [])],
             "latency": self.latency(), "position": self.position(),
-            "rejects": list(self.rejects), "strip": ("strip.png?v=%d" % self.strip.version) if self.strip.pieces else None,
+            "rejects": list(self.rejects),
+            "strip": f"strip.png?v={self.strip.version}" if self.strip.pieces else None,
             "assets": assets, "threshold": self.meta.get("threshold"),
             "channel": {"offered": self.channel.offered, "dropped": self.channel.dropped},
         }

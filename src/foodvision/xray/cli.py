@@ -112,4 +112,4 @@ def _start_page(web: dict, recording, rig_json, out, err):
                                             "index.html")}
     rec = Path(recording)
     run_id = Path(out).name if out else rec.name + "-inspection"
-    return start_live(web, run_id=run_id, assets=assets, echo=err.print)
+    return start_live(web, run_id=run_id, assets=assets)
