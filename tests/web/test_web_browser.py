@@ -1,6 +1,9 @@
 """The live page in a real browser (Debian's chromium, headless) during a simulated sort and inspection."""
 
+import json
 import shutil
+
+import numpy as np
 
 from webtools import ARTIFACTS, assert_shown_equals, page_metrics, prometheus, summary_value, wait_for
 
@@ -17,12 +20,14 @@ def _js(driver, script, *args):
 
 def _open(driver, live):
     driver.get(live.url)
-    assert wait_for(lambda: _js(driver, "return document.getElementById('conn').textContent") == "live", 30)
+    assert wait_for(lambda: _js(driver, "return document.getElementById('conn').textContent") == "live", 60), \
+        "the page did not connect to the live stream"
 
 
 def _wait_finished(driver, live):
-    assert live.wait_finished(15)
-    assert wait_for(lambda: _js(driver, "return document.body.getAttribute('data-finished')") == "true", 30)
+    assert live.wait_finished(15), "the server did not see the end of the run"
+    assert wait_for(lambda: _js(driver, "return document.body.getAttribute('data-finished')") == "true", 60), \
+        "the page did not show the end of the run"
 
 
 def _screenshot(driver, tmp_path, name):
@@ -54,12 +59,17 @@ def test_walnut_page_shows_the_runs_summary_and_its_rejects(model, model_path, b
         # the last rejects with their fragment crops, scores and nozzles
         n_img = min(summary["rejected"], live.state.n_rejects)
         assert n_img > 0
-        assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#rejects img") == n_img, 30)
+        assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#rejects img") == n_img, 60), \
+            (n_img, _js(browser, _LOADED_IMGS, "#rejects img"), len(live.state.rejects))
         caps = _js(browser, "return Array.from(document.querySelectorAll('#rejects figcaption'))"
                             ".map(function (c) { return c.textContent; })")
-        assert all("score" in c and "nozzles" in c for c in caps)
-        last = live.state.rejects[-1]
-        assert f"#{last['id']} " in caps[0] and f"{last['nozzles'][0]}\u2013{last['nozzles'][1]}" in caps[0]
+        # the run's last rejects (from its audit log), newest first, with their scores and nozzles
+        log = [json.loads(x) for x in open(tmp_path / "audit.jsonl")]
+        last = [r for r in log if r.get("type") == "decision" and r["decision"] == "reject"][-n_img:][::-1]
+        assert [c.split(" ")[0] for c in caps] == [f"#{r['fragment_id']}" for r in last]
+        for c, r in zip(caps, last):
+            assert r["reason"] in c and "score" in c
+            assert (f"nozzles {r['nozzles'][0]}\u2013{r['nozzles'][1]}" if r["nozzles"] else "nozzles none") in c
         # the model in use
         assert _js(browser, "return document.querySelector('#assets dd').getAttribute('data-sha256')") \
             == summary["model_sha256"]
@@ -91,18 +101,24 @@ def test_poultry_page_shows_the_inspection_its_rejects_and_the_strip(fillet_reco
         assert int(shown["tick"]) == live.state.status["tick"] <= summary["n_ticks"]
         assert summary["rejected"] >= 1
         n_img = min(summary["rejected"], live.state.n_rejects)
-        assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#rejects img") == n_img, 30)
-        # X-ray, range and compensated crops side by side: three panels wide
+        assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#rejects img") == n_img, 60), \
+            (n_img, _js(browser, _LOADED_IMGS, "#rejects img"), len(live.state.rejects))
+        # X-ray, range and compensated crops side by side (the newest reject first)
         w, h = _js(browser, "var i = document.querySelector('#rejects img'); return [i.naturalWidth, i.naturalHeight];")
-        assert w > 2 * h
+        newest = live.state.rejects[-1]
+        with np.load(tmp_path / "out" / "crops" / f"product_{newest['id']:05d}.npz") as z:
+            rows, cols = z["A"].shape
+        step = -(-rows // 320)
+        assert (w, h) == (3 * -(-cols // step) + 8, -(-rows // step)), (w, h, rows, cols)
         assert wait_for(lambda: _js(browser, _LOADED_IMGS, "#strip") == 1, 30), "the compensated strip is shown"
         assert _js(browser, "return document.getElementById('strip-box').hidden") is False
         dd = _js(browser, "return document.querySelector('#assets dd').textContent")
         assert rig.name in dd and assets["calibration"]["sha256"][:16] in dd
         browser.find_element("link text", "report").click()
-        assert wait_for(lambda: "calibration report" in browser.page_source, 15)
+        assert wait_for(lambda: "calibration report" in browser.page_source, 30), "the report link"
         browser.back()
-        assert wait_for(lambda: _js(browser, "return document.body.getAttribute('data-finished')") == "true", 30)
+        assert wait_for(lambda: _js(browser, "return document.body.getAttribute('data-finished')") == "true", 60), \
+            "the page after going back"
         m = prometheus(live.url)
         assert m[("foodvision_poultry_products_total", (("line", "poultry"),))] == summary["products"]
         assert m[("foodvision_decisions_total", (("decision", "reject"), ("line", "poultry")))] == summary["rejected"]

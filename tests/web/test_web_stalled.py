@@ -10,8 +10,9 @@ from webtools import state, wait_for
 
 from foodvision.web.server import LiveServer
 
-# a deadline far beyond the decision latency: no decision can be late, so decisions depend only on the data
-NOZZLE_MM = 400.0
+# a light line (50 fragments/s) with a deadline of 1 s: even on a loaded machine the sorter keeps up and no
+# decision is late, so the decisions depend only on the data
+LINE = {"arrival_rate_hz": 50.0, "nozzle_distance_mm": 1000.0}
 # the fields of a decision that do not depend on wall time
 FIELDS = ("fragment_id", "tick0", "tick1", "position", "area_px", "parts", "score", "part_scores", "threshold",
           "decision", "reason", "nozzles", "open_tick", "close_tick", "late", "flags")
@@ -32,8 +33,7 @@ def _run(model, audit_path, observers=None):
     from foodvision.sorter.simulate import simulate_sort
 
     with AuditLog(audit_path) as audit:
-        return simulate_sort(2.0, 5, model, line_config=LineConfig(nozzle_distance_mm=NOZZLE_MM), audit=audit,
-                             observers=observers)
+        return simulate_sort(3.0, 5, model, line_config=LineConfig(**LINE), audit=audit, observers=observers)
 
 
 def test_a_stalled_client_does_not_change_the_decisions(model, tmp_path):

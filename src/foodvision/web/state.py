@@ -66,7 +66,9 @@ class LiveState:
     n_rejects : int
         Rejects (with pictures) kept for the page.
     max_new_rejects : int
-        Pictures encoded per reading of the channel, at most (the newest).
+        New rejects shown per reading of the channel while the line runs, at most (the
+        newest; the others are skipped, which bounds what the browsers fetch).  When the run
+        ends the page shows its last ``n_rejects`` rejects.
     """
 
     def __init__(self, channel: LossyChannel, *, assets: dict[str, Any] | None = None, n_rejects: int = 8,
@@ -94,6 +96,7 @@ class LiveState:
         self.status: dict[str, Any] = {}
         self.summary: dict[str, Any] | None = None
         self.rejects: deque[dict[str, Any]] = deque(maxlen=self.n_rejects)
+        self._raw: deque[dict[str, Any]] = deque(maxlen=self.n_rejects)     # walnut reject events, newest
         self.images = {}
         self.strip = Strip()
         self._strip_png: bytes | None = None
@@ -132,6 +135,8 @@ class LiveState:
         for kind, ev, _t in events:
             if kind == "product":
                 changed |= self._product(ev)
+        for _, ev, _t in rejects:
+            self._raw.append(ev)                                 # the newest, kept raw (no encoding)
         for _, ev, _t in rejects[-self.max_new_rejects:]:     # lossy: the page shows the newest
             changed |= self._walnut_reject(ev)
         st = ch.latest("status")
@@ -143,6 +148,11 @@ class LiveState:
         sm = ch.latest("summary")
         if sm is not None and self.summary is None:
             self.summary = sm
+            if self._raw:                   # at the end, the page shows the run's last rejects exactly
+                self.rejects.clear()
+                self.images = {}
+                for ev in self._raw:
+                    self._walnut_reject(ev)
             final = ch.latest("final_latency_counts")
             if final is not None:
                 self.status = {**self.status, "latency_counts": final[0], "latency_sum_s": final[1]}
