@@ -12,6 +12,7 @@ walnut   : walnut data, protocol, model and sorter (issues 7, 8)
 audit    : hash-chained audit logs
 records  : the results database: query, lot reports, migrations
 demo     : the end-to-end demonstration on the embedded simulators
+serve    : the live operator page of a finished run (``--serve`` serves a running one)
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "records": ("foodvision.records.cli", "records", "Production records: query and report the results database."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
     "plc": ("foodvision.plc.cli", "plc", "PLC link: OPC UA / Modbus TCP simulator servers."),
+    "serve": ("foodvision.web.cli", "serve", "Serve the live operator page of a finished run."),
 }
 
 

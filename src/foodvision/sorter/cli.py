@@ -11,6 +11,7 @@ import click
 from foodvision.io.atomic import new_run_dir
 from foodvision.plc.cli import plc_option
 from foodvision.records.options import db_options, records_line, records_observer
+from foodvision.web.cli import finish_live, serve_options
 
 __all__ = ["sort"]
 
@@ -60,13 +61,14 @@ __all__ = ["sort"]
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
 @db_options
 @plc_option
+@serve_options
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
          line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
          db: str | None = None, line_id: str | None = None, lot: str | None = None,
-         product_code: str | None = None, plc_uri: str | None = None) -> None:
+         product_code: str | None = None, plc_uri: str | None = None, **web) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -139,6 +141,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
     rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
 
+    mpath = None
     if model_path is not None:
         try:
             model = WalnutModel.load(model_path)
@@ -168,7 +171,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    observers = [rec] if rec is not None else []
+    page = _start_page(web, run_dir, model, model_path or mpath, err)
+    observers = [o for o in (rec, page and page.observer) if o is not None]
     if plc_uri is not None and not simulate:
         raise click.UsageError("--plc runs the whole loop on the simulated line: give it with --simulate")
     from foodvision.plc.loop import plc_actuator
@@ -221,17 +225,19 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                     task = prog.add_task("sorting (blocks)", total=n_blocks)
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
                                             audit=audit, line=camera_line, observers=observers,
-                                            actuator=actuator, progress=lambda done, total: prog.update(task, completed=done,
+                                            actuator=actuator,
+                                            progress=lambda done, total: prog.update(task, completed=done,
                                                                                      total=total))
         if camera_line is not None:
             summary["camera"] = camera_line.describe()["camera"]
     finally:
         if camera_line is not None:
             camera_line.close()
-    _finish(summary, ap, run_dir, model_path, as_json, rec)
+    _finish(summary, ap, run_dir, model_path, as_json, rec, page, web, err)
 
 
-def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool, rec) -> None:
+def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool, rec, page, web,
+            err) -> None:
     from rich.console import Console
 
     from foodvision.io.atomic import atomic_write_json
@@ -243,6 +249,7 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
     if rec is not None:
         summary["records"] = rec.close()
     atomic_write_json(run_dir / "summary.json", summary)
+    finish_live(page, web, echo=err.print)
     if as_json:
         click.echo(json.dumps(summary, default=str, allow_nan=True))
     else:
@@ -258,3 +265,16 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
         if rec is not None:
             out.print(records_line(summary["records"]))
     sys.exit(0)
+
+
+def _start_page(web: dict, run_dir: Path, model, model_file, err):
+    """The live page of ``--serve`` (None without it)."""
+    from foodvision.web.cli import start_live
+    from foodvision.web.server import describe_asset
+
+    if not web.get("serve"):
+        return None
+    mf = Path(model_file) if model_file else None
+    report = mf.with_name(mf.stem + "_report") / "index.html" if mf else None
+    assets = {"model": describe_asset(mf, kind="model", sha256=model.sha256, report=report)}
+    return start_live(web, run_id=run_dir.name, assets=assets)

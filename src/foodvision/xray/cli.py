@@ -9,6 +9,7 @@ import click
 
 from foodvision.plc.cli import plc_option
 from foodvision.records.options import db_options, records_line, records_observer
+from foodvision.web.cli import finish_live, serve_options
 
 __all__ = ["inspect"]
 
@@ -61,8 +62,9 @@ def _table(console, s: dict) -> None:
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
               help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
+@serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False):
+            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -79,9 +81,10 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
     rec = records_observer(db, Path(out) if out else Path(recording).with_name(Path(recording).name + "-inspection"),
                            line_id=line_id, lot=lot, product_code=product_code, calibration_file=rig_json)
+    page = _start_page(web, recording, rig_json, out, err)
     try:
         with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs:
-            obs = [o for o in (rec, plc_obs) if o is not None] or None
+            obs = [o for o in (rec, plc_obs, page and page.observer) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                       segment=segment, force=force, report=not no_report, observers=obs)
@@ -101,12 +104,32 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
         err.print(f"[red]error:[/red] {exc}")
         if rec is not None:
             rec.close()
+        if page is not None:
+            page.stop()
         sys.exit(2)
     if rec is not None:
         s["records"] = rec.close()
+    finish_live(page, web, echo=err.print)
     if as_json:
         click.echo(json.dumps(s, default=float))
     else:
         _table(Console(), s)
         if rec is not None:
             Console().print(records_line(s["records"]))
+
+
+def _start_page(web: dict, recording, rig_json, out, err):
+    """The live page of ``--serve`` (None without it)."""
+    from pathlib import Path
+
+    from foodvision.web.cli import start_live
+    from foodvision.web.server import describe_asset
+
+    if not web.get("serve"):
+        return None
+    rj = Path(rig_json)
+    assets = {"calibration": describe_asset(rj, kind="calibration", report=rj.with_name(rj.stem + "_report") /
+                                            "index.html")}
+    rec = Path(recording)
+    run_id = Path(out).name if out else rec.name + "-inspection"
+    return start_live(web, run_id=run_id, assets=assets)

@@ -155,7 +155,8 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     products = []
     obs = ObserverSet(observers)
     obs.run_start({"line": "poultry", "recording": str(rec), "n_ticks": seg.n_ticks, "pitch_mm": pitch,
-                   "belt_speed_m_s": belt_speed_m_s, "rig_sha256": rig.get("sha256")})
+                   "belt_speed_m_s": belt_speed_m_s, "rig_sha256": rig.get("sha256"),
+                   "crops_dir": str(out / "crops")})
     logger.info("inspecting %s (%d ticks, sheet delay %s) into %s", rec, seg.n_ticks,
                 "applied" if reg is not None else "not applied", out)
     with AuditLog(audit_path, fsync=False) as audit:

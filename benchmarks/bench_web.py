@@ -1,0 +1,188 @@
+"""Throughput of the walnut sorter with three live pages connected, against none.
+
+Run:  python benchmarks/bench_web.py [--seconds 3] [--repeats 3] [--pages 3] [--browser]
+
+In the same run, alternately (none, pages, none, pages, ...), on the default simulated
+line (200 fragments/s, 1 m/s), with the same seed:
+
+* **none**: ``simulate_sort`` with no observer;
+* **pages**: ``simulate_sort`` with the live server's observer and ``--pages`` clients on
+  the live stream.  A client does what the page does: it reads every frame of
+  ``/events`` and fetches each new reject picture (``/img/...``); besides the pages, a
+  Prometheus scrapes ``/metrics`` every 5 s.
+  The clients run in a separate process at the lowest priority (a plant's browsers are on
+  other machines);
+  ``--browser`` uses headless chromium pages instead (on this machine: their CPU
+  competes with the line).
+
+Throughput is ``fragments_per_s`` of the run's summary (objects over the sorter's
+processing seconds), the figure the line is judged by; the wall-clock rate is printed
+too.  Prints the median of each, the ratio pages / none of the medians (goal: >= 0.95) and
+the median of the paired ratios, and the web thread's share of the process's CPU time
+(independent of the machine's load).  Timings on a shared machine are noisy: the runs
+alternate (in alternating order) so that both kinds see the same load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+import urllib.request
+
+_CLIENT = r"""
+import json, sys, threading, time, urllib.request
+base, n, t_end = sys.argv[1], int(sys.argv[2]), time.monotonic() + float(sys.argv[3])
+def client():
+    seen = set()
+    try:
+        r = urllib.request.urlopen(base + "events", timeout=30)
+        buf = b""
+        while time.monotonic() < t_end:
+            line = r.readline()
+            if not line:
+                break
+            if line.startswith(b"data: "):
+                f = json.loads(line[6:])
+                for rej in f.get("rejects", []):
+                    if rej["image"] not in seen:
+                        seen.add(rej["image"])
+                        try:
+                            urllib.request.urlopen(base + rej["image"], timeout=10).read()
+                        except Exception:
+                            pass
+                if f.get("finished"):
+                    break
+    except Exception as exc:
+        print("client:", exc, file=sys.stderr)
+def prometheus():
+    while time.monotonic() < t_end:        # scrapes every 5 s (a usual Prometheus: 15 s)
+        try:
+            body = urllib.request.urlopen(base + "metrics", timeout=10).read()
+        except Exception:
+            return
+        if b'state="finished"} 1.0' in body:
+            return
+        time.sleep(5.0)
+ts = [threading.Thread(target=client) for _ in range(n)] + [threading.Thread(target=prometheus)]
+[t.start() for t in ts]
+[t.join() for t in ts]
+"""
+
+
+def _thread_cpu(tid: int) -> float:
+    """CPU seconds (user + system) used so far by this process's thread ``tid`` (native id; Linux /proc)."""
+    import os
+
+    with open(f"/proc/self/task/{tid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _run(model, seconds: float, seed: int, observers=None) -> dict:
+    from foodvision.sorter.simulate import simulate_sort
+
+    return simulate_sort(seconds, seed, model, observers=observers)
+
+
+def _browsers(url: str, n: int, tmp: str):
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    drivers = []
+    for i in range(n):
+        o = webdriver.ChromeOptions()
+        for a in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  f"--user-data-dir={tmp}/p{i}"):
+            o.add_argument(a)
+        d = webdriver.Chrome(service=Service("/usr/bin/chromedriver"), options=o)
+        d.get(url)
+        drivers.append(d)
+    return drivers
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=3.0, help="belt seconds per run")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each kind")
+    ap.add_argument("--pages", type=int, default=3, help="connected pages")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--browser", action="store_true", help="headless chromium pages instead of stream clients")
+    a = ap.parse_args(argv)
+
+    import tempfile
+
+    from foodvision.sorter.training import train_default_model
+    from foodvision.web.server import LiveServer
+
+    model = train_default_model(n_fragments=120, seed=0)
+    _run(model, 0.5, a.seed)                      # warm caches and compiled kernels
+    rates: dict[str, list[float]] = {"none": [], "pages": []}
+    walls: dict[str, list[float]] = {"none": [], "pages": []}
+    dropped, web_cpu, proc_cpu = [], [], []
+    def plain():
+        s = _run(model, a.seconds, a.seed)
+        rates["none"].append(s["fragments_per_s"])
+        walls["none"].append(s["fragments"] / s["wall_seconds"])
+
+    for k in range(a.repeats):
+        if k % 2 == 0:              # alternate the order: none, pages / pages, none / ...
+            plain()
+        with LiveServer() as live, tempfile.TemporaryDirectory() as tmp:
+            procs, drivers = [], []
+            if a.browser:
+                drivers = _browsers(live.url, a.pages, tmp)
+            else:
+                # niced: on a plant the browsers are on other machines and take no CPU from the line
+                procs.append(subprocess.Popen([sys.executable, "-c", _CLIENT, live.url, str(a.pages),
+                                               str(a.seconds * 20 + 60)], preexec_fn=lambda: os.nice(19)))
+            t_end = time.monotonic() + 30
+            while live.clients < a.pages and time.monotonic() < t_end:
+                time.sleep(0.05)
+            clients = live.clients
+            c0, p0 = _thread_cpu(live._thread.native_id), time.process_time()
+            s = _run(model, a.seconds, a.seed, observers=[live.observer])
+            live.wait_finished(10)
+            web_cpu.append(_thread_cpu(live._thread.native_id) - c0)
+            proc_cpu.append(time.process_time() - p0)
+            for p in procs:
+                try:
+                    p.wait(60)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+            for d in drivers:
+                d.quit()
+            m = urllib.request.urlopen(live.url + "state.json", timeout=10).read()
+            dropped.append(json.loads(m)["channel"]["dropped"])
+        rates["pages"].append(s["fragments_per_s"])
+        walls["pages"].append(s["fragments"] / s["wall_seconds"])
+        if k % 2 == 1:
+            plain()
+        print(f"run {k + 1}/{a.repeats}: none {rates['none'][-1]:.1f} fragments/s, {a.pages} pages "
+              f"({clients} connected) {rates['pages'][-1]:.1f} fragments/s", flush=True)
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    medw = {k: statistics.median(v) for k, v in walls.items()}
+    ratio = med["pages"] / med["none"]
+    print(f"throughput (fragments / processing s), median of {a.repeats}: none {med['none']:.1f}, "
+          f"{a.pages} pages {med['pages']:.1f}")
+    print(f"wall-clock rate (fragments / wall s, includes the simulator's rendering): none {medw['none']:.1f}, "
+          f"{a.pages} pages {medw['pages']:.1f}")
+    print(f"events the live view skipped per run: {dropped}")
+    print("CPU seconds of the web server's thread per run: " + ", ".join(f"{w:.2f}" for w in web_cpu) +
+          "; of the whole process: " + ", ".join(f"{p:.2f}" for p in proc_cpu) +
+          f" (web share, median {statistics.median(w / p for w, p in zip(web_cpu, proc_cpu)):.3f}: the load-"
+          "independent cost of the pages)")
+    paired = statistics.median(p / n for p, n in zip(rates["pages"], rates["none"]))
+    print(f"median of the paired ratios (each pages run over its neighbouring none run) = {paired:.3f}")
+    print(f"ratio pages / none (of the medians) = {ratio:.3f} (goal >= 0.95)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
