@@ -1,6 +1,5 @@
 """Test-suite configuration shared by every subsystem."""
 
-import os
 import sys
 from pathlib import Path
 
@@ -18,5 +17,6 @@ for _sub in sorted(p for p in _TESTS.iterdir() if p.is_dir() and not p.name.star
     if str(_sub) not in sys.path:
         sys.path.insert(1, str(_sub))
 
-# the shared reference data (sibling of the repository checkout)
-SHARED = Path(os.environ.get("FOODVISION_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+#: Reference data of the suite (Willson's Tsai data, the rotated Brodatz tiles), shipped in
+#: tests/data with their sources and licences (tests/data/README.md).
+DATA = _TESTS / "data"

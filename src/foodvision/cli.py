@@ -5,21 +5,28 @@ mounts them, so that ``foodvision --help`` stays fast (groups are imported lazil
 
 Groups
 ------
-calib    : calibration of single cameras from point correspondences (issue 2)
-rig      : the X-ray + laser rig: simulate, calibrate, inspect (issues 3, 4)
-texture  : rotation-invariant texture features (issue 5)
-walnut   : walnut data, protocol, model and sorter (issues 7, 8)
+calib    : calibration of single cameras from point correspondences (Tsai CCD, X-ray line-scan)
+rig      : the X-ray + laser rig: simulate, calibrate, inspect
+texture  : rotation-invariant texture features
+walnut   : walnut data, protocol, model and sorter
 audit    : hash-chained audit logs
 demo     : the end-to-end demonstration on the embedded simulators
+
+Options of the top-level group set up logging for every command (:mod:`foodvision._log`):
+``-v/--verbose`` (repeatable: INFO, then DEBUG; default WARNING, on stderr),
+``--log-file PATH`` (append to PATH) and ``--log-json`` (one JSON object per line).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 
 import click
 
-from foodvision import __version__
+from foodvision import __version__, _log
+
+logger = logging.getLogger(__name__)
 
 # name -> (module, attribute, short help)
 _GROUPS: dict[str, tuple[str, str, str]] = {
@@ -61,8 +68,22 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup, lazy_commands=_GROUPS, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="foodvision")
-def main() -> None:
+@click.option("-v", "--verbose", count=True,
+              help="Log more on stderr: -v INFO, -vv DEBUG (default: warnings and errors only).")
+@click.option("--log-file", type=click.Path(dir_okay=False, writable=True), default=None, metavar="PATH",
+              help="Also append the log (INFO and above; DEBUG with -vv) to PATH; never truncated.")
+@click.option("--log-json", is_flag=True,
+              help="Write the log as one JSON object per line (time, level, logger, message, extra fields).")
+@click.pass_context
+def main(ctx: click.Context, verbose: int, log_file: str | None, log_json: bool) -> None:
     """foodvision: X-ray + laser poultry inspection and backlit walnut sorting."""
+    try:
+        _log.configure(verbose, log_file, log_json)
+    except (ValueError, OSError) as exc:
+        raise click.BadParameter(str(exc), param_hint="'--log-file'") from exc
+    ctx.call_on_close(_log.reset)
+    logger.debug("foodvision %s: command %s", __version__, ctx.invoked_subcommand,
+                 extra={"command": ctx.invoked_subcommand})
 
 
 # Groups whose commands come from several subsystems.

@@ -4,11 +4,17 @@ Each subsystem contributes one section through a module with a function
 ``run(console, out, seed, quick) -> dict`` (``out`` a folder it may write into,
 the returned dict a JSON-able summary).  Sections run in data-flow order; a
 failing section is reported and the demo continues, exiting non-zero at the end.
+
+Besides the console tables, the demo logs (logger ``foodvision.demo``) the start of the
+run and the end of every section at INFO, and a failing section at ERROR with its
+traceback; each record carries ``run_id`` (the run folder's name) and, per section,
+``section``, ``status`` and ``seconds`` as ``extra`` fields (``foodvision -v --log-json demo``).
 """
 
 from __future__ import annotations
 
 import importlib
+import logging
 import sys
 import time
 import traceback
@@ -19,9 +25,12 @@ from rich.console import Console
 
 from foodvision.io.atomic import atomic_write_json, new_run_dir
 
+logger = logging.getLogger(__name__)
+
 # (key, title, module): module.run(console=..., out=..., seed=..., quick=...)
 SECTIONS: list[tuple[str, str, str]] = [
-    ("calibration_points", "Calibration from point correspondences (Tsai CCD + X-ray line-scan)", "foodvision.camera._demo"),
+    ("calibration_points", "Calibration from point correspondences (Tsai CCD + X-ray line-scan)",
+     "foodvision.camera._demo"),
     ("rig", "Digital twin of the X-ray + laser rig: simulate and calibrate from images", "foodvision.rig._demo"),
     ("inspection", "Thickness-compensated contaminant detection on the poultry line", "foodvision.xray._demo"),
     ("walnut", "Backlit walnut: texture features, SVM-RFE and the protocol of section 5.5", "foodvision.walnut._demo"),
@@ -42,6 +51,9 @@ def demo(out_base: str, seed: int, only: tuple[str, ...], full: bool) -> None:
     run_dir = new_run_dir(Path(out_base))
     console.rule("[bold]foodvision demo")
     console.print(f"output folder: {run_dir}")
+    run_id = run_dir.name
+    logger.info("demo %s started in %s (seed %d, %s)", run_id, run_dir, seed, "full" if full else "quick",
+                extra={"run_id": run_id})
     summary: dict[str, object] = {"seed": seed, "sections": {}}
     failed = []
     for key, title, module in SECTIONS:
@@ -59,7 +71,11 @@ def demo(out_base: str, seed: int, only: tuple[str, ...], full: bool) -> None:
             console.print(traceback.format_exc(), markup=False, highlight=False)
             result, status = {"error": str(exc)}, "failed"
             failed.append(key)
+            logger.error("demo %s: section %s failed: %s", run_id, key, exc, exc_info=True,
+                         extra={"run_id": run_id, "section": key, "status": status})
         dt = time.perf_counter() - t0
+        logger.info("demo %s: section %s %s in %.1f s", run_id, key, status, dt,
+                    extra={"run_id": run_id, "section": key, "status": status, "seconds": round(dt, 2)})
         console.print(f"[dim]{key}: {status} in {dt:.1f} s")
         summary["sections"][key] = {"status": status, "seconds": round(dt, 2), "result": result}
     atomic_write_json(run_dir / "summary.json", summary)

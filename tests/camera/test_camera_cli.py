@@ -6,11 +6,11 @@ import numpy as np
 from click.testing import CliRunner
 
 from camera_scenes import pins, random_xray
-from conftest import SHARED
+from conftest import DATA
 from foodvision.cli import main
 from tolerances import TOL
 
-CC = SHARED / "reference" / "tsai-willson" / "cc_cd.dat"
+CC = DATA / "tsai-willson" / "cc_cd.dat"
 TSAI_ARGS = ["--ncx", "576", "--nfx", "576", "--dx", "0.023", "--dy", "0.023", "--cx", "258", "--cy", "204"]
 
 

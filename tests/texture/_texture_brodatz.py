@@ -1,19 +1,17 @@
-"""The rotated Brodatz tiles of the shared data, for the texture tests (import the fixtures)."""
+"""The rotated Brodatz tiles of tests/data, for the texture tests (import the fixtures)."""
 
 import csv
 
 import numpy as np
 import pytest
 import tifffile
-from conftest import SHARED
+from conftest import DATA
 
-BRODATZ = SHARED / "data" / "brodatz_rotated"
+BRODATZ = DATA / "brodatz_rotated"
 
 
 def load_brodatz():
     """(images, classes, angles) of all tiles listed in labels.csv."""
-    if not (BRODATZ / "labels.csv").exists():
-        pytest.skip(f"rotated Brodatz tiles not found at {BRODATZ} (set FOODVISION_SHARED)")
     images, classes, angles = [], [], []
     with open(BRODATZ / "labels.csv", newline="") as fh:
         for row in csv.DictReader(fh):
