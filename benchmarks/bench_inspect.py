@@ -1,4 +1,4 @@
-"""Benchmark of the streaming inspector (issue 4): real-time factor at 0.42 m/s, 0.4 mm pitch.
+"""Benchmark of the streaming inspector: real-time factor (goal >= 1) at 0.42 m/s, 0.4 mm pitch.
 
 Simulates a fillet pass with the twin (in memory), then times, in the same run:
 
@@ -16,7 +16,7 @@ and prints both times per tick, the ratio, and the real-time factor
 detection statistics (recall by category and size, false-positive fillets, with 95 % Wilson intervals) on a long
 bone-heavy pass.
 
-Detector development on the tuning passes without re-simulating (docs/inspection.md, "Detector revision 2"):
+Detector development on the tuning passes without re-simulating (docs/inspection.md, "The limit of detection"):
 
 * ``--capture N --seed S --out DIR``: simulate the evaluation pass once and store every product's lines;
 * ``--compare DIR [DIR ...] [--only 0,3]``: replay the captured products through each configuration of
@@ -126,7 +126,7 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) -> None:
-    """Recall and false-positive rate on a long bone-heavy pass (statistics for the issue's targets).
+    """Recall and false-positive rate on a long bone-heavy pass (targets: bone >= 2 mm recall >= 0.99 at <= 3 % clean fillets rejected).
 
     Not a timing: the detection performance on ``n_fillets`` fillets (60 % contaminated, bone 70 %
     of the contaminants), true calibration, 95 % Wilson intervals; one simulated stream feeds one

@@ -1,4 +1,4 @@
-"""Benchmark: the full evaluation protocol of section 5.5 (issue 7: <= 120 s on 2 cores).
+"""Benchmark: the full evaluation protocol of section 5.5 (budget: <= 120 s on 2 cores).
 
     python benchmarks/bench_protocol.py [--trials 100] [--n-jobs 2] [--peer-trials 3] [--seed 0]
     python benchmarks/bench_protocol.py --sensitivity      # chapter 7: blur, illumination, small fragments

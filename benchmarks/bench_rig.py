@@ -1,4 +1,4 @@
-"""Benchmark of the rig twin and the calibration from images (issue 3).
+"""Benchmark of the rig twin and the calibration from images.
 
     python benchmarks/bench_rig.py [--quick]
 

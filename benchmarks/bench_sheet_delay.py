@@ -1,4 +1,4 @@
-"""Benchmark of the laser-sheet registration delay (issue 4): its cost in the streaming inspector.
+"""Benchmark of the laser-sheet registration delay: its cost in the streaming inspector.
 
 Simulates a fillet pass with the twin's laser sheet misaligned (1.5 mm, 3 mrad, -2 mrad; in memory),
 then times, in the same run:

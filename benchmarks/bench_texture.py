@@ -156,7 +156,9 @@ def invariance(shared: str) -> dict:
     from foodvision.texture import FEATURE_FAMILIES
     from foodvision.texture.lbp import riu2_labels
 
-    base = Path(shared) / "data" / "brodatz_rotated"
+    base = Path(shared) / "brodatz_rotated"          # e.g. tests/data/brodatz_rotated
+    if not base.is_dir():
+        base = Path(shared) / "data" / "brodatz_rotated"
     with open(base / "labels.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
     tiles = {(r["class"], int(r["angle_deg"]), r["path"]): np.asarray(tifffile.imread(base / r["path"])) for r in rows}
@@ -233,9 +235,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--n", type=int, default=200, help="fragments per timing pass")
     ap.add_argument("--repeat", type=int, default=5, help="passes; the best is reported")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    ap.add_argument("--invariance", metavar="SHARED", default=None,
+    ap.add_argument("--invariance", metavar="DATA", default=None,
                     help="instead of timing, print the invariance measurements of docs/texture.md "
-                         "(SHARED: the shared/ folder holding data/brodatz_rotated)")
+                         "(DATA: the folder holding brodatz_rotated/ or data/brodatz_rotated/, e.g. tests/data)")
     args = ap.parse_args(argv)
     if args.invariance:
         res = invariance(args.invariance)

@@ -1,13 +1,13 @@
 """The one tolerance table of the test suite.
 
 Every numerical tolerance a test uses lives here, with its reason, so that a
-reviewer sees in one place how strict the suite is.  Add entries under your
+reader sees in one place how strict the suite is.  Add entries under your
 subsystem's heading; never inline a magic tolerance in a test.
 """
 
 TOL: dict[str, float] = {
     # --- camera (Tsai, line-scan, LUTs) ---------------------------------------------
-    # Willson's full optimisation on cc_cd.dat ends at 0.110 px RMS; the issue allows 1 % above it.
+    # Willson's full optimisation on cc_cd.dat ends at 0.110 px RMS; ours may be at most 1 % above it.
     "willson_rms_px": 0.110,
     "willson_rms_rel": 0.01,
     # Tz/f of Willson's solution (24.44, read off his printed f and Tz); f and Tz slide along a
@@ -41,10 +41,10 @@ TOL: dict[str, float] = {
     # order (~1e-12 mm apart); a point this close to a region boundary may fall either side.
     "lut_region_edge_mm": 1e-6,
     # --- rig twin and calibration from images --------------------------------------
-    # issue 3 "done when": table 4.3's combined CCD-to-X-ray RMS, and calibrated vs true mapping over the belt.
+    # requirements of the rig calibration: table 4.3's combined CCD-to-X-ray RMS, and calibrated vs true mapping over the belt.
     "rig_combined_rms_mm": 0.20,
     "rig_mapping_vs_truth_rms_mm": 0.10,
-    # the twin's CCD feature noise must look like the text's (table 4.1: 0.39 px RMS); the issue says 0.3-0.5 px,
+    # the twin's CCD feature noise must look like the text's (table 4.1: 0.39 px RMS), i.e. 0.3-0.5 px;
     # our default rig sits at 0.27-0.34 px, so the band is widened by 0.05 px below.
     "rig_ccd_rms_px_low": 0.25,
     "rig_ccd_rms_px_high": 0.50,
@@ -157,7 +157,7 @@ TOL: dict[str, float] = {
     "texture_gabor_dihedral_atol": 1e-6,
     # Gabor float32 FFT vs the float64 direct-convolution reference (same reason as above).
     "texture_gabor_reference_rtol": 1e-5,
-    # Brodatz rotated tiles: issue 5 acceptance, accuracy at 30 and 60 degrees.
+    # Brodatz rotated tiles: required accuracy at 30 and 60 degrees after training at 0 degrees.
     "texture_brodatz_min_accuracy": 0.99,
     # wavelet energies are fractions summing to 1 (Parseval), up to float64 rounding
     "texture_wavelet_sum_atol": 1e-12,

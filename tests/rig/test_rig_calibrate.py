@@ -1,4 +1,4 @@
-"""Calibration of the whole rig from the twin's images: the issue's acceptance criteria and its error paths."""
+"""Calibration of the whole rig from the twin's images: its acceptance criteria and its error paths."""
 
 import json
 

@@ -1,4 +1,4 @@
-"""``foodvision rig simulate`` and ``foodvision rig calibrate`` end to end (the issue's interface)."""
+"""``foodvision rig simulate`` and ``foodvision rig calibrate`` end to end (the documented interface)."""
 
 import ast
 import json

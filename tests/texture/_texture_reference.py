@@ -1,6 +1,6 @@
 """An independent, straightforward implementation of the 56 features, for the tests.
 
-Written from the definitions (SPEC-NOTES, docs/texture.md) with plain numpy,
+Written from the definitions (docs/spec-notes.md, docs/texture.md) with plain numpy,
 scipy.signal and PyWavelets, sharing no code with foodvision.texture.
 """
 

@@ -38,7 +38,7 @@ def test_dihedral_invariance(case):
         np.testing.assert_array_equal(got[EXACT], base[EXACT], err_msg=name)
         np.testing.assert_allclose(got[GABOR], base[GABOR], rtol=TOL["texture_gabor_dihedral_rtol"],
                                    atol=TOL["texture_gabor_dihedral_atol"], err_msg=name)
-        # issue 5 allows the wavelet energies 10 %; the grid-averaged Haar energies are exactly
+        # the wavelet energies may change by up to 10 %; the grid-averaged Haar energies are exactly
         # invariant (up to float64 summation order), which is what we check
         np.testing.assert_allclose(got[WAVELET], base[WAVELET], rtol=TOL["texture_reference_rtol"],
                                    atol=TOL["texture_reference_atol"], err_msg=name)

@@ -116,7 +116,7 @@ def test_results_do_not_depend_on_n_jobs_and_trials_are_seeded():
     assert np.array_equal(r3["trials"][1]["order"], t1[1]["order"])   # trial t's seed is child t
 
 
-def test_output_keys_of_the_issue():
+def test_output_keys_of_the_protocol():
     F, y = small_features()
     r = P.evaluate(F, y, config=FAST, seed=0)
     for key in ("svm_rfe", "svm_all"):

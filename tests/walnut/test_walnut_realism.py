@@ -1,4 +1,4 @@
-"""Acceptance of issue 7 on the default data: brightness alone does not separate the classes.
+"""Acceptance of the synthetic walnut data, on the default set: brightness alone does not separate the classes.
 
 On the default composition (table 5.1, 851 fragments) the histogram family must be
 the worst, a texture family the best, and no family perfect (as in table 5.4).  A

@@ -1,5 +1,5 @@
 """Thresholds of the detector: false-alarm rate on noise fields, the rotation-space EC of the oriented bank,
-and the noise of the compensated image (issue 4)."""
+and the noise of the compensated image."""
 
 import math
 

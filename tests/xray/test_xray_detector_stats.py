@@ -1,4 +1,4 @@
-"""Statistics of the whitened matched filter and its random-field threshold (issue 4 detector)."""
+"""Statistics of the whitened matched filter and its random-field threshold (the contaminant detector)."""
 
 import math
 
