@@ -126,7 +126,9 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def evaluate_many(n_fillets: int, seed: int = 100, alphas=(1e-3, 1e-2, 3e-2)) -> None:
-    """Recall and false-positive rate on a long bone-heavy pass (targets: bone >= 2 mm recall >= 0.99 at <= 3 % clean fillets rejected).
+    """Recall and false-positive rate on a long bone-heavy pass.
+
+    Targets: bone >= 2 mm recall >= 0.99 with <= 3 % of clean fillets rejected.
 
     Not a timing: the detection performance on ``n_fillets`` fillets (60 % contaminated, bone 70 %
     of the contaminants), true calibration, 95 % Wilson intervals; one simulated stream feeds one

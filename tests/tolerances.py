@@ -41,7 +41,8 @@ TOL: dict[str, float] = {
     # order (~1e-12 mm apart); a point this close to a region boundary may fall either side.
     "lut_region_edge_mm": 1e-6,
     # --- rig twin and calibration from images --------------------------------------
-    # requirements of the rig calibration: table 4.3's combined CCD-to-X-ray RMS, and calibrated vs true mapping over the belt.
+    # requirements of the rig calibration: table 4.3's combined CCD-to-X-ray RMS, and calibrated vs true
+    # mapping over the belt.
     "rig_combined_rms_mm": 0.20,
     "rig_mapping_vs_truth_rms_mm": 0.10,
     # the twin's CCD feature noise must look like the text's (table 4.1: 0.39 px RMS), i.e. 0.3-0.5 px;
