@@ -13,14 +13,13 @@ bounding box spans.  A final row does the same on
 Willson's ``cc_cd.dat`` (100 points) against his published model (``cc_cpcc.dat``); there no independent
 points exist, so its held-out figure is the 10-fold cross-validated RMS on the points.
 
-Willson's files are looked for in ``--willson DIR``, then ``tests/data/tsai-willson`` and
-``$FOODVISION_SHARED/reference/tsai-willson``; the row is skipped (and said so) when absent.
+Willson's files are looked for in ``--willson DIR``, then ``tests/data/tsai-willson``; the row is
+skipped (and said so) when absent.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import time
 import warnings
 from pathlib import Path
@@ -75,8 +74,6 @@ def rms(cam, P, px):
 def willson_dir(arg: str | None) -> Path | None:
     cands = [Path(arg)] if arg else []
     cands.append(Path(__file__).resolve().parents[1] / "tests" / "data" / "tsai-willson")
-    if os.environ.get("FOODVISION_SHARED"):
-        cands.append(Path(os.environ["FOODVISION_SHARED"]) / "reference" / "tsai-willson")
     for d in cands:
         if (d / "cc_cd.dat").is_file():
             return d

@@ -125,14 +125,14 @@ def main() -> None:
                 inspect_archive(recs[:n], rigfile, tmp / f"warm-{n}", client=client, report_html=False)
                 CliRunner().invoke(texture, ["features", str(imgs / "frag-0000.png"), "--json", "--out",
                                              str(tmp / f"warm-{n}.csv"), "--scheduler", client.scheduler.address])
-                t, res = timed(lambda: evaluate(F, y, config=cfg, seed=0, client=client))
+                t, res = timed(lambda client=client: evaluate(F, y, config=cfg, seed=0, client=client))
                 rows["protocol"][f"dask_{n}"] = t
                 equal[f"protocol_dask_{n}"] = _strip(res) == _strip(ref)
-                t, _ = timed(lambda: inspect_archive(recs, rigfile, tmp / f"out-{n}", client=client,
-                                                     report_html=False))
+                t, _ = timed(lambda n=n, client=client: inspect_archive(recs, rigfile, tmp / f"out-{n}",
+                                                                        client=client, report_html=False))
                 rows["archive"][f"dask_{n}"] = t
-                t, r = timed(lambda: CliRunner().invoke(texture, [*feat_args, "--out", str(tmp / f"d{n}.csv"),
-                                                                   "--scheduler", client.scheduler.address]))
+                t, r = timed(lambda n=n, client=client: CliRunner().invoke(
+                    texture, [*feat_args, "--out", str(tmp / f"d{n}.csv"), "--scheduler", client.scheduler.address]))
                 rows["texture"][f"dask_{n}"] = t
                 equal[f"texture_dask_{n}"] = (tmp / f"d{n}.csv").read_text() == (tmp / "local.csv").read_text()
         for n in (1, 2):
@@ -141,7 +141,7 @@ def main() -> None:
                 == (tmp / "out-local" / r.name / "products.json").read_bytes() for r in recs)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    for job, r in rows.items():
+    for _job, r in rows.items():
         r["speedup_2_over_1"] = r["dask_1"] / r["dask_2"]
     doc = {"seconds": rows, "equal_to_local": equal,
            "sizes": {"trials": args.trials, "recordings": args.recordings, "fillets": args.fillets,

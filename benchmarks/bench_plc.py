@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> dict:
             sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True)
             try:
                 s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
-                                  actuator=lambda line: WalnutPlcActuator(sess, line))
+                                  actuator=lambda line, sess=sess: WalnutPlcActuator(sess, line))
                 sub = sess.link.submit_times
                 s["_lat"] = [(r.wall_s - sub[r.action_id]) * 1e3 for r in sess.core.arrivals
                              if r.kind == 1 and r.action_id in sub]
@@ -110,10 +110,11 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"{proto:7s} PLC: {s['plc']['acknowledged']}/{s['plc']['submitted']} acknowledged, "
               f"{s['plc']['actuated']} actuated, {s['plc']['failed_safe']} failed safe; accounting "
               f"{'identical to a plain run' if same else 'not identical to any plain run'} (sorter's late decisions "
-              f"{late}, plain {[q['late_decisions'] for q in runs['plain']]}); sorter {f:.0f} fragments/s (ratio of medians "
-              f"{f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
+              f"{late}, plain {[q['late_decisions'] for q in runs['plain']]}); sorter {f:.0f} fragments/s "
+              f"(ratio of medians {f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
               f"end to end {e:.0f} fragments/s (ratio {e / e_plain:.3f})")
-        print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, p99 {np.percentile(lat, 99):.2f} ms"
+        print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, "
+              f"p99 {np.percentile(lat, 99):.2f} ms"
               f" (n={lat.size}); margin at arrival on the simulated belt's encoder: p99 "
               f"{np.percentile(stepped, 1):.0f} ticks")
         out[proto] = {"fragments_per_s": f, "throughput_ratio": f / f_plain, "end_to_end_ratio": e / e_plain,
@@ -128,7 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
         core = PlcCore(line_rate=rate)
         at_submit: dict = {}
         with PlcSimulator(proto, core=core) as sim:
-            link = PlcLink(connect_transport(sim.uri), count_fn=lambda: core.count)
+            link = PlcLink(connect_transport(sim.uri), count_fn=lambda core=core: core.count)
             try:
                 link.flush(10)
                 time.sleep(0.5)                       # connected before the belt starts

@@ -4,11 +4,17 @@ import json
 
 import numpy as np
 import pytest
-
 from camera_scenes import pins, random_ccd, random_xray, visible_grid
+
 from foodvision.camera import LineScanCamera, TsaiCamera, calibrate_linescan, calibrate_tsai
-from foodvision.io.calibration import (FORMAT, CalibrationFileError, calibration_to_dict, load_calibration,
-                                       save_calibration, validate_calibration)
+from foodvision.io.calibration import (
+    FORMAT,
+    CalibrationFileError,
+    calibration_to_dict,
+    load_calibration,
+    save_calibration,
+    validate_calibration,
+)
 
 
 @pytest.fixture(scope="module")

@@ -3,12 +3,12 @@
 import json
 
 import numpy as np
-from click.testing import CliRunner
-
 from camera_scenes import pins, random_xray
+from click.testing import CliRunner
 from conftest import DATA
-from foodvision.cli import main
 from tolerances import TOL
+
+from foodvision.cli import main
 
 CC = DATA / "tsai-willson" / "cc_cd.dat"
 TSAI_ARGS = ["--ncx", "576", "--nfx", "576", "--dx", "0.023", "--dy", "0.023", "--cx", "258", "--cy", "204"]

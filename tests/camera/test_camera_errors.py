@@ -4,8 +4,8 @@ import warnings
 
 import numpy as np
 import pytest
-
 from camera_scenes import PULNIX, visible_grid
+
 from foodvision.camera import CalibrationError, CalibrationWarning, TsaiCamera, calibrate_linescan, calibrate_tsai
 from foodvision.camera._solver import BIG_RESIDUAL, guard_nonfinite
 

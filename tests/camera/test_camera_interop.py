@@ -9,16 +9,15 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from conftest import DATA
+from tolerances import TOL
 
-from conftest import SHARED
-from foodvision.camera import LineScanCamera, SensorConstants, calibrate_tsai
-from foodvision.camera import interop
+from foodvision.camera import LineScanCamera, SensorConstants, calibrate_tsai, interop
 from foodvision.cli import main
 from foodvision.io.atomic import atomic_write_text
 from foodvision.io.calibration import save_calibration
-from tolerances import TOL
 
-WILLSON = SHARED / "reference" / "tsai-willson"
+WILLSON = DATA / "tsai-willson"
 WILLSON_SENSOR = SensorConstants(dx=0.023, dy=0.023, ncx=576, nfx=576)
 SIZE = (576, 384)
 

@@ -4,12 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from camera_scenes import pins, random_xray
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from camera_scenes import pins, random_xray
-from foodvision.camera import LINESCAN_PARAM_NAMES, CalibrationError, LineScanCamera, calibrate_linescan
 from tolerances import TOL
+
+from foodvision.camera import LINESCAN_PARAM_NAMES, CalibrationError, LineScanCamera, calibrate_linescan
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 

@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from tolerances import TOL
 
 from foodvision.camera import build_ccd_xray_luts
 from foodvision.camera._demo import demo_ccd, demo_xray
 from foodvision.camera.lut import build_ccd_xray_luts_numpy
-from tolerances import TOL
 
 
 @pytest.fixture(scope="module")

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-
 from camera_scenes import PULNIX, random_ccd, visible_grid
 from conftest import DATA
-from foodvision.camera import TSAI_PARAM_NAMES, CalibrationError, SensorConstants, TsaiCamera, calibrate_tsai
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from tolerances import TOL
+
+from foodvision.camera import TSAI_PARAM_NAMES, CalibrationError, SensorConstants, TsaiCamera, calibrate_tsai
 
 WILLSON = DATA / "tsai-willson"
 WILLSON_SENSOR = SensorConstants(dx=0.023, dy=0.023, ncx=576, nfx=576)

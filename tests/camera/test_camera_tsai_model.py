@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from camera_scenes import PULNIX, random_ccd, visible_grid
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tolerances import TOL
 
-from camera_scenes import PULNIX, random_ccd, visible_grid
 from foodvision.camera import SensorConstants, TsaiCamera
 from foodvision.camera import _kernels as K
-from tolerances import TOL
 
 seeds = st.integers(min_value=0, max_value=2**32 - 1)
 

@@ -4,14 +4,20 @@ import warnings
 
 import numpy as np
 import pytest
-
 from camera_scenes import PULNIX, visible_grid
-from conftest import SHARED
-from foodvision.camera import (TSAI_MODELS, CalibrationWarning, SensorConstants, TsaiCamera, calibrate_tsai,
-                               select_tsai_model)
+from conftest import DATA
 from tolerances import TOL
 
-WILLSON = SHARED / "reference" / "tsai-willson"
+from foodvision.camera import (
+    TSAI_MODELS,
+    CalibrationWarning,
+    SensorConstants,
+    TsaiCamera,
+    calibrate_tsai,
+    select_tsai_model,
+)
+
+WILLSON = DATA / "tsai-willson"
 WILLSON_SENSOR = SensorConstants(dx=0.023, dy=0.023, ncx=576, nfx=576)
 
 

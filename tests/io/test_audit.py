@@ -28,7 +28,8 @@ def test_tampering_is_detected(tmp_path, attack):
     p = _log(tmp_path / "a.jsonl")
     lines = p.read_text().splitlines(keepends=True)
     if attack == "alter":
-        rec = json.loads(lines[2]); rec["decision"] = "accept"
+        rec = json.loads(lines[2])
+        rec["decision"] = "accept"
         lines[2] = json.dumps(rec, sort_keys=True, separators=(",", ":")) + "\n"
     elif attack == "delete":
         del lines[1]

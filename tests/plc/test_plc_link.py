@@ -3,8 +3,6 @@ deadlines, loss of the PLC, reconnection and a PLC restart."""
 
 import time
 
-import pytest
-
 from foodvision.plc.actions import AirJet, ProductReject
 from foodvision.plc.link import PlcLink
 

@@ -129,7 +129,8 @@ def model(request):
     """A small sorter model (the tests check the machinery, not the accuracy), cached between test runs."""
     from foodvision.sorter.training import default_model
 
-    model, _ = default_model(seed=0, n_fragments=120, cache=Path(request.config.cache.mkdir("foodvision-records-model")))
+    model, _ = default_model(seed=0, n_fragments=120,
+                             cache=Path(request.config.cache.mkdir("foodvision-records-model")))
     return model
 
 

@@ -2,8 +2,6 @@
 
 import json
 
-import numpy as np
-import pytest
 import sqlalchemy as sa
 from threadpoolctl import threadpool_limits
 
@@ -34,7 +32,8 @@ def _assert_rows_equal_log(rows, log_path, line):
     assert sorted(got) == sorted(logged) and logged
     for k, want in logged.items():
         r = got[k]
-        assert (r["decision"], r["reason"], r["encoder_tick"]) == (want["decision"], want["reason"], want["encoder_tick"])
+        assert (r["decision"], r["reason"], r["encoder_tick"]) == (want["decision"], want["reason"],
+                                                                    want["encoder_tick"])
         assert (None if r["score"] is None else round(r["score"], 6)) == want["score"]
 
 

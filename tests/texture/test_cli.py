@@ -5,8 +5,8 @@ import json
 
 import numpy as np
 import tifffile
-from click.testing import CliRunner
 from _texture_strategies import make_case
+from click.testing import CliRunner
 
 from foodvision.cli import main
 from foodvision.texture import FEATURE_NAMES, extract

@@ -15,14 +15,14 @@ def small_config(per_subtype: int = 12, **kw) -> GeneratorConfig:
     return GeneratorConfig(counts=counts, **kw)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def small_dataset(per_subtype: int = 12, seed: int = 5):
     from foodvision.walnut.dataset import synthesize
 
     return synthesize(seed, small_config(per_subtype))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def small_features(per_subtype: int = 12, seed: int = 5) -> tuple[np.ndarray, np.ndarray]:
     ds = small_dataset(per_subtype, seed)
     return ds.features(), ds.y

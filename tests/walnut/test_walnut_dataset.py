@@ -7,8 +7,7 @@ import pytest
 from _walnut_fixtures import small_config
 from PIL import Image
 
-from foodvision.walnut.dataset import (DatasetError, WalnutDataset, load_dataset, read_image, synthesize,
-                                       write_dataset)
+from foodvision.walnut.dataset import DatasetError, WalnutDataset, load_dataset, read_image, synthesize, write_dataset
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tolerances import TOL
 
-from foodvision.sim.walnut import (DEFAULT_CAMERA, DEFAULT_COUNTS, LABEL_OF_SUBTYPE, SUBTYPES, CameraModel,
-                                   GeneratorConfig, expose, fragment_transmittance, generate_fragments,
-                                   render_fragment)
+from foodvision.sim.walnut import (
+    DEFAULT_CAMERA,
+    DEFAULT_COUNTS,
+    LABEL_OF_SUBTYPE,
+    SUBTYPES,
+    CameraModel,
+    GeneratorConfig,
+    expose,
+    fragment_transmittance,
+    generate_fragments,
+    render_fragment,
+)
 
 
 def test_constants_match_table_5_1():

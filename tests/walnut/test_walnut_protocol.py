@@ -110,7 +110,8 @@ def test_results_do_not_depend_on_n_jobs_and_trials_are_seeded():
     r2 = P.evaluate(F, y, config=FAST, seed=4, n_jobs=2, keep_trials=True)
     for r in (r1, r2):
         r.pop("seconds")
-    t1, t2 = r1.pop("trials"), r2.pop("trials")
+    t1 = r1.pop("trials")
+    r2.pop("trials")
     assert r1 == r2
     r3 = P.evaluate(F, y, config=P.ProtocolConfig(**{**FAST.__dict__, "n_trials": 3}), seed=4, keep_trials=True)
     assert np.array_equal(r3["trials"][1]["order"], t1[1]["order"])   # trial t's seed is child t

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
+
 @pytest.fixture(scope="session")
 def model():
     from foodvision.sorter.training import train_default_model

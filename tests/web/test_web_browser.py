@@ -4,7 +4,6 @@ import json
 import shutil
 
 import numpy as np
-
 from webtools import ARTIFACTS, assert_shown_equals, page_metrics, prometheus, summary_value, wait_for
 
 from foodvision.web.server import LiveServer, describe_asset

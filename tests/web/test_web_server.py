@@ -6,7 +6,7 @@ import threading
 import pytest
 from webtools import get, prometheus, state, wait_for
 
-from foodvision.web.server import LiveServer, TOKEN_ENV
+from foodvision.web.server import TOKEN_ENV, LiveServer
 
 
 def test_loopback_needs_no_token_and_the_page_is_read_only():

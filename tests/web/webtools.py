@@ -5,7 +5,6 @@ import os
 import time
 import urllib.error
 import urllib.request
-
 from pathlib import Path
 
 from tolerances import TOL

@@ -16,8 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from foodvision.camera import (LineScanCamera, SensorConstants, TsaiCamera, build_ccd_xray_luts, calibrate_linescan,
-                               calibrate_tsai, error_statistics)
+from foodvision.camera import (
+    LineScanCamera,
+    SensorConstants,
+    TsaiCamera,
+    build_ccd_xray_luts,
+    calibrate_linescan,
+    calibrate_tsai,
+    error_statistics,
+)
 from foodvision.camera.cli import errors_table
 from foodvision.io.atomic import atomic_write_npz
 

@@ -177,8 +177,14 @@ def tsai_cmd(points, ncx, nfx, dx, dy, cx, cy, sx, start, objective, model, as_j
         raise click.UsageError(f"missing option(s) {', '.join(missing)}: give them, or --start CAL.json with a Tsai "
                                "calibration that holds them")
     ncx, nfx, dx, dy, cx, cy, sx = (given[k] for k in ("ncx", "nfx", "dx", "dy", "cx", "cy", "sx"))
-    from foodvision.camera import (TSAI_MODELS, CalibrationError, CalibrationWarning, SensorConstants, calibrate_tsai,
-                                   select_tsai_model)
+    from foodvision.camera import (
+        TSAI_MODELS,
+        CalibrationError,
+        CalibrationWarning,
+        SensorConstants,
+        calibrate_tsai,
+        select_tsai_model,
+    )
     data = read_points(points, 5, "'xw yw zw Xf Yf' point")
     try:
         sensor = SensorConstants(dx=dx, dy=dy, ncx=ncx, nfx=nfx, sx=sx)

@@ -1,6 +1,6 @@
 """The X-ray line-scan camera: a 1-D pinhole camera in the fan-beam plane.
 
-Model (dissertation section 4.3, eq. 4.21-4.22, read with SPEC-NOTES)::
+Model (dissertation section 4.3, eq. 4.21-4.22, read with docs/spec-notes.md)::
 
     x = cos(theta) Xw + sin(theta) Yw + tx        camera x (mm), along the detector
     s = -sin(theta) Xw + cos(theta) Yw + ty       depth along the central ray (mm), > 0 in front
@@ -40,8 +40,13 @@ import numpy as np
 from foodvision._validation import as_float_array, check_positive, check_same_length
 from foodvision.camera._solver import guard_nonfinite, invalid_residuals, solve_lm, stopped_early
 from foodvision.camera.errors import CalibrationError, CalibrationWarning
-from foodvision.camera.stats import (covariance_from_jacobian, error_statistics, find_outliers, flatten_errors,
-                                    input_hash)
+from foodvision.camera.stats import (
+    covariance_from_jacobian,
+    error_statistics,
+    find_outliers,
+    flatten_errors,
+    input_hash,
+)
 
 __all__ = ["LineScanCamera", "LineScanCalibration", "calibrate_linescan", "LINESCAN_PARAM_NAMES"]
 
@@ -64,7 +69,7 @@ class LineScanCamera:
         Principal point u0', detector pixels.
     theta : float
         Angle between the belt and the detector line, radians (small in the
-        SPEC-NOTES frame).
+        docs/spec-notes.md frame).
     tx, ty : float
         Translation of ``[R | t]``, mm.
     pixel_mm : float, default 0.4
@@ -94,7 +99,7 @@ class LineScanCamera:
     # ----------------------------------------------------------------- constructors
     @classmethod
     def from_geometry(cls, source_xy, detector_origin_xy, detector_direction, pixel_mm: float = 0.4
-                      ) -> "LineScanCamera":
+                      ) -> LineScanCamera:
         """The camera of a physical layout in the beam plane.
 
         Parameters
@@ -147,7 +152,7 @@ class LineScanCamera:
         return cls(f=f, u0=u0, theta=theta, tx=float(t[0]), ty=float(t[1]), pixel_mm=pixel_mm)
 
     @classmethod
-    def from_params(cls, params, pixel_mm: float = 0.4) -> "LineScanCamera":
+    def from_params(cls, params, pixel_mm: float = 0.4) -> LineScanCamera:
         """From a vector ordered as :data:`LINESCAN_PARAM_NAMES`."""
         p = np.asarray(params, dtype=np.float64)
         return cls(*p[:5], pixel_mm=pixel_mm)
@@ -309,7 +314,7 @@ class LineScanCamera:
                 "index_direction": self.index_direction}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "LineScanCamera":
+    def from_dict(cls, d: dict[str, Any]) -> LineScanCamera:
         """Inverse of :meth:`to_dict` (``H`` and ``source_xy`` are derived, ignored on load)."""
         missing = [k for k in ("f", "u0", "theta", "tx", "ty") if k not in d]
         if missing:
@@ -456,7 +461,8 @@ def calibrate_linescan(xy, u, *, pixel_mm: float = 0.4, max_nfev: int = 2000,
     ----------
     Hartley 1997, doi:10.1109/34.601246 (normalisation); Hartley and
     Zisserman 2004, algorithm 4.2 (normalised DLT),
-    doi:10.1017/CBO9780511811685; Chen, dissertation, 4.3.2-4.3.3.
+    doi:10.1017/CBO9780511811685; *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation),
+    4.3.2-4.3.3.
     """
     P = as_float_array(xy, "xy", shape=(None, 2))
     uu = as_float_array(u, "u", ndim=1)

@@ -120,7 +120,8 @@ def build_ccd_xray_luts(ccd: TsaiCamera, xray: LineScanCamera, image_shape=(480,
 
     References
     ----------
-    Chen, dissertation, sections 4.4 and 4.5.3, figure 4.9.
+    *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation),
+    sections 4.4 and 4.5.3, figure 4.9.
     """
     if not isinstance(ccd, TsaiCamera):
         raise TypeError(f"ccd must be a TsaiCamera, got {type(ccd).__name__}")

@@ -44,7 +44,7 @@ def error_statistics(distances_px, mm_per_px=1.0) -> dict[str, dict[str, float]]
 
     References
     ----------
-    Chen, dissertation, section 4.6, tables 4.1-4.3.
+    *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), section 4.6, tables 4.1-4.3.
     """
     d = as_float_array(distances_px, "distances_px", ndim=1)
     if d.size == 0:

@@ -30,8 +30,13 @@ from foodvision._validation import as_float_array, check_same_length
 from foodvision.camera import _kernels as K
 from foodvision.camera._solver import guard_nonfinite, invalid_residuals, solve_lm, stopped_early
 from foodvision.camera.errors import CalibrationError, CalibrationWarning
-from foodvision.camera.stats import (covariance_from_jacobian, error_statistics, find_outliers, flatten_errors,
-                                    input_hash)
+from foodvision.camera.stats import (
+    covariance_from_jacobian,
+    error_statistics,
+    find_outliers,
+    flatten_errors,
+    input_hash,
+)
 from foodvision.camera.tsai_diagnostics import undetermined_parameters
 from foodvision.camera.tsai_model import TSAI_PARAM_NAMES, SensorConstants, TsaiCamera
 
@@ -331,7 +336,8 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     References
     ----------
     R. Y. Tsai, IEEE J. Robotics and Automation 3(4), 1987,
-    doi:10.1109/JRA.1987.1087109 (appendix); Chen, dissertation, 4.2.2.
+    doi:10.1109/JRA.1987.1087109 (appendix);
+    *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), 4.2.2.
     """
     if objective not in ("pixel", "tsai"):
         raise ValueError(f"objective must be 'pixel' or 'tsai', got {objective!r}")

@@ -161,19 +161,19 @@ class TsaiCamera:
     # ----------------------------------------------------------------- constructors
     @classmethod
     def from_euler(cls, sensor: SensorConstants, f: float, kappa1: float, rx: float, ry: float, rz: float,
-                   T, cx: float, cy: float) -> "TsaiCamera":
+                   T, cx: float, cy: float) -> TsaiCamera:
         """Build from Tsai's Euler angles (radians), ``R = Rz(rz) Ry(ry) Rx(rx)``."""
         return cls(sensor, f, kappa1, K.euler_to_matrix(rx, ry, rz), T, cx, cy)
 
     @classmethod
-    def from_params(cls, sensor: SensorConstants, params) -> "TsaiCamera":
+    def from_params(cls, sensor: SensorConstants, params) -> TsaiCamera:
         """Build from a parameter vector ordered as :data:`TSAI_PARAM_NAMES`."""
         p = np.asarray(params, dtype=np.float64)
         return cls.from_euler(sensor, p[0], p[1], p[2], p[3], p[4], p[5:8], p[8], p[9])
 
     @classmethod
     def look_at(cls, sensor: SensorConstants, f: float, kappa1: float, eye, target, up, cx: float,
-                cy: float) -> "TsaiCamera":
+                cy: float) -> TsaiCamera:
         """A camera at ``eye`` (world mm) whose optical axis passes through ``target``.
 
         ``up`` is a world direction that appears pointing up in the image (the
@@ -429,7 +429,7 @@ class TsaiCamera:
                 "cx": self.cx, "cy": self.cy, **self.sensor.to_dict(), "Rx": rx, "Ry": ry, "Rz": rz}
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "TsaiCamera":
+    def from_dict(cls, d: dict[str, Any]) -> TsaiCamera:
         """Inverse of :meth:`to_dict`; a missing key raises ``KeyError`` naming it."""
         missing = [k for k in ("f", "kappa1", "R", "T", "cx", "cy", "ncx", "nfx", "dx", "dy") if k not in d]
         if missing:

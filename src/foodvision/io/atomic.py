@@ -21,8 +21,8 @@ import numpy as np
 
 from foodvision.io.jsonfile import to_jsonable
 
-__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default", "new_run_dir",
-           "atomic_write_npz"]
+__all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default",
+           "new_run_dir", "atomic_write_npz"]
 
 
 def _check_destination(path: Path, overwrite: bool) -> None:

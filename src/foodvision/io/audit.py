@@ -268,10 +268,12 @@ def verify_audit_log(path: str | os.PathLike) -> AuditVerification:
                 return AuditVerification(False, n, prev, lineno, "record lacks 'hash' or 'prev'")
             if body["prev"] != prev:
                 return AuditVerification(False, n, prev, lineno,
-                                         "'prev' does not match the previous record's hash (line removed, inserted or reordered)")
+                                         "'prev' does not match the previous record's hash "
+                                         "(line removed, inserted or reordered)")
             h = body.pop("hash")
             if _digest(prev, body) != h:
-                return AuditVerification(False, n, prev, lineno, "hash does not match the record's content (record altered)")
+                return AuditVerification(False, n, prev, lineno,
+                                         "hash does not match the record's content (record altered)")
             prev = h
             n += 1
     return AuditVerification(True, n, prev)

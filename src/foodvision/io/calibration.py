@@ -125,7 +125,7 @@ def calibration_to_dict(calibration: Any, *, name: str | None = None, extra: dic
     kind = "tsai" if isinstance(cam, TsaiCamera) else "linescan"
     d = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "kind": kind, "name": name,
-        "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         "software": f"foodvision {__version__}",
         "units": dict(_UNITS), "frames": dict(_FRAMES[kind]),
     }

@@ -8,7 +8,7 @@ import dataclasses
 import json
 import math
 import os
-from pathlib import PurePath, Path
+from pathlib import Path, PurePath
 from typing import Any
 
 import numpy as np

@@ -316,7 +316,7 @@ class RecordingWriter:
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.closed = True
 
-    def __enter__(self) -> "RecordingWriter":
+    def __enter__(self) -> RecordingWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -31,7 +31,8 @@ def run(console: Any, out: Path, seed: int, quick: bool) -> dict:
         sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True, timeout_s=0.5, backoff_max_s=0.2)
         blocks: dict[str, Any] = {"n": 0, "stop": None}
 
-        def restart(sorter: Any, counts: dict, sess: PlcSession = sess, proto: str = proto) -> None:
+        def restart(sorter: Any, counts: dict, sess: PlcSession = sess, proto: str = proto,
+                    blocks: dict[str, Any] = blocks) -> None:
             # the PLC stops (once the link is up) for 8 blocks, then starts again
             blocks["n"] += 1
             if proto != "modbus":
@@ -46,7 +47,7 @@ def run(console: Any, out: Path, seed: int, quick: bool) -> dict:
         try:
             with AuditLog(path, fsync=False) as audit:
                 s = simulate_sort(seconds, seed, model, audit=audit, on_block=restart,
-                                  actuator=lambda line: WalnutPlcActuator(sess, line, audit=audit))
+                                  actuator=lambda line, sess=sess: WalnutPlcActuator(sess, line, audit=audit))
         finally:
             sess.close()
         s["plc"]["audit_ok"] = verify_audit_log(path).ok

@@ -25,10 +25,10 @@ Kinds
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any, Union
+from typing import Any
 
-__all__ = ["ARMED", "DUPLICATE", "LATE", "INVALID", "STATUS_NAMES", "AirJet", "ProductReject", "LineStatus", "Action", "encode", "decode", "FRAME_WORDS",
-           "REASONS", "STATES", "reason_code", "reason_name"]
+__all__ = ["ARMED", "DUPLICATE", "LATE", "INVALID", "STATUS_NAMES", "AirJet", "ProductReject", "LineStatus", "Action",
+           "encode", "decode", "FRAME_WORDS", "REASONS", "STATES", "reason_code", "reason_name"]
 
 #: 32-bit words of one encoded action (see :func:`encode`)
 FRAME_WORDS = 8
@@ -201,7 +201,7 @@ class LineStatus:
         return {"type": "line_status", **asdict(self)}
 
 
-Action = Union[AirJet, ProductReject, LineStatus]
+Action = AirJet | ProductReject | LineStatus
 
 
 def encode(action: Action) -> list[int]:

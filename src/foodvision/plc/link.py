@@ -37,7 +37,8 @@ import logging
 import queue
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from foodvision.plc.actions import ARMED, DUPLICATE, LATE, STATUS_NAMES, Action, LineStatus
 from foodvision.plc.stack import require_stack
@@ -353,7 +354,7 @@ class PlcLink:
         self.stats["plc_restarts"] += 1
         now = self._safe_count()
         redo = []
-        for aid, act in sorted(self._armed.items(), key=lambda kv: kv[1].action_count):
+        for _aid, act in sorted(self._armed.items(), key=lambda kv: kv[1].action_count):
             if act.action_count - self.margin_ticks >= now:
                 redo.append(act)
             elif act.action_count > self._contact_count:

@@ -69,8 +69,8 @@ class ModbusLayout:
         used: dict[int, str] = {}
         for name, (a, n) in spans.items():
             if not isinstance(a, int) or a < 0 or a + n > self.size:
-                raise ValueError(f"ModbusLayout.{name} must be an address with {n} registers inside 0..{self.size - 1}, "
-                                 f"got {a!r}")
+                raise ValueError(f"ModbusLayout.{name} must be an address with {n} registers "
+                                 f"inside 0..{self.size - 1}, got {a!r}")
             for r in range(a, a + n):
                 if r in used:
                     raise ValueError(f"ModbusLayout.{name} overlaps ModbusLayout.{used[r]} at register {r}: move one")

@@ -105,7 +105,8 @@ class ScadaServer(LineObserver):
         self._t0 = time.perf_counter()
         self._rate = float(meta.get("line_rate_hz") or 0.0)
         self._update(State="running", Line=str(meta.get("line", "")),
-                     ModelSha256=str(meta.get("model_sha256") or ""), CalibrationSha256=str(meta.get("rig_sha256") or ""))
+                     ModelSha256=str(meta.get("model_sha256") or ""),
+                     CalibrationSha256=str(meta.get("rig_sha256") or ""))
 
     def status(self, state: dict[str, Any]) -> None:
         n = int(state.get("fragments", state.get("products", 0)) or 0)

@@ -342,5 +342,5 @@ class PlcSimulator:
                 self.core.scan()
                 try:
                     await asyncio.wait_for(self._stop.wait(), self.scan_period_s)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass

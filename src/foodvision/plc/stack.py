@@ -6,7 +6,10 @@ __all__ = ["require_stack"]
 
 
 def require_stack(protocol: str) -> None:
-    """Import the protocol stack of ``protocol`` (``"opcua"``, ``"modbus"``) or raise an ``ImportError`` naming the extra."""
+    """Import the protocol stack of ``protocol`` (``"opcua"``, ``"modbus"``).
+
+    Raise an ``ImportError`` naming the extra if it is not installed.
+    """
     import importlib
 
     mod = "asyncua" if protocol == "opcua" else "pymodbus"

@@ -21,5 +21,7 @@ def require_alembic() -> Any:
     try:
         import alembic
     except ImportError as exc:  # pragma: no cover - depends on the installation
-        raise ImportError("schema migrations need Alembic: install it with `pip install 'foodvision[records]'`") from exc
+        raise ImportError(
+            "schema migrations need Alembic: install it with `pip install 'foodvision[records]'`"
+        ) from exc
     return alembic

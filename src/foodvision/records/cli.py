@@ -32,8 +32,10 @@ def records() -> None:
 @records.command("query")
 @click.option("--db", required=True, metavar="URL", help="Results database (SQLite path or postgresql:// URL).")
 @click.option("--lot", default=None, help="Only this lot.")
-@click.option("--from", "t_from", default=None, metavar="TIME", help="Only decisions at or after TIME (ISO 8601; UTC if no zone).")
-@click.option("--to", "t_to", default=None, metavar="TIME", help="Only decisions before TIME (ISO 8601; UTC if no zone).")
+@click.option("--from", "t_from", default=None, metavar="TIME",
+              help="Only decisions at or after TIME (ISO 8601; UTC if no zone).")
+@click.option("--to", "t_to", default=None, metavar="TIME",
+              help="Only decisions before TIME (ISO 8601; UTC if no zone).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def query(db: str, lot: str | None, t_from: str | None, t_to: str | None, as_json: bool) -> None:
     """Counts by decision and reason, rates per hour, per lot and per line."""
@@ -74,7 +76,8 @@ def query(db: str, lot: str | None, t_from: str | None, t_to: str | None, as_jso
     table("per lot", ["lot", "runs", "decisions", "rejected", "reject rate"],
           [[r["lot"], r["runs"], r["decisions"], r["rejected"], r["reject_rate"]] for r in q["per_lot"]])
     table("per line", ["line", "line id", "runs", "decisions", "rejected", "reject rate"],
-          [[r["line"], r["line_id"], r["runs"], r["decisions"], r["rejected"], r["reject_rate"]] for r in q["per_line"]])
+          [[r["line"], r["line_id"], r["runs"], r["decisions"], r["rejected"], r["reject_rate"]]
+           for r in q["per_line"]])
 
 
 @records.command("report")

@@ -86,7 +86,8 @@ def create_engine(db: str | os.PathLike, *, timeout_s: float = DEFAULT_TIMEOUT_S
     if url.startswith("sqlite"):
         path = url.split(":///", 1)[1] if ":///" in url else ""
         if path and path != ":memory:" and not Path(path).parent.exists():
-            raise FileNotFoundError(f"db: folder '{Path(path).parent}' for the SQLite file does not exist: create it first")
+            raise FileNotFoundError(f"db: folder '{Path(path).parent}' for the SQLite file does not exist: "
+                                    "create it first")
         eng = sa.create_engine(url, connect_args={"timeout": float(timeout_s)})
 
         @sa.event.listens_for(eng, "connect")

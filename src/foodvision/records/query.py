@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 __all__ = ["parse_time", "iso_ms", "query_records"]
@@ -26,7 +26,7 @@ def parse_time(text: str | None, name: str = "time") -> int | None:
         raise ValueError(f"{name}: expected an ISO 8601 time such as 2026-12-17T06:00 or "
                          f"2026-12-17T06:00:00+01:00 (no zone = UTC), got {text!r}") from None
     if t.tzinfo is None:
-        t = t.replace(tzinfo=timezone.utc)
+        t = t.replace(tzinfo=UTC)
     return int(t.timestamp() * 1000)
 
 
@@ -34,7 +34,7 @@ def iso_ms(ms: int | None) -> str | None:
     """ISO 8601 UTC text of a time in ms since the epoch (seconds resolution)."""
     if ms is None:
         return None
-    return datetime.fromtimestamp(ms / 1000, tz=timezone.utc).isoformat(timespec="seconds")
+    return datetime.fromtimestamp(ms / 1000, tz=UTC).isoformat(timespec="seconds")
 
 
 def _where(lot: str | None, t_from: int | None, t_to: int | None) -> list[Any]:
@@ -100,10 +100,12 @@ def query_records(engine: Any, *, lot: str | None = None, t_from: int | None = N
         per_hour = conn.execute(grouped(hour)).all()
         per_lot = conn.execute(sa.select(runs.c.lot_id, sa.func.count(sa.distinct(runs.c.run_id)), n, rej)
                                .select_from(j).where(*conds).group_by(runs.c.lot_id).order_by(runs.c.lot_id)).all()
-        per_line = conn.execute(sa.select(runs.c.line, runs.c.line_id, sa.func.count(sa.distinct(runs.c.run_id)), n, rej)
+        per_line = conn.execute(sa.select(runs.c.line, runs.c.line_id, sa.func.count(sa.distinct(runs.c.run_id)),
+                                          n, rej)
                                 .select_from(j).where(*conds).group_by(runs.c.line, runs.c.line_id)
                                 .order_by(runs.c.line, runs.c.line_id)).all()
-        n_runs = conn.execute(sa.select(sa.func.count(sa.distinct(runs.c.run_id))).select_from(j).where(*conds)).scalar()
+        n_runs = conn.execute(sa.select(sa.func.count(sa.distinct(runs.c.run_id)))
+                              .select_from(j).where(*conds)).scalar()
     total = sum(int(r[1]) for r in by_dec)
     return {
         "filters": {"lot": lot, "from": iso_ms(t_from), "to": iso_ms(t_to)},

@@ -100,7 +100,8 @@ def write_lot_report(engine: Any, lot: str, out: str | os.PathLike, *, n_worst: 
         raise ValueError(f"n_worst must be >= 0, got {n_worst!r}")
     out = Path(out)
     if (out / "index.html").exists() and not overwrite:
-        raise FileExistsError(f"'{out / 'index.html'}' exists: pass --force to replace the report, or choose another --out")
+        raise FileExistsError(f"'{out / 'index.html'}' exists: pass --force to replace the report, "
+                              "or choose another --out")
     j = decisions.join(runs, decisions.c.run_id == runs.c.run_id)
     with engine.connect() as conn:
         run_rows = conn.execute(sa.select(runs).where(runs.c.lot_id == lot).order_by(runs.c.started_ms)).all()

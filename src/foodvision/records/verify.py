@@ -145,7 +145,8 @@ def verify_records(log: str | os.PathLike, db: str) -> RecordsVerification:
     mism = []
     for k in sorted(set(logged) & set(have)):
         r, want = have[k], logged[k]
-        got = {"decision": r.decision, "reason": r.reason, "score": _score(r.score), "encoder_tick": int(r.encoder_tick)}
+        got = {"decision": r.decision, "reason": r.reason, "score": _score(r.score),
+               "encoder_tick": int(r.encoder_tick)}
         if "crop" in want:
             got["crop"] = r.crop
         diff = {f: {"log": want[f], "db": got[f]} for f in want if want[f] != got[f]}

@@ -196,7 +196,8 @@ class RecordsWriter:
         self._prepared.wait(timeout)
         return self._ready
 
-    def submit(self, op: str, payload: Any, convert: Callable[..., dict] | None = None, t_ms: int | None = None) -> None:
+    def submit(self, op: str, payload: Any, convert: Callable[..., dict] | None = None,
+               t_ms: int | None = None) -> None:
         """Queue one operation; returns at once.
 
         ``op`` is ``"run_start"`` / ``"run_end"`` (``payload``: one row dict) or ``"decisions"``

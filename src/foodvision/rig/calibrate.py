@@ -406,7 +406,8 @@ def calibrate_rig(source, *, frames: dict[str, int] | None = None, outlier_thres
 
     References
     ----------
-    Chen, dissertation, sections 4.5-4.6 (figs. 4.11-4.12, tables 4.1-4.3).
+    *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), sections 4.5-4.6
+    (figs. 4.11-4.12, tables 4.1-4.3).
     """
     if not isinstance(source, Source):
         raise TypeError(f"source must implement foodvision.io.sources.Source (rig, calibration_model, ticks, "

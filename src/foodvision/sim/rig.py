@@ -19,7 +19,7 @@ coincides with the world frame at tick 0: at tick k a scene point (x, y, z)
 is at world (x, y, z + k * pitch).
 
 Naming of the model's faces.  A1/A2 look at the laser plane from upstream
-(Z_w < 0), B1/B2 from downstream; SPEC-NOTES binds A to the *front* face and B
+(Z_w < 0), B1/B2 from downstream; docs/spec-notes.md binds A to the *front* face and B
 to the *back* face, so the front face is the one turned upstream (normal -Z_w)
 and the back face the one turned downstream.  With the belt moving +Z_w the
 back face leads: it reaches the beam plane first, the front face

@@ -73,7 +73,7 @@ file) both version them together.
 
 References
 ----------
-The specification: ``shared/reference/dissertation.txt``, section 5.2 and chapter 7.
+The specification: the dissertation (docs/spec-notes.md), section 5.2 and chapter 7.
 Farrell, T. J., Patterson, M. S., Wilson, B. (1992). A diffusion theory model of
 spatially resolved, steady-state diffuse reflectance for the noninvasive
 determination of tissue optical properties in vivo. Med. Phys. 19(4), 879-888,

@@ -53,7 +53,7 @@ Physics and choices (every parameter of :class:`LineConfig`):
 
 References
 ----------
-Jin, F. (2008), dissertation, section 5.5.4 and fig. 5.10.
+*Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), section 5.5.4 and fig. 5.10.
 Blasco, J., Aleixos, N., Cubero, S., Gomez-Sanchis, J., Molto, E. (2009).
 Automatic sorting of satsuma segments using computer vision and morphological
 features.  Computers and Electronics in Agriculture 66(1), 1-8.

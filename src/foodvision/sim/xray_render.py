@@ -9,7 +9,8 @@ Gaussian ``blur_sigma_px``), converted to Poisson photon counts
 (``i0_photons``) and to 16-bit ADU with a per-pixel gain and dark fixed pattern
 that the flat-field references remove.
 
-Reference: Chen, dissertation, sections 4.3 and 4.5.1 (I = I0 exp(-int mu)).
+Reference: *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), sections 4.3
+and 4.5.1 (I = I0 exp(-int mu)).
 """
 
 from __future__ import annotations

@@ -78,10 +78,9 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     """
     from rich.console import Console
 
-    from foodvision.io.atomic import atomic_write_json
     from foodvision.io.audit import AuditLog
     from foodvision.sim.walnut_line import LineConfig
-    from foodvision.sorter.dashboard import Dashboard, accounting_table
+    from foodvision.sorter.dashboard import Dashboard
     from foodvision.sorter.pipeline import SorterConfig
     from foodvision.sorter.simulate import simulate_sort
     from foodvision.sorter.training import default_model
@@ -220,8 +219,9 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             else:
                 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-                with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                              TimeRemainingColumn(), console=err, transient=True, disable=as_json) as prog:
+                with Progress(TextColumn("{task.description}"), BarColumn(),
+                              TextColumn("{task.completed}/{task.total}"), TimeRemainingColumn(),
+                              console=err, transient=True, disable=as_json) as prog:
                     task = prog.add_task("sorting (blocks)", total=n_blocks)
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
                                             audit=audit, line=camera_line, observers=observers,

@@ -16,9 +16,9 @@
 4. **fails safe**: an object is rejected, with the reason logged, when it is
    too small to classify (``too_small``), longer than the longest fragment
    (``oversize``), touching fragments that the watershed cannot separate or
-   a part larger in area than any single fragment (``cluster``), cut by a bad block or an encoder gap (``truncated``), when a
-   feature cannot be computed or the classifier fails (``classifier_error``),
-   or when its features lie far outside the training data
+   a part larger in area than any single fragment (``cluster``), cut by a bad
+   block or an encoder gap (``truncated``), when a feature cannot be computed
+   or the classifier fails (``classifier_error``), or when its features lie far outside the training data
    (``out_of_distribution``: any standardised feature beyond ``ood_z``).  A
    bad block or a tick gap fires the whole bank over its ticks (``region``);
 5. schedules ejection by encoder count (:class:`~foodvision.sorter.ejector.EjectorScheduler`);
@@ -58,7 +58,7 @@ All are counted.
 
 References
 ----------
-Jin, F. (2008), dissertation, section 5.5.4.
+*Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), section 5.5.4.
 Beucher, S. and Meyer, F. (1993).  The morphological approach to segmentation:
 the watershed transformation.  In: Mathematical Morphology in Image
 Processing, 433-481 (the split of touching fragments).
@@ -160,7 +160,8 @@ class WalnutSorter:
                  config: SorterConfig | None = None, audit: AuditLog | None = None) -> None:
         for attr in ("feature_names", "decision_function_features", "scaler", "sha256"):
             if not hasattr(model, attr):
-                raise TypeError(f"model must be a foodvision WalnutModel (missing '{attr}'), got {type(model).__name__}")
+                raise TypeError(f"model must be a foodvision WalnutModel (missing '{attr}'), "
+                                f"got {type(model).__name__}")
         if not isinstance(bank, NozzleBank):
             raise TypeError(f"bank must be a NozzleBank, got {type(bank).__name__}")
         self.model = model
@@ -403,7 +404,8 @@ class WalnutSorter:
             self._pool.shutdown(wait=True)
             self._pool = None
         if self.audit is not None:
-            self.audit.append({"type": "run_end", "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
+            self.audit.append({"type": "run_end", "stats": dict(self.stats),
+                               "reject_reasons": dict(self.reject_reasons),
                                "decisions_logged": self.decisions_logged})
             self.audit.flush()
         self._events.end_block()            # end of stream: close every open run of events
@@ -583,7 +585,8 @@ class WalnutSorter:
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> dict[str, Any]:
-        return {"objects": self.stats["objects"], "stats": dict(self.stats), "reject_reasons": dict(self.reject_reasons),
+        return {"objects": self.stats["objects"], "stats": dict(self.stats),
+                "reject_reasons": dict(self.reject_reasons),
                 "threshold": self.threshold_, "model_sha256": self.model_sha256,
                 "processing_seconds": self.processing_seconds, "blocks": self.blocks,
                 "stage_seconds": dict(self.stage_seconds),

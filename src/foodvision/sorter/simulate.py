@@ -47,7 +47,8 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -83,8 +84,8 @@ class Accountant:
         self._truth: list[FragmentTruth] = []
         self._jets: list[Jet] = []
         self.counts = {"truth_fragments": 0, "shells": 0, "meats": 0, "shell_escapes": 0, "meat_lost": 0,
-                       "shells_ejected": 0, "meat_kept": 0, "mistimed_rejects": 0, "off_centre_jets": 0, "jets": 0, "region_jets": 0,
-                       "not_executed": 0, "touching_fragments": 0, "chips": 0}
+                       "shells_ejected": 0, "meat_kept": 0, "mistimed_rejects": 0, "off_centre_jets": 0, "jets": 0,
+                       "region_jets": 0, "not_executed": 0, "touching_fragments": 0, "chips": 0}
         self.mass = {"meat_kept_g": 0.0, "meat_lost_g": 0.0}
         self.escaped: list[dict[str, Any]] = []   # the last few escapes (bounded)
         self.thr_in_use: float | None = None       # the sorter's threshold (set by simulate_sort)
@@ -440,7 +441,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "shell_pieces_per_ton_meat_95_upper": (_poisson_upper(c["shell_escapes"], c["shells"]) * c["shells"] / kept_t
                                                if kept_t > 0 and c["shells"] else None),
         "meat_lost_by_cause": {k: {"pieces": int(v[0]), "grams": v[1],
-                                   "mass_fraction": v[1] / max(acc.mass["meat_lost_g"] + acc.mass["meat_kept_g"], 1e-12)}
+                                   "mass_fraction": v[1] / max(acc.mass["meat_lost_g"] + acc.mass["meat_kept_g"],
+                                                               1e-12)}
                                for k, v in sorted(acc.meat_lost_by_cause.items())},
         "operating_points": _operating_points(acc, model, targets, sorter.threshold_),
         "cascade": cascade_estimates(acc.sprites, c["shells"], acc.mass["meat_kept_g"] + acc.mass["meat_lost_g"]),

@@ -28,9 +28,10 @@ import logging
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -75,7 +76,8 @@ DEFAULT_TRAIN_RATE_HZ = 200.0
 
 def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line_config: Any = None,
                  progress: Progress | None = None,
-                 arrival_rate_hz: float = DEFAULT_TRAIN_RATE_HZ) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
+                 arrival_rate_hz: float = DEFAULT_TRAIN_RATE_HZ,
+                 ) -> tuple[list[np.ndarray], list[np.ndarray], list[str]]:
     """Image ``n_fragments`` isolated fragments on the simulated line and segment them.
 
     Parameters
@@ -108,8 +110,8 @@ def training_set(n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, seed: int = 0, line
     if int(n_fragments) < 20:
         raise ValueError(f"n_fragments must be >= 20 to train a model, got {n_fragments!r}")
     base = line_config or LineConfig()
-    cfg = replace(base, arrival_rate_hz=float(arrival_rate_hz), touching_fraction=0.0, chip_fraction=0.0, bad_block_rate=0.0,
-                  shell_fraction=0.5, sprite_bank=0)
+    cfg = replace(base, arrival_rate_hz=float(arrival_rate_hz), touching_fraction=0.0, chip_fraction=0.0,
+                  bad_block_rate=0.0, shell_fraction=0.5, sprite_bank=0)
     line = SimulatedLine(cfg, seed=seed)
     seg = StreamSegmenter(cfg.width_px, reference_level=cfg.camera.background_dn, threshold=0.9, min_area=12)
     segments: list = []

@@ -1,6 +1,6 @@
 """Circularly symmetric Gabor filters (section 5.3.2; Porter and Canagarajah 1997).
 
-Definitions (SPEC-NOTES "Texture features"):
+Definitions (docs/spec-notes.md "Texture features"):
 
 * Kernel ``h(x, y) = g(x, y) exp(2 pi j F sqrt(x^2 + y^2))`` (eq. 5.7 with the
   square root restored), ``g(x, y) = exp(-(x^2 + y^2) / (2 sigma^2)) / (2 pi sigma^2)``
@@ -22,7 +22,7 @@ Definitions (SPEC-NOTES "Texture features"):
 * ``G = I * h`` (linear convolution, computed exactly by a zero-padded FFT; eq.
   5.9 convolves with h*, which for a real image gives the conjugate of G and
   the same |G|).
-* Features (eq. 5.10 with means, SPEC-NOTES): the mean and the population
+* Features (eq. 5.10 with means, docs/spec-notes.md): the mean and the population
   standard deviation of |G| over the foreground pixels, in grey levels.
 
 Computation (float32, OpenCV/IPP DFTs): each frequency needs a DFT grid of at

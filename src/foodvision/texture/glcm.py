@@ -1,6 +1,6 @@
 """Circularly symmetric grey-level co-occurrence matrices, CS-GLCM (section 5.3.4, appendix A).
 
-Definitions (SPEC-NOTES "Texture features"):
+Definitions (docs/spec-notes.md "Texture features"):
 
 * Grey levels are quantised to 16: ``q = grey // 16``.
 * For r = 1, 2 the matrix counts every *ordered* pair (p, s) of foreground

@@ -1,6 +1,6 @@
 """Grey-histogram statistics (section 5.3.5, appendix B).
 
-Definitions (SPEC-NOTES "Texture features"):
+Definitions (docs/spec-notes.md "Texture features"):
 
 * 7 equal-width bins over the 8-bit range [0, 256): grey g falls in bin
   ``k = floor(7 g / 256)`` (0-based; the edges are 256 k / 7, so bins hold 37, 37,

@@ -1,6 +1,6 @@
 """Rotation-invariant uniform LBP (riu2, 8 neighbours, radius 1) and VAR centiles (section 5.3.1).
 
-Definitions (SPEC-NOTES "Texture features"):
+Definitions (docs/spec-notes.md "Texture features"):
 
 * The 8 neighbours of a pixel are the pixels of its 3 x 3 square (no
   interpolation: this is *not* scikit-image's ``local_binary_pattern``, which

@@ -1,6 +1,6 @@
 """Wavelet band energies (section 5.3.3): 3-level 2-D Haar DWT, averaged over the grid placements.
 
-Definitions (SPEC-NOTES "Texture features" and docs/texture.md):
+Definitions (docs/spec-notes.md "Texture features" and docs/texture.md):
 
 * **Wavelet: Haar** (orthonormal), 3 levels, band energies
   ``wavelet_L3 = E_LL3 / E_total`` and ``wavelet_Hk = (E_HLk + E_LHk + E_HHk) / E_total``.

@@ -36,7 +36,7 @@ class PrecomputedSVC:
     def __init__(self, C: float) -> None:
         self.C = float(C)
 
-    def fit(self, K: np.ndarray, y: np.ndarray) -> "PrecomputedSVC":
+    def fit(self, K: np.ndarray, y: np.ndarray) -> PrecomputedSVC:
         from sklearn.svm import SVC
 
         m = SVC(kernel="precomputed", C=self.C).fit(K, y)

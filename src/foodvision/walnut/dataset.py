@@ -224,7 +224,7 @@ class WalnutDataset:
 
     @classmethod
     def from_arrays(cls, images: Sequence[np.ndarray], labels: Sequence[str], subtypes: Sequence[str] | None = None,
-                    *, mm_per_px: float = 0.2, meta: dict | None = None) -> "WalnutDataset":
+                    *, mm_per_px: float = 0.2, meta: dict | None = None) -> WalnutDataset:
         """An in-memory dataset (validated like a folder)."""
         images = [check_image_uint8(im, f"images[{i}]") for i, im in enumerate(images)]
         labels = [str(v) for v in labels]

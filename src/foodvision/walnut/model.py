@@ -413,7 +413,7 @@ class WalnutModel:
         return atomic_write_bytes(path, sio.dumps(self._state()), overwrite=overwrite)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "WalnutModel":
+    def load(cls, path: str | os.PathLike) -> WalnutModel:
         """Read a model written by :meth:`save`, trusting only :data:`TRUSTED_TYPES`.
 
         Raises

@@ -11,7 +11,7 @@ One *trial* (:func:`run_trial`), on a feature matrix ``F`` (n, 56) with labels
    training split over ``C_grid`` x ``g_grid`` with ``gamma = g / k`` for ``k``
    standardised features (``g = 1`` is scikit-learn's ``gamma="scale"``),
    separately for all 56 features, for each family, and for the SVM-RFE
-   selection (the text does not say how C and sigma were chosen; SPEC-NOTES);
+   selection (the text does not say how C and sigma were chosen; docs/spec-notes.md);
 4. SVM-RFE (:class:`foodvision.selection.SVMRFE`, eq. 5.20) on all 56 features
    with the C chosen for them and ``gamma="scale"`` at every stage (gamma = 1/k
    on standardised data), eliminated one feature at a time down to one.  The

@@ -94,7 +94,7 @@ def build_app(live: Any):
     """The Starlette app of a :class:`~foodvision.web.server.LiveServer`."""
     from starlette.applications import Starlette
     from starlette.middleware import Middleware
-    from starlette.responses import FileResponse, JSONResponse, Response, StreamingResponse
+    from starlette.responses import FileResponse, Response, StreamingResponse
     from starlette.routing import Mount, Route
     from starlette.staticfiles import StaticFiles
 
@@ -180,7 +180,7 @@ def build_app(live: Any):
                     ev.clear()
                     try:        # woken by a new frame only (each wake-up takes the GIL from the line)
                         await asyncio.wait_for(ev.wait(), timeout=_HEARTBEAT_S)
-                    except asyncio.TimeoutError:
+                    except TimeoutError:
                         yield ": keep-alive\n\n"
             finally:
                 live.clients -= 1

@@ -6,7 +6,6 @@ their options); the server is built only when ``--serve`` is given.
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from pathlib import Path

@@ -204,7 +204,7 @@ class LiveServer:
         h = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{h}:{self.port}/" + (f"?token={self.token}" if self.token else "")
 
-    def start(self, timeout: float = 15.0) -> "LiveServer":
+    def start(self, timeout: float = 15.0) -> LiveServer:
         """Bind and serve in a daemon thread; returns once the server accepts connections."""
         import uvicorn
 
@@ -254,7 +254,7 @@ class LiveServer:
             pass
         logger.info("live page stopped", extra={"run_id": self.observer.run_id})
 
-    def __enter__(self) -> "LiveServer":
+    def __enter__(self) -> LiveServer:
         return self.start()
 
     def __exit__(self, *exc: Any) -> None:

@@ -3,7 +3,7 @@
 Section 4.1 of the dissertation: the range image gives the X-ray path length D
 through the meat at every detector pixel; a mapping ``I_pX = f_XL(D)`` (eq. 4.2)
 predicts the X-ray image of contaminant-free meat of that thickness, and the
-compensated image is ``I_tc = I_X - I_pX`` (eq. 4.3).  As SPEC-NOTES says, the
+compensated image is ``I_tc = I_X - I_pX`` (eq. 4.3).  As docs/spec-notes.md says, the
 comparison is better conditioned in the log domain: with ``A = -ln(I / I0)``
 (flat-fielded attenuation) we fit
 
@@ -88,8 +88,9 @@ class XLMapping(RegressorMixin, BaseEstimator):
 
     References
     ----------
-    Chen, dissertation, eq. 4.1-4.3; Holland & Welsch (1977), Robust regression
-    using iteratively reweighted least-squares, doi:10.1080/03610927708827533.
+    *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), eq. 4.1-4.3;
+    Holland & Welsch (1977), Robust regression using iteratively reweighted least-squares,
+    doi:10.1080/03610927708827533.
     """
 
     _parameter_constraints: dict = {
