@@ -179,7 +179,7 @@ def test_every_module_logs_under_its_own_name():
             if not isinstance(node, ast.Call) or not isinstance(node.func, ast.Attribute):
                 continue
             where = f"{path.relative_to(SRC)}:{node.lineno}"
-            if node.func.attr == "getLogger":
+            if node.func.attr == "getLogger" and path.name != "_log.py":    # _log sets up the tree
                 arg = node.args[0] if node.args else None
                 ok = isinstance(arg, ast.Name) and arg.id in ("__name__", "LOGGER_NAME")
                 if not ok:

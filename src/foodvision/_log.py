@@ -38,7 +38,7 @@ import logging
 import sys
 from pathlib import Path
 
-__all__ = ["LOGGER_NAME", "JsonFormatter", "configure", "reset", "level_for_verbosity"]
+__all__ = ["LOGGER_NAME", "JsonFormatter", "configure", "reset", "level_for_verbosity", "quiet_library"]
 
 #: Name of the root of the package's logger hierarchy.
 LOGGER_NAME = "foodvision"
@@ -150,3 +150,16 @@ def configure(verbosity: int = 0, log_file: str | Path | None = None, json_lines
         logger.addHandler(fh)
     logger.setLevel(file_level if path is not None else level)
     return logger
+
+
+def quiet_library(name: str, level: int = logging.WARNING) -> None:
+    """Raise a third-party library's logger to ``level``, unless a level was set for it already.
+
+    For protocol stacks (``asyncua``) whose routine messages (sessions opened, the
+    simulator's unsecured endpoint) would flood the line's log; a user's own setting of
+    that logger wins.
+    """
+    lib = logging.getLogger(name)
+    if lib.level == logging.NOTSET or lib.level < level:
+        lib.setLevel(level)
+

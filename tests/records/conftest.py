@@ -125,12 +125,14 @@ def db_url(request, tmp_path):
 
 
 @pytest.fixture(scope="session")
-def model(request):
-    """A small sorter model (the tests check the machinery, not the accuracy), cached between test runs."""
+def model(request, tmp_path_factory):
+    """A small sorter model (the tests check the machinery, not the accuracy), cached between test runs
+    in pytest's cache folder (in the session's temporary folder when the cache plugin is off)."""
     from foodvision.sorter.training import default_model
 
-    model, _ = default_model(seed=0, n_fragments=120,
-                             cache=Path(request.config.cache.mkdir("foodvision-records-model")))
+    cache = getattr(request.config, "cache", None)
+    folder = Path(cache.mkdir("foodvision-records-model")) if cache is not None else tmp_path_factory.mktemp("cache")
+    model, _ = default_model(seed=0, n_fragments=120, cache=folder)
     return model
 
 

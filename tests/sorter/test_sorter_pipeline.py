@@ -226,7 +226,8 @@ def test_malformed_blocks_never_raise(model, bad):
     if bad in ("nan_time", "none_time"):
         assert s.stats["timestamps_extrapolated"] == 1 and s.stats["bad_regions"] == 0
     elif bad != "no_tick":
-        assert any(c.fragment_id == -1 for c in cmds) or s.stats["unejectable"] == 1
+        # the bad block's region is fired over, or (decided too late under load) counted unejectable
+        assert any(c.fragment_id == -1 for c in cmds) or s.stats["unejectable_regions"] == 1
     # the stream goes on, and the lines of a block that could not be placed are covered by the gap
     cmds = s.process(LineBlock(256, img[256:], 383 / RATE))
     if bad == "no_tick":

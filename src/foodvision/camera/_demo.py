@@ -12,6 +12,7 @@ LUTs of the true cameras.
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from foodvision.camera import (
     error_statistics,
 )
 from foodvision.camera.cli import errors_table
+from foodvision.camera.errors import CalibrationWarning
 from foodvision.io.atomic import atomic_write_npz
 
 __all__ = ["run", "demo_ccd", "demo_xray", "dot_grid", "pin_grid"]
@@ -111,7 +113,9 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     P = dot_grid()
     px = ccd_true.project(P) + rng.normal(0.0, noise_ccd, (len(P), 2))
     t0 = time.perf_counter()
-    cal = calibrate_tsai(P, px, ccd_true.sensor, 320.0, 240.0)
+    with warnings.catch_warnings():       # printed below with the tables, not twice
+        warnings.simplefilter("ignore", CalibrationWarning)
+        cal = calibrate_tsai(P, px, ccd_true.sensor, 320.0, 240.0)
     t_ccd = time.perf_counter() - t0
     console.print(f"CCD: {len(P)} dots, noise {noise_ccd} px, calibrated in {t_ccd * 1e3:.1f} ms")
     console.print(errors_table("Table 4.1 style: CCD camera calibration error", cal.errors, digits=3))
@@ -128,7 +132,9 @@ def run(console, out: Path, seed: int, quick: bool) -> dict:
     pins = pin_grid()
     u = xr_true.project(pins) + rng.normal(0.0, noise_xray, len(pins))
     t0 = time.perf_counter()
-    xcal = calibrate_linescan(pins, u, pixel_mm=0.4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CalibrationWarning)
+        xcal = calibrate_linescan(pins, u, pixel_mm=0.4)
     t_xr = time.perf_counter() - t0
     console.print(f"X-ray: {len(pins)} pins, noise {noise_xray} px, calibrated in {t_xr * 1e3:.1f} ms")
     console.print(errors_table("Table 4.2 style: X-ray line-scan camera calibration error", xcal.errors, digits=3))

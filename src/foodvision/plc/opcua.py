@@ -66,12 +66,11 @@ def _val(v: Any) -> Any:
 @contextlib.asynccontextmanager
 async def serve_plc(core: Any, host: str, port: int, nodes: OpcUaNodes | None = None):
     """Serve ``core`` (:class:`~foodvision.plc.simulator.PlcCore`) over OPC UA while the context is open."""
-    import logging
-
     from asyncua import Server, ua
 
-    for name in ("asyncua", "asyncua.server"):
-        logging.getLogger(name).setLevel(logging.WARNING)
+    from foodvision._log import quiet_library
+
+    quiet_library("asyncua")
     n = nodes or OpcUaNodes()
     server = Server()
     await server.init()
@@ -146,9 +145,9 @@ class OpcUaTransport:
 
         from asyncua import Client, ua
 
-        quiet = logging.getLogger("asyncua")
-        if quiet.level == logging.NOTSET:      # its warnings about the simulator's None security are expected
-            quiet.setLevel(logging.ERROR)
+        from foodvision._log import quiet_library
+
+        quiet_library("asyncua", logging.ERROR)   # its warnings about the simulator's None security are expected
         self.close()
 
         async def go() -> int:

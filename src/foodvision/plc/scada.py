@@ -179,7 +179,9 @@ class ScadaServer(LineObserver):
 
         from asyncua import Server, ua
 
-        logging.getLogger("asyncua").setLevel(logging.ERROR)
+        from foodvision._log import quiet_library
+
+        quiet_library("asyncua", logging.ERROR)
         self._stop = asyncio.Event()
         server = Server()
         await server.init()

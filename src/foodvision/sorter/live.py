@@ -99,6 +99,7 @@ def sort_stream(blocks: Iterable[Any], model: Any, bank: Any, *, line_rate_hz: f
     out = {"fragments": objects, "fragments_per_s": objects / proc, "realtime_factor": belt_s / proc,
            "rejected": sorter.stats["rejected"], "accepted": sorter.stats["accepted"],
            "reject_reasons": dict(sorter.reject_reasons), "region_rejects": sorter.stats["region_rejects"],
+           "unejectable_regions": sorter.stats["unejectable_regions"],
            "late_decisions": sorter.stats["late"], "latency_ms_p50": s["latency_ms_p50"],
            "latency_ms_p99": s["latency_ms_p99"], "decisions_logged": sorter.decisions_logged, "commands": n_cmds,
            "blocks": s["blocks"], "belt_seconds": belt_s, "processing_seconds": sorter.processing_seconds,

@@ -203,6 +203,7 @@ class WalnutSorter:
         self.latency = LatencyHistogram()
         self.recent_rejects: deque[Decision] = deque(maxlen=12)
         self.stats: dict[str, int] = {"objects": 0, "accepted": 0, "rejected": 0, "late": 0, "unejectable": 0,
+                                      "unejectable_regions": 0,
                                       "region_rejects": 0, "bad_regions": 0, "parts": 0, "split_objects": 0}
         self.reject_reasons: dict[str, int] = {}
         self.decisions_logged = 0
@@ -522,7 +523,9 @@ class WalnutSorter:
             cmd = self.scheduler.region(br.tick0, br.tick1, ticks_per_s=rate, issued_tick=k_detect,
                                         reason=f"region: {br.reason}")
             if cmd.late:
-                self.stats["unejectable"] += 1
+                # a belt region is not an object: counted apart, so that rejected + accepted +
+                # unejectable stays the number of objects
+                self.stats["unejectable_regions"] += 1
             else:
                 commands.append(cmd)
                 self.stats["region_rejects"] += 1

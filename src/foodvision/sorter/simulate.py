@@ -420,6 +420,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "late_decisions": sorter.stats["late"],
         "unejectable": sorter.stats["unejectable"],
         "region_rejects": sorter.stats["region_rejects"],
+        "unejectable_regions": sorter.stats["unejectable_regions"],
         "split_objects": sorter.stats["split_objects"],
         "shells_ejected": c["shells_ejected"],
         "meat_kept": c["meat_kept"],
