@@ -29,6 +29,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "walnut": ("foodvision.cli", "walnut", "Backlit walnut data, evaluation protocol, model and sorter."),
     "audit": ("foodvision.io.cli", "audit", "Verify hash-chained audit logs."),
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
+    "xray": ("foodvision.xray.detect_cli", "xray", "X-ray-only contaminant detection on ordinary grey images."),
 }
 
 
