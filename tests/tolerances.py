@@ -212,4 +212,28 @@ TOL: dict[str, float] = {
     # flat-field under a 15 % illumination change: object areas within this fraction of those
     # at nominal light (the threshold is relative to the tracked backlight)
     "sorter.area_rel_drift": 0.05,
+    # --- X-ray physics (spectra, attenuation, detector) and X-ray-only detection -------------------
+    # xraydb's Elam tables vs NIST XCOM / SRD 126 (water, ICRU-44 cortical bone at 40 and 60 keV): the two
+    # compilations agree to ~1 % at these energies (0.1 % seen); 2 % leaves room for the table rounding
+    "phys.mu_rho_vs_nist_rel": 0.02,
+    # our spectrum vs SpekPy's own fluence / mean energy: same library call, round-off only
+    "phys.spekpy_rel": 1e-9,
+    # exact identities of the photon budget (linear in mA, time, TDI; inverse square), float64 round-off
+    "phys.exact_rel": 1e-9,
+    # simulated energy-integrated signal: mean and variance of 20 000 pixels vs the Poisson prediction;
+    # the variance's relative standard error is ~sqrt(2 / 20000) = 1 %, so 5 % is 5 sigma
+    "phys.signal_mean_rel": 0.01,
+    "phys.signal_var_rel": 0.05,
+    # the twin's hand-set mu/rho vs the libraries: tissues and PET agree to this (0.1 % seen) ...
+    "phys.twin_tissue_rel": 0.01,
+    # ... its steel (iron table) vs AISI 316 (5 % seen at 30-100 keV) ...
+    "phys.twin_steel_rel": 0.06,
+    # ... its 5000 photons per pixel and line vs the default rig's absorbed / equivalent quanta
+    # (5777 / 5042 seen): within this factor
+    "phys.twin_photons_factor": 1.5,
+    # X-ray-only detection on rendered images: share of planted fragments and needles found
+    # (fragments 1.0-2.0 mm radius, needles 0.6-1.0 mm x 8-20 mm; ~0.95 seen), and the most
+    # rejected clean images out of 12 at false-alarm rate 0.05 (expected 0.6; 1-2 seen)
+    "xonly.recall_min": 0.8,
+    "xonly.clean_rejects_max": 3,
 }
