@@ -164,7 +164,9 @@ def test_twin_hand_set_numbers_against_the_libraries():
         ratio = twin.MU_RHO[hand] / mass_attenuation(ours, e)
         assert np.all(ratio[e <= 60] < 0.9) and np.all(ratio > 0.7)
     # the photon count: the twin's 5000 vs the default rig
-    n_twin = XraySpec().i0_photons
+    import dataclasses
+
+    n_twin = {f.name: f.default for f in dataclasses.fields(XraySpec)}["i0_photons"]
     d = photons_per_pixel_line()
     f = TOL["phys.twin_photons_factor"]
     assert n_twin / f < d["equivalent_quanta"] < n_twin * f and n_twin / f < d["absorbed"] < n_twin * f
