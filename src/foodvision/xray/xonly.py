@@ -169,7 +169,7 @@ def estimate_polarity(image, border_frac: float = 0.05) -> tuple[str, dict]:
     if abs(mb - mc) > 0.15 * rng:
         ev["method"] = "border"
         return ("dark" if mb > mc else "bright"), ev
-    r = a - ndi.median_filter(a, size=15, mode="nearest")
+    r = a - ndi.median_filter(a, size=15, mode="reflect")
     lo, med, hi = np.quantile(r, [5e-4, 0.5, 1 - 5e-4])
     up, down = float(hi - med), float(med - lo)
     ev.update(upper_tail=up, lower_tail=down)
@@ -184,8 +184,8 @@ def estimate_polarity(image, border_frac: float = 0.05) -> tuple[str, dict]:
 
 
 def _sep_median(a, size):
-    b = ndi.median_filter(a, size=(1, size), mode="nearest")
-    return ndi.median_filter(b, size=(size, 1), mode="nearest")
+    b = ndi.median_filter(a, size=(1, size), mode="reflect")
+    return ndi.median_filter(b, size=(size, 1), mode="reflect")
 
 
 def _robust_sd(x) -> float:
@@ -195,7 +195,7 @@ def _robust_sd(x) -> float:
     return 1.4826 * float(np.median(np.abs(x - np.median(x))))
 
 
-def estimate_background(a, max_width_px: float = 8.0, window_px: int | None = None, k_sigma: float = 3.0,
+def estimate_background(a, max_width_px: float = 8.0, window_px: int | None = None, k_sigma: float = 4.0,
                         iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Robust, edge-preserving background of a signed image (contaminants positive).
 
@@ -230,8 +230,8 @@ def estimate_background(a, max_width_px: float = 8.0, window_px: int | None = No
     win += 1 - win % 2
     yy, xx = np.mgrid[-rad:rad + 1, -rad:rad + 1]
     disk = (yy * yy + xx * xx) <= rad * rad
-    sm = ndi.gaussian_filter(a, 0.7, mode="nearest")
-    bg = ndi.grey_opening(sm, footprint=disk, mode="nearest")
+    sm = ndi.gaussian_filter(a, 0.7, mode="reflect")
+    bg = ndi.grey_opening(sm, footprint=disk, mode="reflect")
     # the opening of a noisy image sits below it (an erosion takes the noise's minimum): shift it by the local
     # median of the difference, which the few contaminant pixels do not move
     bg = bg + _sep_median(a - bg, win)
@@ -240,10 +240,10 @@ def estimate_background(a, max_width_px: float = 8.0, window_px: int | None = No
         # seeds on the residual smoothed by a unit Gaussian (white noise sd x 1 / (2 sqrt(pi))), so that
         # isolated noise pixels do not seed; a seed's margin (2 px) takes the contaminant's blurred tails
         sd = local_noise(a, bg, out, edge_px=0.0) / (2.0 * math.sqrt(math.pi))
-        rs = ndi.gaussian_filter(a - bg, 1.0, mode="nearest")
+        rs = ndi.gaussian_filter(a - bg, 1.0, mode="reflect")
         out = ndi.binary_dilation(rs > k_sigma * sd, structure=np.ones((3, 3), bool), iterations=2)
         filled = np.where(out, bg, a)
-        bg = ndi.gaussian_filter(_sep_median(filled, win), 1.0, mode="nearest")
+        bg = ndi.gaussian_filter(_sep_median(filled, win), 1.0, mode="reflect")
     return bg, out
 
 
@@ -302,7 +302,7 @@ def _score(z_max: float, t: float, alpha: float, rotation: bool) -> float:
 
 
 def detect_xonly(image, pixel_mm: float = 0.4, polarity: str = "auto", false_alarm_rate: float = 1e-2,
-                 max_width_mm: float = 6.0, fragment_sigma_mm: float = 0.6, needle_along_mm: float = 2.5,
+                 max_width_mm: float = 4.0, fragment_sigma_mm: float = 0.6, needle_along_mm: float = 2.5,
                  needle_across_mm: float = 0.3, n_orientations: int = 8, min_size_px: int = 3,
                  edge_px: float = 1.0) -> XOnlyResult:
     """X-ray-only detection of compact fragments and thin elongated bones on a grey image.
