@@ -18,7 +18,7 @@ RIG = RigPhysics(spectrum=TubeSpectrum(dk_kev=4.0))
 FLAT = RIG.flat_adu()
 
 
-def render(seed, shape=(256, 320), clean=False, fill=False):
+def render(seed, shape=(256, 320), clean=False, fill=False, rig=RIG):
     """A fillet-like tissue thickness field (2-40 mm) on a PU belt, through the polychromatic physics.
 
     Returns the 16-bit ADU image and the planted (kind, row, col) list: 2 compact cortical-bone fragments
@@ -49,13 +49,13 @@ def render(seed, shape=(256, 320), clean=False, fill=False):
                 bone += 2 * np.sqrt(np.clip(rad * rad - across ** 2, 0, None)) * (np.abs(along) < length / 2)
             truth.append((kind, int(i), int(j)))
     bone = np.minimum(bone, tissue)
-    adu = RIG.render({"muscle": tissue - bone, "bone_cortical": bone, "belt_pu": np.full(shape, 3.0)}, rng)
+    adu = rig.render({"muscle": tissue - bone, "bone_cortical": bone, "belt_pu": np.full(shape, 3.0)}, rng)
     return adu, truth
 
 
-def display(adu, bits=16, polarity="dark"):
+def display(adu, bits=16, polarity="dark", flat=FLAT):
     """Transmission-bright (``dark`` bones) or attenuation-bright (``bright``) display at 8 or 16 bit."""
-    t = adu / (FLAT * 1.05)
+    t = adu / (flat * 1.05)
     if polarity == "bright":
         t = 1 - t
     full = 255 if bits == 8 else 65535

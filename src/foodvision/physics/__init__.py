@@ -18,10 +18,30 @@ Modules
     photon budget per pixel and line.
 """
 
-from foodvision.physics.beam import effective_mu, transmitted_spectrum, transmission
-from foodvision.physics.detector import DetectorModel, RigPhysics, photons_per_pixel_line
-from foodvision.physics.materials import MATERIALS, Material, linear_attenuation, mass_attenuation
+from foodvision.physics.beam import effective_mu, transmission, transmitted_spectrum
+from foodvision.physics.detector import (
+           DetectorModel,
+           RigPhysics,
+           photons_per_pixel_line,
+)
+from foodvision.physics.materials import (
+           MATERIALS,
+           Material,
+           linear_attenuation,
+           mass_attenuation,
+)
 from foodvision.physics.spectrum import TubeSpectrum
 
-__all__ = ["MATERIALS", "Material", "mass_attenuation", "linear_attenuation", "TubeSpectrum", "transmission",
-           "transmitted_spectrum", "effective_mu", "DetectorModel", "RigPhysics", "photons_per_pixel_line"]
+__all__ = [
+           "MATERIALS",
+           "DetectorModel",
+           "Material",
+           "RigPhysics",
+           "TubeSpectrum",
+           "effective_mu",
+           "linear_attenuation",
+           "mass_attenuation",
+           "photons_per_pixel_line",
+           "transmission",
+           "transmitted_spectrum",
+]

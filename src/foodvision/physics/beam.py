@@ -16,7 +16,7 @@ import numpy as np
 from foodvision._validation import as_float_array
 from foodvision.physics.materials import get_material, linear_attenuation
 
-__all__ = ["mu_table", "transmitted_spectrum", "transmission", "effective_mu"]
+__all__ = ["effective_mu", "mu_table", "transmission", "transmitted_spectrum"]
 
 
 def _spectrum_arrays(spectrum):

@@ -146,9 +146,9 @@ class RigPhysics:
 
     def __post_init__(self) -> None:
         if not isinstance(self.spectrum, TubeSpectrum):
-            raise ValueError(f"spectrum must be a TubeSpectrum, got {type(self.spectrum).__name__}")
+            raise TypeError(f"spectrum must be a TubeSpectrum, got {type(self.spectrum).__name__}")
         if not isinstance(self.detector, DetectorModel):
-            raise ValueError(f"detector must be a DetectorModel, got {type(self.detector).__name__}")
+            raise TypeError(f"detector must be a DetectorModel, got {type(self.detector).__name__}")
         object.__setattr__(self, "tube_current_ma", _pos(self.tube_current_ma, "tube_current_ma", "mA"))
         object.__setattr__(self, "line_time_ms", _pos(self.line_time_ms, "line_time_ms", "ms"))
         object.__setattr__(self, "source_detector_mm", _pos(self.source_detector_mm, "source_detector_mm", "mm"))
@@ -195,7 +195,7 @@ def photons_per_pixel_line(rig: RigPhysics | None = None) -> dict:
     """
     rig = RigPhysics() if rig is None else rig
     if not isinstance(rig, RigPhysics):
-        raise ValueError(f"rig must be a RigPhysics, got {type(rig).__name__}")
+        raise TypeError(f"rig must be a RigPhysics, got {type(rig).__name__}")
     e = rig.spectrum.energies_kev
     inc = rig.incident_photons()
     ab = rig.absorbed_photons()

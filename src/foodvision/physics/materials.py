@@ -50,8 +50,16 @@ import numpy as np
 
 from foodvision._validation import as_float_array
 
-__all__ = ["Material", "MATERIALS", "from_formula", "from_oxides", "volume_mixture", "mass_attenuation",
-           "linear_attenuation", "get_material"]
+__all__ = [
+    "MATERIALS",
+    "Material",
+    "from_formula",
+    "from_oxides",
+    "get_material",
+    "linear_attenuation",
+    "mass_attenuation",
+    "volume_mixture",
+]
 
 
 def _xraydb():
@@ -88,7 +96,7 @@ class Material:
         for el, w in self.fractions.items():
             try:
                 xdb.atomic_number(el)
-            except Exception:
+            except (ValueError, KeyError, TypeError):
                 raise ValueError(f"fractions of material {self.name!r}: {el!r} is not an element symbol "
                                  "(e.g. 'H', 'Ca', 'Fe')") from None
             w = float(w)

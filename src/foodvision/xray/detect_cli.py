@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-__all__ = ["xray", "detect", "photons"]
+__all__ = ["detect", "photons", "xray"]
 
 
 @click.command("detect")
@@ -105,7 +105,12 @@ def detect(images, pixel_mm, polarity, false_alarm_rate, out, force, as_json):
 def photons(kvp, tube_current_ma, line_time_ms, source_detector_mm, pixel_mm, tdi_stages, al_mm, scintillator,
             screen_mm, as_json):
     """Photons per pixel and line of a rig (SpekPy spectrum, xraydb screen absorption)."""
-    from foodvision.physics import DetectorModel, RigPhysics, TubeSpectrum, photons_per_pixel_line
+    from foodvision.physics import (
+        DetectorModel,
+        RigPhysics,
+        TubeSpectrum,
+        photons_per_pixel_line,
+    )
 
     try:
         rig = RigPhysics(spectrum=TubeSpectrum(kvp=kvp, added=(("Al", al_mm),)), tube_current_ma=tube_current_ma,

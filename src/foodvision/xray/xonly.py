@@ -33,6 +33,7 @@ and smoothness, and above ``-log10(false_alarm_rate)`` exactly when the image ho
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 
@@ -43,8 +44,15 @@ from foodvision._validation import check_positive
 from foodvision.xray.detection import DetectorParams, detect_contaminants
 from foodvision.xray.threshold import check_false_alarm_rate
 
-__all__ = ["XOnlyResult", "read_grey", "estimate_polarity", "estimate_background", "local_noise", "detect_xonly",
-           "overlay"]
+__all__ = [
+    "XOnlyResult",
+    "detect_xonly",
+    "estimate_background",
+    "estimate_polarity",
+    "local_noise",
+    "overlay",
+    "read_grey",
+]
 
 _POLARITIES = ("auto", "bright", "dark")
 
@@ -106,7 +114,7 @@ def read_grey(path) -> np.ndarray:
                 img = np.asarray(im.convert("L") if im.mode in ("RGB", "RGBA", "P", "CMYK", "LA") else im)
     except FileNotFoundError:
         raise
-    except Exception as exc:
+    except (OSError, ValueError, SyntaxError, EOFError, KeyError, IndexError) as exc:
         raise ValueError(f"image file {p!r} could not be read as a TIFF/PNG/JPEG image: {exc}") from None
     while img.ndim > 2 and img.shape[0] in (1,):
         img = img[0]
@@ -158,7 +166,7 @@ def estimate_polarity(image, border_frac: float = 0.05) -> tuple[str, dict]:
     if not 0 < border_frac <= 0.25:
         raise ValueError(f"border_frac must be in (0, 0.25], got {border_frac!r}")
     h, w = a.shape
-    bh, bw = max(1, int(round(border_frac * h))), max(1, int(round(border_frac * w)))
+    bh, bw = max(1, round(border_frac * h)), max(1, round(border_frac * w))
     ring = np.ones_like(a, bool)
     ring[bh:h - bh, bw:w - bw] = False
     p1, p99 = np.percentile(a, [1, 99])
@@ -223,8 +231,8 @@ def estimate_background(a, max_width_px: float = 8.0, window_px: int | None = No
     check_positive(k_sigma, "k_sigma")
     if int(iterations) < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations!r}")
-    rad = max(1, int(math.ceil(0.5 * max_width_px)) + 1)
-    win = int(window_px) if window_px is not None else 2 * int(math.ceil(max_width_px)) + 1
+    rad = max(1, math.ceil(0.5 * max_width_px) + 1)
+    win = int(window_px) if window_px is not None else 2 * math.ceil(max_width_px) + 1
     if win < 3:
         raise ValueError(f"window_px must be >= 3 pixels, got {window_px!r}")
     win += 1 - win % 2
@@ -278,7 +286,7 @@ def local_noise(a, background, outliers=None, n_bins: int = 12, edge_px: float =
     lv, hv = lv[::step], hv[::step]
     edges = np.unique(np.quantile(lv, np.linspace(0, 1, int(n_bins) + 1)))
     xs, ss = [], []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         m = (lv >= lo) & (lv <= hi)
         if m.sum() < 50:
             continue
@@ -371,7 +379,7 @@ def detect_xonly(image, pixel_mm: float = 0.4, polarity: str = "auto", false_ala
     level = np.abs(bg) + 1e-12
     rows = []
     for d in dets:
-        i, j = int(round(d.tick)), int(round(d.u))
+        i, j = round(d.tick), round(d.u)
         i, j = min(max(i, 0), x.shape[0] - 1), min(max(j, 0), x.shape[1] - 1)
         rows.append({"row": round(d.tick, 2), "col": round(d.u, 2), "x_mm": round(d.u * px, 3),
                      "y_mm": round(d.tick * px, 3), "size_mm": round(d.size_mm, 3), "area_px": d.area_px,
