@@ -72,7 +72,8 @@ def main(n: int = 10) -> None:
             clean = display(adu, 16, "dark", flat)
             rej += detect_xonly(clean).decision == "reject"
             prej += bool(_plain(clean)[0])
-        print(f"{ma:5.1f} {b['absorbed']:9.0f} {b['equivalent_quanta']:9.0f} {np.mean(frag):10.3f} {np.mean(need):8.3f} "
+        print(f"{ma:5.1f} {b['absorbed']:9.0f} {b['equivalent_quanta']:9.0f} {np.mean(frag):10.3f} "
+              f"{np.mean(need):8.3f} "
               f"{rej / n:9.3f}          {np.mean(pfrag):9.3f} {np.mean(pneed):8.3f} {prej / n:9.3f}", flush=True)
     print(f"time per image: xray detect {t_ours / (4 * n):.3f} s, plain median + isotropic filter "
           f"{t_plain / (4 * n):.3f} s, ratio {t_ours / t_plain:.2f}")

@@ -50,8 +50,8 @@ def test_volume_mixture_is_linear_in_mu():
     a, b = MATERIALS["bone_cortical"], MATERIALS["muscle"]
     m = volume_mixture("mix", {a: 0.3, b: 0.7})
     e = np.array([30.0, 50.0, 80.0])
-    np.testing.assert_allclose(linear_attenuation(m, e), 0.3 * linear_attenuation(a, e) + 0.7 * linear_attenuation(b, e),
-                               rtol=1e-12)
+    expected = 0.3 * linear_attenuation(a, e) + 0.7 * linear_attenuation(b, e)
+    np.testing.assert_allclose(linear_attenuation(m, e), expected, rtol=1e-12)
 
 
 def test_material_errors_name_the_parameter():
@@ -158,7 +158,8 @@ def test_twin_hand_set_numbers_against_the_libraries():
     e = twin.ENERGIES_KEV
     for hand, ours in (("meat", "muscle"), ("bone", "bone_cortical"), ("plastic", "pet")):
         np.testing.assert_allclose(twin.MU_RHO[hand], mass_attenuation(ours, e), rtol=TOL["phys.twin_tissue_rel"])
-    np.testing.assert_allclose(twin.MU_RHO["steel"], mass_attenuation("stainless_316", e), rtol=TOL["phys.twin_steel_rel"])
+    np.testing.assert_allclose(twin.MU_RHO["steel"], mass_attenuation("stainless_316", e),
+                               rtol=TOL["phys.twin_steel_rel"])
     # glass and stone are SiO2 in the twin: Na, Ca, K and Fe are missing, so they are 10-27 % low at 20-60 keV
     for hand, ours in (("glass", "glass_soda_lime"), ("stone", "granite")):
         ratio = twin.MU_RHO[hand] / mass_attenuation(ours, e)

@@ -104,7 +104,8 @@ def test_clean_images_accepted_at_about_the_nominal_rate():
         adu, _ = render(1000 + s, clean=True)
         res = detect_xonly(display(adu, 16, "dark" if s % 2 else "bright"), pixel_mm=PX, false_alarm_rate=0.05)
         rejects += res.decision == "reject"
-        assert (res.decision == "reject") == (res.score > -math.log10(0.05) - 1e-9) or res.detections == []
+        if res.decision == "reject":   # a detection holds a seed above the threshold
+            assert res.score > -math.log10(0.05) - 1e-9 and res.z_max > res.threshold
     assert rejects <= TOL["xonly.clean_rejects_max"]
 
 

@@ -68,8 +68,8 @@ class TubeSpectrum:
     --------
     >>> from foodvision.physics.spectrum import TubeSpectrum
     >>> s = TubeSpectrum(kvp=80.0)
-    >>> round(float(s.energies_kev.max()))          # the last bin ends at the kVp
-    79
+    >>> float(s.energies_kev.max())          # centre of the last 1 keV bin, which ends at the kVp
+    79.5
     """
 
     kvp: float = 80.0

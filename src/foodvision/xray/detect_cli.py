@@ -25,15 +25,11 @@ __all__ = ["detect", "photons", "xray"]
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def detect(images, pixel_mm, polarity, false_alarm_rate, out, force, as_json):
     """Detect bone fragments, thin bones and foreign bodies in X-ray IMAGES (TIFF, PNG, JPEG; 8/16 bit)."""
-    from rich.console import Console
-
     from foodvision.io.atomic import atomic_write_bytes, atomic_write_text
     from foodvision.xray.xonly import detect_xonly, overlay, read_grey
 
-    err = Console(stderr=True)
-
     def fail(msg):
-        err.print(f"[red]error:[/red] {msg}")
+        click.echo(f"error: {msg}", err=True)  # unwrapped, so paths stay whole
         sys.exit(2)
 
     for p in images:
@@ -66,7 +62,7 @@ def detect(images, pixel_mm, polarity, false_alarm_rate, out, force, as_json):
             entry["overlay"] = str(target)
         results.append(entry)
         if not as_json:
-            err.print(f"[{n + 1}/{len(images)}] {p}: {res.decision}", highlight=False)
+            click.echo(f"[{n + 1}/{len(images)}] {p}: {res.decision}", err=True)
     doc = {"images": results, "pixel_mm": pixel_mm, "false_alarm_rate": false_alarm_rate}
     if outdir is not None:
         try:
@@ -76,6 +72,7 @@ def detect(images, pixel_mm, polarity, false_alarm_rate, out, force, as_json):
     if as_json:
         click.echo(json.dumps(doc))
         return
+    from rich.console import Console
     from rich.table import Table
 
     t = Table(title=f"xray detect (false-alarm rate {false_alarm_rate} per image)")

@@ -28,7 +28,8 @@ Method
 
 The image's ``score`` is ``-log10`` of the expected number of noise-only excursions as strong as its
 strongest statistic (``z_max``), from the same random-field tail: comparable across images of any size
-and smoothness, and above ``-log10(false_alarm_rate)`` exactly when the image holds a seed.
+and smoothness, and above ``-log10(false_alarm_rate)`` exactly when ``z_max`` exceeds the threshold (the tail
+``t^p exp(-t^2 / 2)`` is scaled from the threshold, p = 1 for the isotropic field, 2 with the oriented bank).
 """
 
 from __future__ import annotations
