@@ -12,7 +12,11 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "foodvision"
 STRICT = sorted([*(SRC / "camera").glob("*.py"), *(SRC / "texture").glob("*.py"), *(SRC / "selection").glob("*.py"),
                  *(SRC / "walnut" / n for n in ("labels.py", "protocol.py", "model.py", "segmentation.py",
-                                                  "_kernels.py"))])
+                                                  "_kernels.py")),
+                 # the physics the twin will render with, and the door to a real line: camera stack,
+                 # batch cluster (command lines excepted, which may drive the twin)
+                 *(SRC / "physics").glob("*.py"),
+                 *(p for pkg in ("acquire", "cluster") for p in (SRC / pkg).glob("*.py") if p.name != "cli.py")])
 
 #: The X-ray inspection and rig calibration library modules: every module of the two packages but their
 #: command lines (``cli.py``) and the demo sections (``_demo.py``), which drive the digital twin.

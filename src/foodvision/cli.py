@@ -44,6 +44,7 @@ _GROUPS: dict[str, tuple[str, str, str]] = {
     "demo": ("foodvision.demo", "demo", "Run the end-to-end demo on the embedded simulators."),
     "plc": ("foodvision.plc.cli", "plc", "PLC link: OPC UA / Modbus TCP simulator servers."),
     "serve": ("foodvision.web.cli", "serve", "Serve the live operator page of a finished run."),
+    "xray": ("foodvision.xray.detect_cli", "xray", "X-ray-only contaminant detection on ordinary grey images."),
 }
 
 
