@@ -83,24 +83,24 @@ class CameraSettings:
         ----------
         names : set of str
             Features the device has; of alternative names (``ExposureTime`` /
-            ``ExposureTimeAbs``), the first present is used.
+            ``ExposureTimeAbs``), each present one is set.
         """
-        def first(*alts: str) -> str:
-            for a in alts:
-                if a in names:
-                    return a
-            return alts[0]
-
         out: list[tuple[str, Any]] = [("PixelFormat", self.pixel_format), ("Width", self.width),
                                       ("Height", self.height), ("OffsetX", self.offset_x)]
+        # of alternative names (SFNC ``ExposureTime``, GigE Vision 1.x ``ExposureTimeAbs``) every one the
+        # device has is set: some devices (pylon's emulator among them) keep both and time with the old one
+        def every(*alts: str) -> list[str]:
+            present = [a for a in alts if a in names]
+            return present or [alts[0]]
+
         if self.exposure_us is not None:
-            out.append((first("ExposureTime", "ExposureTimeAbs"), float(self.exposure_us)))
+            out += [(n, float(self.exposure_us)) for n in every("ExposureTime", "ExposureTimeAbs")]
         if self.frame_rate_hz is not None:
-            out.append((first("AcquisitionFrameRateEnable"), True) if "AcquisitionFrameRateEnable" in names
-                       else ("", None))
-            out.append((first("AcquisitionFrameRate", "AcquisitionFrameRateAbs"), float(self.frame_rate_hz)))
+            if "AcquisitionFrameRateEnable" in names:
+                out.append(("AcquisitionFrameRateEnable", True))
+            out += [(n, float(self.frame_rate_hz)) for n in every("AcquisitionFrameRate", "AcquisitionFrameRateAbs")]
         if self.line_rate_hz is not None:
-            out.append((first("AcquisitionLineRate", "AcquisitionLineRateAbs"), float(self.line_rate_hz)))
+            out += [(n, float(self.line_rate_hz)) for n in every("AcquisitionLineRate", "AcquisitionLineRateAbs")]
         if self.trigger_source is None:
             out.append(("TriggerMode", "Off"))
         else:

@@ -102,9 +102,13 @@ class CameraFedLine:
             self._it = (self._read(k) for k in range(self.n_blocks))
             return
         self.camera = PylonCamera(camera_uri).open()
+        # the shortest exposure and the highest frame rate the device allows: the triggers pace it,
+        # and it must never be what limits a run that goes as fast as the sorter can
+        expo = self.camera.feature("ExposureTimeAbs") or self.camera.feature("ExposureTime")
+        rate = self.camera.feature("AcquisitionFrameRateAbs") or self.camera.feature("AcquisitionFrameRate")
         self.camera.configure(CameraSettings(width=int(shape[1]), height=int(shape[0]), pixel_format="Mono8",
-                                             exposure_us=max(self.camera.feature("ExposureTimeAbs").get("min", 100),
-                                                             100.0) if self.camera.feature("ExposureTimeAbs") else None,
+                                             exposure_us=float(max(expo.get("min", 100.0), 100.0)) if expo else None,
+                                             frame_rate_hz=float(rate["max"]) if rate else None,
                                              trigger_source="Software"))
         self.camera.set_image_feed(self.folder)
         self.camera.start("one_by_one")
