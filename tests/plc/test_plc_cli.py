@@ -118,3 +118,62 @@ def test_plc_simulate_command_serves_until_its_time_is_up():
     finally:
         proc.terminate()
         proc.wait(30)
+
+
+def test_walnut_sort_publishes_its_state_for_scada(model_path, tmp_path):
+    """``--scada HOST:PORT``: a real OPC UA client reads the running line's state; the summary has the last one."""
+    import asyncio
+    import threading
+    import time
+
+    from foodvision.plc.simulator import free_port
+    from foodvision.sorter.cli import sort
+
+    from test_plc_scada import _read_opcua
+
+    port = free_port("127.0.0.1")
+    seen: list[dict] = []
+    done = threading.Event()
+
+    def watch():
+        end = time.monotonic() + 120
+        while not done.is_set() and time.monotonic() < end:
+            try:
+                v = asyncio.run(_read_opcua(f"opc.tcp://127.0.0.1:{port}/"))
+                seen.append(v)
+                if v["State"] == "running" and v["Processed"] > 0:
+                    return
+            except Exception:  # noqa: BLE001 - not up yet, or already stopped
+                pass
+            time.sleep(0.05)
+
+    t = threading.Thread(target=watch, daemon=True)
+    t.start()
+    try:
+        res = CliRunner().invoke(sort, ["--simulate", "--seconds", "3", "--seed", "2", "--model", str(model_path),
+                                        "--json", "--out", str(tmp_path), "--scada", f"127.0.0.1:{port}"])
+    finally:
+        done.set()
+        t.join(30)
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output.strip().splitlines()[-1])
+    assert s["scada"]["url"] == f"opc.tcp://127.0.0.1:{port}/"
+    st = s["scada"]["state"]
+    assert st["State"] == "stopped" and st["Processed"] == s["fragments"] and st["Rejected"] == s["rejected"]
+    assert st["ModelSha256"] == s["model_sha256"]
+    assert any(v["State"] == "running" and v["Processed"] > 0 for v in seen), seen[-3:]
+    res = CliRunner().invoke(sort, ["--simulate", "--scada", "nowhere", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "HOST:PORT" in res.output
+
+
+def test_rig_inspect_publishes_its_state_for_scada(recording, tmp_path):
+    from foodvision.xray.cli import inspect
+
+    res = CliRunner().invoke(inspect, [str(recording), "--rig", str(recording / "truth.json"), "--json", "--no-report",
+                                       "--out", str(tmp_path / "o"), "--scada", "127.0.0.1:0"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.output.strip().splitlines()[-1])
+    st = s["scada"]["state"]
+    assert s["scada"]["url"].startswith("opc.tcp://127.0.0.1:")
+    assert st["State"] == "stopped" and st["Line"] == "poultry" and st["Processed"] == s["products"]
+    assert st["Rejected"] == s["rejected"] >= 1

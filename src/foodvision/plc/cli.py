@@ -42,6 +42,54 @@ def plc_option(f):
                              "port) and driven by the simulated belt. --json gains 'plc'.")(f)
 
 
+def check_scada(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[str, int] | None:
+    """Click callback: ``--scada HOST:PORT`` -> ``(host, port)``."""
+    if value is None:
+        return None
+    host, sep, port = value.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise click.BadParameter(f"expected HOST:PORT (e.g. 127.0.0.1:4841; port 0: a free one), got {value!r}")
+    try:
+        from foodvision.plc.stack import require_stack
+
+        require_stack("opcua")
+    except ImportError as exc:
+        raise missing_extra(exc) from None
+    return host, int(port)
+
+
+def scada_option(f):
+    """The ``--scada HOST:PORT`` option (shared by ``walnut sort`` and ``rig inspect``)."""
+    return click.option("--scada", "scada_at", default=None, metavar="HOST:PORT", callback=check_scada,
+                        help="Publish the line's supervisory state (state, throughput, rejects by reason, p99 "
+                             "latency, model and calibration hashes, last error) as an OPC UA server at "
+                             "HOST:PORT for SCADA (address space in docs/plc.md). --json gains 'scada'.")(f)
+
+
+def start_scada(at: tuple[str, int] | None, console=None):
+    """The started :class:`~foodvision.plc.scada.ScadaServer` of ``--scada`` (None without it)."""
+    if at is None:
+        return None
+    from foodvision.plc.scada import ScadaServer
+
+    try:
+        server = ScadaServer(at[0], at[1]).start()
+    except (OSError, RuntimeError) as exc:
+        raise click.UsageError(f"--scada {at[0]}:{at[1]}: {exc}") from None
+    if console is not None:
+        console.print(f"SCADA state at {server.url} (namespace {ScadaServer.NAMESPACE})")
+    return server
+
+
+def stop_scada(server) -> dict | None:
+    """Stop the ``--scada`` server; its last published state for the run's summary."""
+    if server is None:
+        return None
+    state = server.snapshot()
+    server.stop()
+    return {"url": server.url, "namespace": server.NAMESPACE, "state": state}
+
+
 @click.group("plc")
 def plc() -> None:
     """PLC link: simulator servers (OPC UA, Modbus TCP) for tests and commissioning."""

@@ -9,7 +9,7 @@ from pathlib import Path
 import click
 
 from foodvision.io.atomic import new_run_dir
-from foodvision.plc.cli import plc_option
+from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
 
@@ -61,6 +61,7 @@ __all__ = ["sort"]
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
 @db_options
 @plc_option
+@scada_option
 @serve_options
 def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_json: bool, out_base: str,
          audit_path: str | None, force: bool, target_shell_recall: float, threshold: float | None,
@@ -68,7 +69,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
          line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
          db: str | None = None, line_id: str | None = None, lot: str | None = None,
-         product_code: str | None = None, plc_uri: str | None = None, **web) -> None:
+         product_code: str | None = None, plc_uri: str | None = None, scada_at: tuple[str, int] | None = None,
+         **web) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
@@ -170,8 +172,6 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
-    page = _start_page(web, run_dir, model, model_path or mpath, err)
-    observers = [o for o in (rec, page and page.observer) if o is not None]
     if plc_uri is not None and not simulate:
         raise click.UsageError("--plc runs the whole loop on the simulated line: give it with --simulate")
     from foodvision.plc.loop import plc_actuator
@@ -186,6 +186,9 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             camera_line = CameraFedLine(SimulatedLine(line_cfg, seed=seed), seconds, camera_uri)
         except (CameraConfigError, ValueError) as exc:
             raise click.UsageError(f"--camera: {exc}") from None
+    page = _start_page(web, run_dir, model, model_path or mpath, err)
+    scada = start_scada(scada_at, err)
+    observers = [o for o in (rec, page and page.observer, scada) if o is not None]
     try:
         with AuditLog(ap, fsync="background") as audit, plc_actuator(plc_uri, audit, err) as actuator:
             if rec is not None:
@@ -233,6 +236,9 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     finally:
         if camera_line is not None:
             camera_line.close()
+        scada_state = stop_scada(scada)
+    if scada_state is not None:
+        summary["scada"] = scada_state
     _finish(summary, ap, run_dir, model_path, as_json, rec, page, web, err)
 
 

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from foodvision.plc.cli import plc_option
+from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
 
@@ -62,9 +62,10 @@ def _table(console, s: dict) -> None:
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
               help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
+@scada_option
 @serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, **web):
+            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -82,9 +83,10 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     rec = records_observer(db, Path(out) if out else Path(recording).with_name(Path(recording).name + "-inspection"),
                            line_id=line_id, lot=lot, product_code=product_code, calibration_file=rig_json)
     page = _start_page(web, recording, rig_json, out, err)
+    scada = start_scada(scada_at, err)
     try:
         with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs:
-            obs = [o for o in (rec, plc_obs, page and page.observer) if o is not None] or None
+            obs = [o for o in (rec, plc_obs, page and page.observer, scada) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                       segment=segment, force=force, report=not no_report, observers=obs)
@@ -106,9 +108,12 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             rec.close()
         if page is not None:
             page.stop()
+        stop_scada(scada)
         sys.exit(2)
     if rec is not None:
         s["records"] = rec.close()
+    if scada is not None:
+        s["scada"] = stop_scada(scada)
     finish_live(page, web, echo=err.print)
     if as_json:
         click.echo(json.dumps(s, default=float))
