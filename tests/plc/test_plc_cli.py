@@ -126,10 +126,10 @@ def test_walnut_sort_publishes_its_state_for_scada(model_path, tmp_path):
     import threading
     import time
 
+    from test_plc_scada import _read_opcua
+
     from foodvision.plc.simulator import free_port
     from foodvision.sorter.cli import sort
-
-    from test_plc_scada import _read_opcua
 
     port = free_port("127.0.0.1")
     seen: list[dict] = []
