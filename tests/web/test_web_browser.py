@@ -114,9 +114,9 @@ def test_poultry_page_shows_the_inspection_its_rejects_and_the_strip(fillet_reco
         dd = _js(browser, "return document.querySelector('#assets dd').textContent")
         assert rig.name in dd and assets["calibration"]["sha256"][:16] in dd
         # one script finds and follows the link: the live page may re-render it between a lookup and a click
-        assert _js(browser, "var a = Array.from(document.querySelectorAll('#assets a')).find(function (x) {"
-                            " return x.textContent === 'report'; }); if (!a) { return false; } a.click(); return true;"), \
-            "the calibration report link"
+        follow = ("var a = Array.from(document.querySelectorAll('#assets a')).find(function (x) {"
+                  " return x.textContent === 'report'; }); if (!a) { return false; } a.click(); return true;")
+        assert _js(browser, follow), "the calibration report link"
         assert wait_for(lambda: "calibration report" in browser.page_source, 30), "the report link"
         browser.back()
         assert wait_for(lambda: _js(browser, "return document.body.getAttribute('data-finished')") == "true", 60), \
