@@ -154,3 +154,26 @@ def test_texture_features_on_the_cluster_equal_the_local_csv(client, tmp_path):
     assert a == b
     rows = a.splitlines()
     assert len(rows) == 72 and "frag-999.png,error:" in rows[-1]
+
+
+def test_archive_inspect_writes_every_recording_to_the_results_database(client, archive, tmp_path):
+    """``archive inspect --db``: each recording is one run of the database, its rows equal its audit log."""
+    pytest.importorskip("sqlalchemy")
+    from foodvision.archive.cli import archive as archive_cmd
+    from foodvision.records.verify import verify_records
+
+    recs, rigfile = archive
+    db = tmp_path / "results.sqlite"
+    res = CliRunner().invoke(archive_cmd, ["inspect", *map(str, recs), "--rig", str(rigfile), "--out",
+                                           str(tmp_path / "o"), "--no-report", "--json", "--scheduler",
+                                           client.scheduler.address, "--db", str(db), "--lot", "L-1"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.output)
+    for s in doc["recordings"]:
+        r = s["records"]
+        assert r["written"] == r["decisions"] == s["products"] and r["pending"] == 0
+        check = verify_records(s["audit"]["path"], str(db))
+        assert check.ok and check.run_id == r["run_id"], check.to_dict()
+    res = CliRunner().invoke(archive_cmd, ["inspect", str(recs[0]), "--rig", str(rigfile), "--out",
+                                           str(tmp_path / "o2"), "--lot", "L-1"])
+    assert res.exit_code == 2 and "without --db" in res.output

@@ -8,6 +8,7 @@ import sys
 import click
 
 from foodvision.cluster.cli import client_from_options, cluster_options
+from foodvision.records.options import db_options
 
 __all__ = ["archive"]
 
@@ -33,8 +34,9 @@ def archive() -> None:
 @click.option("--force", is_flag=True, help="Replace existing results in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
 @cluster_options
+@db_options
 def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force,
-                as_json, scheduler, dask_workers):
+                as_json, scheduler, dask_workers, db=None, line_id=None, lot=None, product_code=None):
     """Inspect every recording of RECORDINGS with one rig; merge the results (one audit log per recording)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -50,6 +52,28 @@ def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate
         cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--false-alarm-rate / --min-size") from None
+    dbopts = None
+    if db is None:
+        given = [n for n, v in (("--line-id", line_id), ("--lot", lot), ("--product-code", product_code)) if v]
+        if given:
+            raise click.UsageError(f"{', '.join(given)} given without --db: they are stored with each run in the "
+                                   "results database; add --db results.sqlite (or a postgresql:// URL)")
+    else:
+        import hashlib
+        from pathlib import Path
+
+        try:
+            from foodvision.records.database import create_engine, upgrade
+        except ImportError as exc:
+            raise click.UsageError(f"--db: {exc}") from None
+        try:                                      # reachable and migrated once, before any worker writes
+            engine = create_engine(db)
+            upgrade(engine)
+            engine.dispose()
+        except Exception as exc:  # noqa: BLE001 - any driver error is a bad --db
+            raise click.UsageError(f"--db {db}: {exc}") from None
+        dbopts = {"url": db, "line_id": line_id, "lot": lot, "product_code": product_code,
+                  "calibration_sha256": hashlib.sha256(Path(rig_json).read_bytes()).hexdigest()}
     with client_from_options(scheduler, dask_workers, quiet=as_json) as client:
         prog = Progress(TextColumn("recordings"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
                         console=err, disable=as_json, transient=True)
@@ -58,7 +82,7 @@ def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate
                 task = prog.add_task("recordings", total=len(recordings))
                 doc = inspect_archive(recordings, rig_json, out, client=client, config=cfg,
                                       belt_speed_m_s=belt_speed, segment=segment, force=force,
-                                      report_html=not no_report,
+                                      report_html=not no_report, db=dbopts,
                                       progress=lambda d, t: prog.update(task, completed=d, total=t))
         except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
             err.print(f"[red]error:[/red] {exc}")

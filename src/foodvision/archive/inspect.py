@@ -22,10 +22,26 @@ def _inspect_one(index: int, recordings: Sequence[str], rig: dict, out: str, opt
     from foodvision.xray.run import inspect_recording
 
     rec = Path(recordings[index])
-    with threadpool_limits(1):
-        return inspect_recording(rec, rig, Path(out) / _folder_name(index, recordings), config=options["config"],
-                                 belt_speed_m_s=options["belt_speed_m_s"], segment=options["segment"],
-                                 force=options["force"], report=options["report"])
+    folder = Path(out) / _folder_name(index, recordings)
+    records = None
+    db = options.get("db")
+    if db is not None:                 # each recording is one run of the results database, written from here
+        from foodvision.records.observer import RecordsObserver
+
+        records = RecordsObserver(db["url"], folder / "records-spool.jsonl", line_id=db.get("line_id"),
+                                  lot_id=db.get("lot"), product_code=db.get("product_code"), output_dir=folder,
+                                  calibration_sha256=db.get("calibration_sha256"))
+    try:
+        with threadpool_limits(1):
+            summary = inspect_recording(rec, rig, folder, config=options["config"],
+                                        belt_speed_m_s=options["belt_speed_m_s"], segment=options["segment"],
+                                        force=options["force"], report=options["report"],
+                                        observers=[records] if records is not None else None)
+    finally:
+        rec_summary = records.close() if records is not None else None
+    if rec_summary is not None:
+        summary["records"] = rec_summary
+    return summary
 
 
 def _folder_name(index: int, recordings: Sequence[str]) -> str:
@@ -110,7 +126,7 @@ def _merge(summaries: list[dict[str, Any]]) -> dict[str, Any]:
 def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dict, out: str | Path, *,
                     client: Any = None, config: Any = None, belt_speed_m_s: float = 0.42,
                     segment: str | None = None, force: bool = False, report_html: bool = True,
-                    progress: Progress | None = None) -> dict[str, Any]:
+                    progress: Progress | None = None, db: dict[str, Any] | None = None) -> dict[str, Any]:
     """Inspect every recording of an archive with one calibrated rig; merge the results.
 
     Parameters
@@ -134,6 +150,10 @@ def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dic
         Write each recording's HTML report and the merged index.
     progress : callable(done, total), optional
         Recordings finished.
+    db : dict, optional
+        ``{"url", "line_id", "lot", "product_code", "calibration_sha256"}``: every recording is
+        also written to this results database (:mod:`foodvision.records`) as one run, from the
+        process that inspects it; its ``records`` counts are in its summary.
 
     Returns
     -------
@@ -168,7 +188,7 @@ def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dic
         raise FileExistsError(f"'{merged_file}' exists: pass --force to replace the results, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     options = {"config": config or InspectorConfig(save_crops="all"), "belt_speed_m_s": float(belt_speed_m_s),
-               "segment": segment, "force": bool(force), "report": bool(report_html)}
+               "segment": segment, "force": bool(force), "report": bool(report_html), "db": db}
     t0 = time.perf_counter()
     n = len(recs)
     results: list[Any]
