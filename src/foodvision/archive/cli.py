@@ -9,6 +9,7 @@ import click
 
 from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.records.options import db_options
+from foodvision.xray.cli import inspection_options
 
 __all__ = ["archive"]
 
@@ -24,15 +25,7 @@ def archive() -> None:
               help="Calibrated rig (RIG.json of 'rig calibrate'), sent once to every worker.")
 @click.option("--out", required=True, type=click.Path(file_okay=False),
               help="Output folder: one sub-folder per recording (as 'rig inspect --out'), archive.json, index.html.")
-@click.option("--segment", default=None, help="Profiles segment to inspect (default: the first).")
-@click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
-              help="Line speed (m/s) for the real-time factor.")
-@click.option("--false-alarm-rate", type=float, default=1e-2, show_default=True,
-              help="Nominal rate of noise-only detections per product (sets the threshold).")
-@click.option("--min-size", "min_size", type=int, default=3, show_default=True, help="Smallest detection (pixels).")
-@click.option("--no-report", is_flag=True, help="Skip the HTML reports.")
-@click.option("--force", is_flag=True, help="Replace existing results in --out.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
+@inspection_options
 @cluster_options
 @db_options
 def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force,

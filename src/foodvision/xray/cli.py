@@ -11,7 +11,7 @@ from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
 
-__all__ = ["inspect"]
+__all__ = ["inspect", "inspection_options"]
 
 
 def _table(console, s: dict) -> None:
@@ -43,21 +43,34 @@ def _table(console, s: dict) -> None:
         console.print(f"report: {s['report']}")
 
 
+def inspection_options(f):
+    """The options of one inspection run, shared by ``rig inspect`` and ``archive inspect``:
+    ``--segment``, ``--belt-speed``, ``--false-alarm-rate``, ``--min-size``, ``--no-report``,
+    ``--force``, ``--json``."""
+    opts = [
+        click.option("--segment", default=None, help="Profiles segment to inspect (default: the first)."),
+        click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
+                     help="Line speed (m/s) for the real-time factor."),
+        click.option("--false-alarm-rate", type=float, default=1e-2, show_default=True,
+                     help="Nominal rate of noise-only detections per product (sets the threshold)."),
+        click.option("--min-size", "min_size", type=int, default=3, show_default=True,
+                     help="Smallest detection (pixels)."),
+        click.option("--no-report", is_flag=True, help="Skip the HTML report(s)."),
+        click.option("--force", is_flag=True, help="Replace existing results in --out."),
+        click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
 @click.command("inspect")
 @click.argument("recording", type=click.Path(exists=True, file_okay=False))
 @click.option("--rig", "rig_json", required=True, type=click.Path(exists=True, dir_okay=False),
               help="Calibrated rig (RIG.json of 'rig calibrate'; truth.json has the same schema).")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (audit log, crops, report); default RECORDING-inspection.")
-@click.option("--segment", default=None, help="Profiles segment to inspect (default: the first).")
-@click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
-              help="Line speed (m/s) for the real-time factor.")
-@click.option("--false-alarm-rate", type=float, default=1e-2, show_default=True,
-              help="Nominal rate of noise-only detections per product (sets the threshold).")
-@click.option("--min-size", "min_size", type=int, default=3, show_default=True, help="Smallest detection (pixels).")
-@click.option("--no-report", is_flag=True, help="Skip the HTML report.")
-@click.option("--force", is_flag=True, help="Replace existing results in --out.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar).")
+@inspection_options
 @db_options
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
