@@ -2,7 +2,7 @@
 
 For tube currents from 1.5 to 12 mA on the default rig (80 kV, 1 mm Be + 1 mm Al, 600 mm, 0.4 mm GOS 0.8 mm,
 0.952 ms lines), prints the photon budget (:func:`foodvision.physics.photons_per_pixel_line`) and, on images
-rendered with the same physics (the renderer of ``tests/xray/test_xray_xonly.py``: fillet-like tissue 2-40 mm,
+rendered with the same physics (the renderer of ``tests/xray/test_xray_xonly.py``: fillet-like tissue of 2-40 mm,
 2 cortical-bone fragments of radius 1-2 mm and 2 needles 0.6-1 mm x 8-20 mm per image), the share of
 fragments and needles found by ``xray detect`` and the share of clean images rejected at false-alarm rate
 0.01.  Also times the detector per image against the plain alternative (a separable median background and

@@ -41,13 +41,14 @@ import time
 from typing import Any
 
 from foodvision.io.observers import LineObserver
+from foodvision.plc._serving import ServerThread
 
 __all__ = ["ScadaServer", "STATE_CODES"]
 
 STATE_CODES = {"idle": 0, "running": 1, "fail_safe": 2, "stopped": 3}
 
 
-class ScadaServer(LineObserver):
+class ScadaServer(ServerThread, LineObserver):
     """Publish the line's supervisory state over OPC UA (and optionally Modbus TCP input registers).
 
     Parameters
@@ -80,11 +81,7 @@ class ScadaServer(LineObserver):
         self.state: dict[str, Any] = {"State": "idle", "Line": "", "Processed": 0, "Rejected": 0,
                                       "Throughput": 0.0, "RejectsByReason": "{}", "LatencyP99Ms": 0.0,
                                       "ModelSha256": "", "CalibrationSha256": "", "LastError": "", "Updated": 0.0}
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
+        self._init_thread()
 
     @property
     def url(self) -> str:
@@ -139,40 +136,14 @@ class ScadaServer(LineObserver):
     # ------------------------------------------------------------------ server thread
     def start(self, timeout: float = 30.0) -> ScadaServer:
         """Start the servers; returns self."""
-        self._ready.clear()
-        self._thread = threading.Thread(target=self._run, name="scada", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(timeout) or self._error is not None:
+        if not self._launch("scada", timeout) or self._error is not None:
             err = self._error
             self.stop()
             raise RuntimeError(f"SCADA server could not start on {self.host}:{self.port}: {err}")
         return self
 
     def stop(self, timeout: float = 10.0) -> None:
-        if self._thread is None:
-            return
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(timeout)
-        self._thread = None
-
-    def __enter__(self) -> ScadaServer:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-    def _run(self) -> None:
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        try:
-            loop.run_until_complete(self._serve())
-        except BaseException as exc:  # noqa: BLE001 - reported by start()
-            self._error = exc
-            self._ready.set()
-        finally:
-            loop.close()
-            self._loop = None
+        self._shutdown(timeout)
 
     async def _serve(self) -> None:
         import logging

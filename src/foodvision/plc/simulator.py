@@ -31,6 +31,7 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from foodvision.plc._serving import ServerThread
 from foodvision.plc.actions import (
     ARMED,
     DUPLICATE,
@@ -225,7 +226,7 @@ class PlcCore:
         return [r.action for r in self.actuated if isinstance(r.action, ProductReject)]
 
 
-class PlcSimulator:
+class PlcSimulator(ServerThread):
     """A PLC simulator server (OPC UA or Modbus TCP) on ``host:port``, in its own thread.
 
     Parameters
@@ -259,11 +260,7 @@ class PlcSimulator:
         self.scan_period_s = float(scan_period_s)
         self.opcua_nodes = opcua_nodes
         self.modbus_layout = modbus_layout
-        self._thread: threading.Thread | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
+        self._init_thread()
         self.starts = 0
 
     @property
@@ -283,11 +280,7 @@ class PlcSimulator:
 
         require_stack(self.protocol)
         self.core.boot()
-        self._ready.clear()
-        self._error = None
-        self._thread = threading.Thread(target=self._run, name=f"plc-sim-{self.protocol}", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(timeout):
+        if not self._launch(f"plc-sim-{self.protocol}", timeout):
             self.stop()
             raise TimeoutError(f"PLC simulator ({self.protocol}) did not start on {self.host}:{self.port} "
                                f"within {timeout} s")
@@ -305,30 +298,9 @@ class PlcSimulator:
         if self._thread is None:
             return
         self.core.halt()
-        if self._loop is not None and self._stop is not None:
-            self._loop.call_soon_threadsafe(self._stop.set)
-        self._thread.join(timeout)
-        self._thread = None
-
-    def __enter__(self) -> PlcSimulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
+        self._shutdown(timeout)
 
     # ------------------------------------------------------------------ server thread
-    def _run(self) -> None:
-        loop = asyncio.new_event_loop()
-        self._loop = loop
-        try:
-            loop.run_until_complete(self._serve())
-        except BaseException as exc:  # noqa: BLE001 - reported to start()
-            self._error = exc
-            self._ready.set()
-        finally:
-            loop.close()
-            self._loop = None
-
     async def _serve(self) -> None:
         self._stop = asyncio.Event()
         if self.protocol == "opcua":
