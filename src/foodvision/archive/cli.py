@@ -8,7 +8,7 @@ import sys
 import click
 
 from foodvision.cluster.cli import client_from_options, cluster_options
-from foodvision.records.options import db_options
+from foodvision.records.options import check_db_options, db_options
 from foodvision.xray.cli import inspection_options
 
 __all__ = ["archive"]
@@ -46,12 +46,8 @@ def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--false-alarm-rate / --min-size") from None
     dbopts = None
-    if db is None:
-        given = [n for n, v in (("--line-id", line_id), ("--lot", lot), ("--product-code", product_code)) if v]
-        if given:
-            raise click.UsageError(f"{', '.join(given)} given without --db: they are stored with each run in the "
-                                   "results database; add --db results.sqlite (or a postgresql:// URL)")
-    else:
+    check_db_options(db, line_id, lot, product_code)
+    if db is not None:
         import hashlib
         from pathlib import Path
 

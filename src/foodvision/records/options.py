@@ -12,7 +12,7 @@ from typing import Any
 
 import click
 
-__all__ = ["db_options", "records_observer", "records_line"]
+__all__ = ["db_options", "check_db_options", "records_observer", "records_line"]
 
 
 def db_options(f: Callable) -> Callable:
@@ -31,17 +31,24 @@ def db_options(f: Callable) -> Callable:
     return f
 
 
+def check_db_options(db: str | None, line_id: str | None = None, lot: str | None = None,
+                     product_code: str | None = None) -> None:
+    """A usage error for ``--line-id``, ``--lot`` or ``--product-code`` given without ``--db``."""
+    if db is None:
+        given = [n for n, v in (("--line-id", line_id), ("--lot", lot), ("--product-code", product_code)) if v]
+        if given:
+            raise click.UsageError(f"{', '.join(given)} given without --db: they are stored with the run in the "
+                                   "results database; add --db results.sqlite (or a postgresql:// URL)")
+
+
 def records_observer(db: str | None, run_dir: str | Path, *, line_id: str | None = None, lot: str | None = None,
                      product_code: str | None = None, calibration_file: str | Path | None = None, **kw: Any) -> Any:
     """A :class:`~foodvision.records.observer.RecordsObserver` spooling to ``run_dir/records-spool.jsonl``,
     or None without ``--db``; a usage error for ``--lot`` & co. without ``--db`` or a bad ``--db``.
 
     ``calibration_file``: its SHA-256 is stored as the run's calibration hash."""
+    check_db_options(db, line_id, lot, product_code)
     if db is None:
-        given = [n for n, v in (("--line-id", line_id), ("--lot", lot), ("--product-code", product_code)) if v]
-        if given:
-            raise click.UsageError(f"{', '.join(given)} given without --db: they are stored with the run in the "
-                                   "results database; add --db results.sqlite (or a postgresql:// URL)")
         return None
     try:
         from foodvision.records.observer import RecordsObserver

@@ -14,21 +14,10 @@ import time
 from collections.abc import Iterable
 from typing import Any
 
+from foodvision.io.jsonfile import to_jsonable
 from foodvision.io.observers import ObserverSet
 
 __all__ = ["run_camera", "sort_stream"]
-
-
-def _finite(v: Any) -> Any:
-    import math
-
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def sort_stream(blocks: Iterable[Any], model: Any, bank: Any, *, line_rate_hz: float, mm_per_px: float,
@@ -106,7 +95,7 @@ def sort_stream(blocks: Iterable[Any], model: Any, bank: Any, *, line_rate_hz: f
            "wall_seconds": wall, "warmup_seconds": warmup_s, "threshold": sorter.threshold_,
            "model_sha256": sorter.model_sha256, "model_features": sorter.feature_names,
            "source": source_summary() if source_summary is not None else None}
-    out = _finite(out)      # JSON has no NaN or infinity (e.g. no latency measured)
+    out = to_jsonable(out)      # JSON has no NaN or infinity (e.g. no latency measured): null
     obs.run_end(out)
     return out
 
