@@ -72,8 +72,8 @@ def test_walnut_sort_takes_camera_and_geometry_from_the_line_file(model, tmp_pat
     s = json.loads(res.output[res.output.index("{"):])
     assert s["source"]["uri"] == "pylon://emulator" and s["source"]["frames"] == 8
     p.write_text(text.replace("exposure_us = 150.0", "exposure_us = 1e9"))
-    res = CliRunner().invoke(sort, ["--line-config", str(p), "--seconds", "0.2"])
+    res = CliRunner().invoke(sort, ["--line-config", str(p), "--seconds", "0.2", "--out", str(tmp_path / "runs")])
     assert res.exit_code == 2 and "ExposureTime" in res.output and "accepts" in res.output
     p.write_text(text.replace("width = 1500", "width = 0"))
-    res = CliRunner().invoke(sort, ["--line-config", str(p), "--seconds", "0.2"])
+    res = CliRunner().invoke(sort, ["--line-config", str(p), "--seconds", "0.2", "--out", str(tmp_path / "runs")])
     assert res.exit_code == 2 and "cameras.main.width" in res.output
