@@ -139,6 +139,23 @@ class FrameCounter:
         self.frames += 1
         return self.count_of(block_id), gap
 
+    def end(self, last_block_id: int | None) -> Gap | None:
+        """Close the stream: frames the device exposed after the last delivered one are a trailing gap.
+
+        ``last_block_id`` is the last block id the acquisition saw (delivered to the
+        reader or lost on the way, e.g. a full ring buffer); None or not beyond the last
+        delivered one: no gap.
+        """
+        if last_block_id is None or self.last_block is None or int(last_block_id) <= self.last_block:
+            return None
+        last = int(last_block_id)
+        gap = Gap(self.last_block + 1, last, self.count_of(self.last_block + 1), self.count_of(last + 1) - 1)
+        self.gaps.append(gap)
+        self.last_block = last
+        logger.warning("frame gap at the end of the stream: blocks %d-%d lost (encoder counts %d-%d)",
+                       gap.first_block, gap.last_block, gap.count0, gap.count1)
+        return gap
+
     def summary(self) -> dict:
         return {"frames": self.frames, "gaps": len(self.gaps), "lost_frames": self.lost_frames,
                 "lost_lines": self.lost_frames * self.lines_per_frame, "out_of_order": self.out_of_order}

@@ -11,9 +11,44 @@ import numpy as np
 
 from foodvision.acquire.frames import FrameCounter
 
-__all__ = ["CameraBlockSource"]
+__all__ = ["CameraBlockSource", "grab_loop"]
 
 logger = logging.getLogger(__name__)
+
+
+def grab_loop(camera: Any, *, frames: int | None = None, software_trigger: bool = False, timeout_ms: int = 2000,
+              max_timeouts: int = 3, stopped: Callable[[], bool] = lambda: False
+              ) -> Iterator[tuple[int, int, np.ndarray]]:
+    """The delivered frames of a started camera, ``(block_id, timestamp_ns, image)``.
+
+    Software triggers are kept a few frames ahead of the grabs, so that the device exposes
+    and transfers the next frame while this one is handed over.  The loop ends after
+    ``frames`` grabs (delivered or not), when ``stopped()`` becomes true, or after
+    ``max_timeouts`` grabs in a row that delivered nothing (logged), or when the camera
+    reports that its stream ended (``camera.ended``).
+    """
+    misses = 0
+    requested = 0
+    ahead = 0
+    depth = min(4, max(1, camera.buffers - 1))
+    while not stopped() and (frames is None or requested < frames):
+        if software_trigger:
+            while ahead < depth and (frames is None or requested + ahead < frames):
+                camera.trigger(timeout_ms)
+                ahead += 1
+            ahead -= 1
+        requested += 1
+        raw = camera.grab(timeout_ms)
+        if raw is None:
+            if getattr(camera, "ended", False):
+                return
+            misses += 1
+            if misses >= max_timeouts:
+                logger.error("camera %s: %d frames in a row not delivered; stream ends", camera.uri, misses)
+                return
+            continue
+        misses = 0
+        yield raw
 
 
 class CameraBlockSource:
@@ -84,42 +119,29 @@ class CameraBlockSource:
         self._stop = True
 
     def summary(self) -> dict[str, Any]:
-        return {"uri": self.camera.uri, **self.counter.summary(), "failed_grabs": self.camera.failed_grabs,
-                "lost_on_purpose": self.lost_on_purpose}
+        out = {"uri": self.camera.uri, **self.counter.summary(), "failed_grabs": self.camera.failed_grabs,
+               "lost_on_purpose": self.lost_on_purpose}
+        if hasattr(self.camera, "acquisition_stats"):      # acquired by a child process
+            out.update(self.camera.acquisition_stats())
+        return out
 
     def _t_end(self, count1: int, ts_ns: int) -> float:
         if self.clock is not None:
             return float(self.clock(count1))
         return ts_ns * 1e-9 if ts_ns else time.monotonic()
 
+    def _raw(self) -> Iterator[tuple[int, int, np.ndarray]]:
+        for raw in grab_loop(self.camera, frames=self.frames, software_trigger=self.software_trigger,
+                             timeout_ms=self.timeout_ms, max_timeouts=self.max_timeouts,
+                             stopped=lambda: self._stop):
+            self.requested += 1
+            yield raw
+
     def _blocks(self) -> Iterator[Any]:
         from foodvision.sorter.stream import LineBlock
 
-        misses = 0
         index = 0
-        delivered = 0
-        # software triggers are kept a few frames ahead of the grabs, so that the device
-        # exposes and transfers the next frame while this one is handed over
-        ahead = 0
-        depth = min(4, max(1, self.camera.buffers - 1))
-        while not self._stop and (self.frames is None or self.requested < self.frames):
-            if self.software_trigger:
-                while ahead < depth and (self.frames is None or self.requested + ahead < self.frames):
-                    self.camera.trigger(self.timeout_ms)
-                    ahead += 1
-                ahead -= 1
-            self.requested += 1
-            raw = self.camera.grab(self.timeout_ms)
-            if raw is None:
-                misses += 1
-                if misses >= self.max_timeouts:
-                    logger.error("camera %s: %d frames in a row not delivered; stream ends", self.camera.uri,
-                                 misses)
-                    return
-                continue
-            misses = 0
-            k = delivered
-            delivered += 1
+        for k, raw in enumerate(self._raw()):
             if k in self.lose_frames:
                 self.lost_on_purpose += 1
                 continue
@@ -139,6 +161,9 @@ class CameraBlockSource:
             n = img.shape[0]
             yield LineBlock(first, img, self._t_end(first + n - 1, ts), index)
             index += 1
+        # frames acquired after the last delivered one and lost on the way (a child process's
+        # full ring buffer) are a gap too, not a silent end
+        self.counter.end(getattr(self.camera, "last_block_id", None))
 
     def __iter__(self) -> Iterator[Any]:
         if self.prefetch == 0:

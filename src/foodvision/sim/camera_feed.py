@@ -48,19 +48,28 @@ class CameraFedLine:
         ``"files"`` reads the same frames straight from the feed folder (a recording of
         them) instead of through the camera stack: the reference the camera path is
         compared with.
+    acquisition : {"process", "thread"}
+        ``"process"``: the device is opened and grabbed by a child process, which hands the
+        frames over through a shared-memory ring
+        (:class:`~foodvision.acquire.process.ProcessCamera`; the twin's triggers wait for
+        the sorter when the ring is full, as its belt would); ``"thread"``: opened in this
+        process, grabbed by a background thread (``prefetch`` frames ahead).
     """
 
     def __init__(self, line: Any, seconds: float, camera_uri: str = "pylon://emulator", *,
                  folder: str | os.PathLike | None = None, lose_frames: Any = (), prefetch: int = 8,
-                 via: str = "camera") -> None:
+                 via: str = "camera", acquisition: str = "process") -> None:
         import tifffile
 
         from foodvision.acquire import CameraSettings
+        from foodvision.acquire.process import fastest_settings
         from foodvision.acquire.pylon import PylonCamera
         from foodvision.acquire.source import CameraBlockSource
 
         if via not in ("camera", "files"):
             raise ValueError(f"via must be 'camera' or 'files', got {via!r}")
+        if acquisition not in ("process", "thread"):
+            raise ValueError(f"acquisition must be 'process' or 'thread', got {acquisition!r}")
         if line.imaged_ticks != 0:
             raise ValueError("line must be fresh: nothing imaged yet")
         if line.config.bad_block_rate:
@@ -101,20 +110,26 @@ class CameraFedLine:
             self.source = None
             self._it = (self._read(k) for k in range(self.n_blocks))
             return
-        self.camera = PylonCamera(camera_uri).open()
-        # the shortest exposure and the highest frame rate the device allows: the triggers pace it,
-        # and it must never be what limits a run that goes as fast as the sorter can
-        expo = self.camera.feature("ExposureTimeAbs") or self.camera.feature("ExposureTime")
-        rate = self.camera.feature("AcquisitionFrameRateAbs") or self.camera.feature("AcquisitionFrameRate")
-        self.camera.configure(CameraSettings(width=int(shape[1]), height=int(shape[0]), pixel_format="Mono8",
-                                             exposure_us=float(max(expo.get("min", 100.0), 100.0)) if expo else None,
-                                             frame_rate_hz=float(rate["max"]) if rate else None,
-                                             trigger_source="Software"))
-        self.camera.set_image_feed(self.folder)
-        self.camera.start("one_by_one")
-        self.source = CameraBlockSource(self.camera, frames=self.n_blocks, software_trigger=True,
-                                        clock=line.time_of_tick, prefetch=prefetch, lose_frames=lose_frames,
-                                        first_block_id=0)
+        settings = CameraSettings(width=int(shape[1]), height=int(shape[0]), pixel_format="Mono8",
+                                  trigger_source="Software")
+        if acquisition == "process":
+            from foodvision.acquire.process import AcquisitionSpec, ProcessCamera
+
+            spec = AcquisitionSpec(camera_uri, settings, frames=self.n_blocks, software_trigger=True,
+                                   image_feed=str(self.folder), fastest=True, wait_for_reader=True)
+            self.camera = ProcessCamera(spec).open()
+            self.source = CameraBlockSource(self.camera, clock=line.time_of_tick, lose_frames=lose_frames,
+                                            first_block_id=0)
+        else:
+            self.camera = PylonCamera(camera_uri).open()
+            # the shortest exposure and the highest frame rate the device allows: the triggers pace it,
+            # and it must never be what limits a run that goes as fast as the sorter can
+            self.camera.configure(fastest_settings(self.camera, settings))
+            self.camera.set_image_feed(self.folder)
+            self.camera.start("one_by_one")
+            self.source = CameraBlockSource(self.camera, frames=self.n_blocks, software_trigger=True,
+                                            clock=line.time_of_tick, prefetch=prefetch, lose_frames=lose_frames,
+                                            first_block_id=0)
         self._it = iter(self.source)
 
     def _read(self, k: int):
