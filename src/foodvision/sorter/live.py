@@ -102,34 +102,49 @@ def sort_stream(blocks: Iterable[Any], model: Any, bank: Any, *, line_rate_hz: f
 
 def run_camera(uri: str, model: Any, line_config: Any, sorter_config: Any, audit: Any, *, seconds: float,
                lines_per_frame: int = 128, trigger_source: str | None = "Line1", observers: Any = None,
-               prefetch: int = 8, settings: Any = None) -> dict[str, Any]:
+               prefetch: int = 8, settings: Any = None, acquisition: str = "process") -> dict[str, Any]:
     """Sort ``seconds`` of belt from the camera at ``uri`` (configured from the line's geometry).
 
     The camera is configured with ``Width`` = the line's belt width in pixels, ``Height`` =
     ``lines_per_frame`` and the frame-start trigger ``trigger_source`` (the encoder line;
     ``"Software"`` for an emulated device, triggered here), then acquired by a background
-    thread (``prefetch`` frames ahead).  Lost frames are tick gaps: their belt regions
+    thread or process (see ``acquisition``).  Lost frames are tick gaps: their belt regions
     are rejected.  The summary's ``source`` has the camera's frame, gap and lost-line counts.
     ``settings`` (a :class:`~foodvision.acquire.CameraSettings`, e.g. from a line
     configuration file) replaces the settings derived from the arguments.
+    ``acquisition``: ``"process"`` (default) grabs in a child process that hands the frames
+    over through a shared-memory ring of ``4 * prefetch`` frames
+    (:class:`~foodvision.acquire.process.ProcessCamera`; a full ring loses frames as gaps),
+    ``"thread"`` in a background thread of this process.
     """
+    from foodvision.acquire.process import AcquisitionSpec, ProcessCamera
     from foodvision.acquire.pylon import PylonCamera
     from foodvision.acquire.settings import CameraSettings
     from foodvision.acquire.source import CameraBlockSource
 
+    if acquisition not in ("process", "thread"):
+        raise ValueError(f"acquisition must be 'process' or 'thread', got {acquisition!r}")
     c = line_config
     if settings is None:
         settings = CameraSettings(width=int(c.width_px), height=int(lines_per_frame), pixel_format="Mono8",
                                   trigger_source=trigger_source)
     n_frames = int(-(-float(seconds) * c.line_rate_hz // int(settings.height)))
+    software = settings.trigger_source == "Software"
+
+    def run(src: CameraBlockSource) -> dict[str, Any]:
+        return sort_stream(src, model, c.nozzle_bank(), line_rate_hz=c.line_rate_hz, mm_per_px=c.mm_per_px,
+                           sorter_config=sorter_config, audit=audit, observers=observers,
+                           source_summary=src.summary)
+
+    if acquisition == "process":
+        # software triggers (an emulated device) are held back by a full ring; an encoder is not
+        spec = AcquisitionSpec(uri, settings, frames=n_frames, software_trigger=software, wait_for_reader=software)
+        with ProcessCamera(spec, slots=max(2, prefetch * 4)) as cam:
+            return run(CameraBlockSource(cam))
     with PylonCamera(uri) as cam:
         cam.configure(settings)
         cam.start()
         try:
-            src = CameraBlockSource(cam, frames=n_frames, software_trigger=settings.trigger_source == "Software",
-                                    prefetch=prefetch)
-            return sort_stream(src, model, c.nozzle_bank(), line_rate_hz=c.line_rate_hz, mm_per_px=c.mm_per_px,
-                               sorter_config=sorter_config, audit=audit, observers=observers,
-                               source_summary=src.summary)
+            return run(CameraBlockSource(cam, frames=n_frames, software_trigger=software, prefetch=prefetch))
         finally:
             cam.stop()
