@@ -1,4 +1,8 @@
-"""Shift recordings: an appendable, chunked, compressed store of line-scan lines (Zarr v3).
+"""Shift recordings: appendable, chunked, compressed stores of a line's data (Zarr v3).
+
+Two formats: the walnut line's grey lines (:class:`ShiftStoreWriter` / :class:`ShiftStore`,
+below) and the poultry rig's ticks, X-ray lines plus stripe profiles
+(:class:`RigStoreWriter` / :class:`RigStore`); :func:`open_store` opens either.
 
 A real line knows neither how long it will run nor that it will stop cleanly.  A shift
 store is written one chunk of lines at a time and is readable while it is written:
@@ -33,7 +37,8 @@ import numpy as np
 
 from foodvision.io.atomic import atomic_write_json
 
-__all__ = ["STORE_FORMAT", "ShiftStoreWriter", "ShiftStore", "StoreError"]
+__all__ = ["RIG_STORE_FORMAT", "STORE_FORMAT", "RigStore", "RigStoreWriter", "ShiftStoreWriter", "ShiftStore",
+           "StoreError", "is_store", "open_store"]
 
 STORE_FORMAT = "foodvision-shift-store/1"
 
@@ -154,14 +159,7 @@ class ShiftStore:
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
-        c = self.path / "committed.json"
-        if not c.is_file():
-            raise StoreError(f"'{self.path}' is not a shift store (no committed.json); record one with "
-                             "'foodvision record'")
-        try:
-            self.info = json.loads(c.read_text())
-        except (OSError, ValueError) as exc:
-            raise StoreError(f"'{c}' is not readable JSON: {exc}") from None
+        self.info = _read_committed(self.path)
         if self.info.get("format") != STORE_FORMAT:
             raise StoreError(f"'{self.path}': format {self.info.get('format')!r}, expected {STORE_FORMAT!r}")
         zarr = _zarr()
@@ -210,3 +208,211 @@ class ShiftStore:
             for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(tk)]):
                 yield LineBlock(int(tk[a]), img[a:b], float(tk[b - 1] / rate), index)
                 index += 1
+
+
+# ============================================================================ the poultry rig's store
+RIG_STORE_FORMAT = "foodvision-rig-store/1"
+
+
+class RigStoreWriter:
+    """Append the poultry rig's ticks (X-ray lines and the CCDs' stripe profiles) to a new store.
+
+    Layout (Zarr v3, every array chunked along the ticks, zstd-compressed)::
+
+        STORE/xray                   uint16 (n_ticks, n_pixels): one raw X-ray line per tick
+                                     (a row of zeros: a dropped line)
+        STORE/profile_<CAM>_row      uint16 (n_ticks, cols): the stripe row in 1/64 pixel
+                                     (65535: no stripe), as a recording's "profiles" segment
+        STORE/profile_<CAM>_amp      uint8 (n_ticks, cols): the stripe's peak grey level
+        STORE/ticks                  int64 (n_ticks,): the encoder count of every tick
+        STORE/committed.json         {"format", "lines", "complete", "xray_dark", "xray_bright",
+                                      "rig", "cameras", "meta", ...}, replaced atomically after
+                                      each chunk is on disk
+
+    As for :class:`ShiftStoreWriter`, readers trust the committed ticks only, so a store is
+    readable while it is written and a writer killed with SIGKILL loses at most the chunk it
+    was writing.
+
+    Parameters
+    ----------
+    path : path-like
+        New store folder (must not exist; its parent must).
+    n_pixels : int
+        X-ray detector pixels.
+    cameras : dict of str to int
+        ``{camera: columns}`` of the stripe profiles.
+    dark, bright : array_like of uint16, shape (n_pixels,)
+        The X-ray references (dark line, flat-field line) the line acquired before the run.
+    rig : dict, optional
+        The public rig description (``pitch_mm``, ``ccds``, ``xray``), as a recording's manifest.
+    chunk_ticks : int
+        Ticks per chunk (the most a crash can lose).
+    meta : dict, optional
+        JSON-able description (line, source, seed...).
+    """
+
+    def __init__(self, path: str | os.PathLike, n_pixels: int, cameras: dict[str, int], *, dark: Any, bright: Any,
+                 rig: dict[str, Any] | None = None, chunk_ticks: int = 512,
+                 meta: dict[str, Any] | None = None) -> None:
+        zarr = _zarr()
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"store '{self.path}' exists: choose another --out (a store is never overwritten)")
+        if not self.path.parent.is_dir():
+            raise FileNotFoundError(f"folder '{self.path.parent}' for store '{self.path.name}' does not exist")
+        if isinstance(n_pixels, bool) or int(n_pixels) != n_pixels or n_pixels < 1:
+            raise StoreError(f"n_pixels must be a positive integer, got {n_pixels!r}")
+        if not isinstance(cameras, dict) or not cameras:
+            raise StoreError(f"cameras must be a non-empty dict {{camera: columns}}, got {cameras!r}")
+        if isinstance(chunk_ticks, bool) or int(chunk_ticks) != chunk_ticks or chunk_ticks < 1:
+            raise StoreError(f"chunk_ticks must be a positive integer, got {chunk_ticks!r}")
+        self.n_pixels, self.chunk = int(n_pixels), int(chunk_ticks)
+        self.cameras = {str(c): int(w) for c, w in cameras.items()}
+        refs = []
+        for name, ref in (("dark", dark), ("bright", bright)):
+            r = np.asarray(ref).reshape(-1)
+            if r.shape != (self.n_pixels,):
+                raise StoreError(f"{name} must have shape ({self.n_pixels},), got {np.shape(ref)}")
+            refs.append([int(v) for v in r])
+        self._refs = refs
+        self.rig = dict(rig or {})
+        self.meta = dict(meta or {})
+        g = zarr.open_group(str(self.path), mode="w-")
+        self._arrays: dict[str, Any] = {"xray": g.create_array("xray", shape=(0, self.n_pixels),
+                                                               chunks=(self.chunk, self.n_pixels), dtype="uint16")}
+        for c, w in self.cameras.items():
+            self._arrays[f"profile_{c}_row"] = g.create_array(f"profile_{c}_row", shape=(0, w), chunks=(self.chunk, w),
+                                                              dtype="uint16")
+            self._arrays[f"profile_{c}_amp"] = g.create_array(f"profile_{c}_amp", shape=(0, w), chunks=(self.chunk, w),
+                                                              dtype="uint8")
+        self._arrays["ticks"] = g.create_array("ticks", shape=(0,), chunks=(self.chunk,), dtype="int64")
+        self._buf: dict[str, list[np.ndarray]] = {k: [] for k in self._arrays}
+        self._buffered = 0
+        self.lines = 0
+        self.started = time.time()
+        self._commit(complete=False)
+
+    def _commit(self, complete: bool) -> None:
+        atomic_write_json(self.path / "committed.json",
+                          {"format": RIG_STORE_FORMAT, "lines": self.lines, "complete": complete,
+                           "n_pixels": self.n_pixels, "cameras": self.cameras, "chunk_lines": self.chunk,
+                           "xray_dark": self._refs[0], "xray_bright": self._refs[1], "rig": self.rig,
+                           "started": self.started, "updated": time.time(), "meta": self.meta}, overwrite=True)
+
+    def append(self, xray: np.ndarray, profiles: dict[str, tuple[np.ndarray, np.ndarray]], ticks: np.ndarray) -> None:
+        """Append ``n`` ticks: X-ray lines (n, n_pixels) uint16, ``{camera: (row code uint16, amp uint8)}``
+        of shape (n, cols) each, and their encoder counts (n,)."""
+        xray = np.asarray(xray)
+        ticks = np.asarray(ticks, dtype=np.int64)
+        n = ticks.shape[0] if ticks.ndim == 1 else -1
+        if xray.shape != (n, self.n_pixels) or xray.dtype != np.uint16:
+            raise StoreError(f"xray must be uint16 of shape ({n}, {self.n_pixels}) for {n} ticks, got "
+                             f"{xray.dtype} {xray.shape}")
+        if set(profiles) != set(self.cameras):
+            raise StoreError(f"profiles must have the cameras {sorted(self.cameras)}, got {sorted(profiles)}")
+        rows = {"xray": xray, "ticks": ticks}
+        for c, (row, amp) in profiles.items():
+            row, amp = np.asarray(row), np.asarray(amp)
+            w = self.cameras[c]
+            if row.shape != (n, w) or row.dtype != np.uint16 or amp.shape != (n, w) or amp.dtype != np.uint8:
+                raise StoreError(f"profiles[{c!r}] must be (uint16 row code, uint8 amp) of shape ({n}, {w}), got "
+                                 f"{row.dtype} {row.shape}, {amp.dtype} {amp.shape}")
+            rows[f"profile_{c}_row"], rows[f"profile_{c}_amp"] = row, amp
+        for k, v in rows.items():
+            self._buf[k].append(v)
+        self._buffered += n
+        while self._buffered >= self.chunk:
+            self._write(self.chunk)
+
+    def _write(self, n: int) -> None:
+        n0 = self.lines
+        for k, arr in self._arrays.items():
+            parts = self._buf[k]
+            data = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            arr.resize((n0 + n, *arr.shape[1:]))
+            arr[n0:n0 + n] = data[:n]
+            self._buf[k] = [data[n:]] if len(data) > n else []
+        self._buffered -= n
+        self.lines = n0 + n
+        self._commit(complete=False)        # the chunk is on disk: readers may use it
+
+    def close(self) -> None:
+        """Write the last (partial) chunk and mark the store complete."""
+        if self._buffered:
+            self._write(self._buffered)
+        self._commit(complete=True)
+
+    def __enter__(self) -> RigStoreWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+
+
+class RigStore:
+    """Read a poultry rig store, complete or not (also while it is being written).
+
+    Parameters
+    ----------
+    path : path-like
+    """
+
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.info = _read_committed(self.path)
+        if self.info.get("format") != RIG_STORE_FORMAT:
+            raise StoreError(f"'{self.path}': format {self.info.get('format')!r}, expected {RIG_STORE_FORMAT!r}")
+        zarr = _zarr()
+        self.cameras = dict(self.info["cameras"])
+        names = ["xray", "ticks"] + [f"profile_{c}_{k}" for c in self.cameras for k in ("row", "amp")]
+        self.arrays = {k: zarr.open_array(str(self.path / k), mode="r") for k in names}
+
+    @property
+    def lines(self) -> int:
+        """Ticks safely stored (the committed count; never more than every array holds)."""
+        return int(min([self.info["lines"]] + [a.shape[0] for a in self.arrays.values()]))
+
+    @property
+    def complete(self) -> bool:
+        return bool(self.info.get("complete"))
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return dict(self.info.get("meta") or {})
+
+    @property
+    def rig(self) -> dict[str, Any]:
+        return dict(self.info.get("rig") or {})
+
+    def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
+        """The dark and bright X-ray reference lines, uint16 (n_pixels,)."""
+        return (np.asarray(self.info["xray_dark"], np.uint16), np.asarray(self.info["xray_bright"], np.uint16))
+
+    def describe(self) -> dict[str, Any]:
+        """``lines`` (ticks), ``complete``, ``format`` and the store's description."""
+        return {"lines": self.lines, "complete": self.complete, "format": f"{RIG_STORE_FORMAT} (zarr v3)",
+                "line": "poultry", "n_pixels": self.info["n_pixels"], "cameras": self.cameras,
+                "chunk_lines": self.info["chunk_lines"], "chunks": -(-self.lines // self.info["chunk_lines"]),
+                "meta": self.meta, "path": str(self.path)}
+
+
+def _read_committed(path: Path) -> dict[str, Any]:
+    c = path / "committed.json"
+    if not c.is_file():
+        raise StoreError(f"'{path}' is not a shift store (no committed.json); record one with 'foodvision record'")
+    try:
+        return json.loads(c.read_text())
+    except (OSError, ValueError) as exc:
+        raise StoreError(f"'{c}' is not readable JSON: {exc}") from None
+
+
+def open_store(path: str | os.PathLike) -> ShiftStore | RigStore:
+    """A shift store of either line (walnut: :class:`ShiftStore`, poultry rig: :class:`RigStore`)."""
+    info = _read_committed(Path(path))
+    return RigStore(path) if info.get("format") == RIG_STORE_FORMAT else ShiftStore(path)
+
+
+def is_store(path: str | os.PathLike) -> bool:
+    """True if ``path`` is a shift store folder (it has ``committed.json``)."""
+    return (Path(path) / "committed.json").is_file()

@@ -90,7 +90,7 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress: Progress | None = None, report: bool = True, block: int = 256,
-                      sheet_delay: bool = True, observers: Any = None) -> dict[str, Any]:
+                      sheet_delay: bool = True, observers: Any = None, source: Any = None) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -119,6 +119,12 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         reject, a reject command), the running counts, and the final summary
         (:mod:`foodvision.io.observers`); a failing observer never stops the line.
 
+    source : block source, optional
+        Inspect this instead of the recording's fillet pass: anything with ``blocks(block)``,
+        ``xray_references()``, ``n_ticks`` and ``rig`` (e.g. the rig's cameras,
+        :class:`foodvision.acquire.rig.RigCameraSource`); ``recording`` then names the run
+        (default output folder, the simulator's truth if it has one).
+
     Returns
     -------
     dict
@@ -127,7 +133,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     from foodvision.xray.evaluate import evaluate, load_truth
 
     rec = Path(recording)
-    seg = open_fillet_pass(rec, segment)
+    seg = open_fillet_pass(rec, segment) if source is None else source
     # read once, and before the output folder is touched (a bad rig file deletes no old audit log):
     # the LUTs and the belt geometry below come from this dict
     rig = read_rig_json(rig_json)

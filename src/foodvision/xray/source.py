@@ -35,7 +35,8 @@ from foodvision.io.recording import (
 )
 from foodvision.xray.block import TickBlock, as_tick_block
 
-__all__ = ["ProfileSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows", "ROW_SCALE",
+__all__ = ["ProfileSegment", "StoreSegment", "IterSource", "open_fillet_pass", "blocks_from_ticks", "decode_rows",
+           "ROW_SCALE",
            "ROW_MISSING"]
 
 
@@ -150,8 +151,51 @@ class ProfileSegment:
 register_segment_kind("profiles", ProfileSegment)
 
 
+class StoreSegment(ProfileSegment):
+    """The fillet pass in a poultry rig store (:class:`foodvision.io.store.RigStore`, Zarr v3).
+
+    The same members as :class:`ProfileSegment`, over the store's committed ticks only: a
+    store whose writer died is read up to its last complete chunk.
+
+    Parameters
+    ----------
+    store : RigStore or path-like
+    """
+
+    def __init__(self, store: Any) -> None:
+        from foodvision.io.store import RigStore
+
+        self.store = store if isinstance(store, RigStore) else RigStore(store)
+        st = self.store
+        n = st.lines
+        entry = {"name": "store", "kind": "profiles", "first_tick": 0, "n_ticks": n,
+                 "n_pixels": int(st.info["n_pixels"]), "xray": "xray", "xray_dark": "committed.json",
+                 "xray_bright": "committed.json",
+                 "profiles": {c: {"row": f"profile_{c}_row", "amp": f"profile_{c}_amp", "width": w}
+                              for c, w in st.cameras.items()}, "dropped_lines": [], "meta": st.meta}
+        super().__init__(st.path, entry)
+        self.rig = st.rig
+
+    def xray_lines(self):
+        """uint16 (n_ticks, n_pixels), a Zarr array sliced on demand."""
+        return self.store.arrays["xray"]
+
+    def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.store.xray_references()
+
+    def profiles(self) -> dict[str, tuple[Any, Any]]:
+        """{camera: (row code uint16 (n_ticks, cols), amp uint8 (n_ticks, cols))}, Zarr arrays."""
+        a = self.store.arrays
+        return {c: (a[f"profile_{c}_row"], a[f"profile_{c}_amp"]) for c in self.store.cameras}
+
+
 def open_fillet_pass(recording, segment: str | None = None) -> ProfileSegment:
-    """The fillet pass of a recording folder (the first ``"profiles"`` segment unless named)."""
+    """The fillet pass of a recording folder (the first ``"profiles"`` segment unless named), or of a
+    poultry rig store (:class:`StoreSegment`; a store holds one pass, ``segment`` is ignored)."""
+    from foodvision.io.store import is_store
+
+    if not isinstance(recording, Recording) and is_store(recording):
+        return StoreSegment(recording)
     rec = recording if isinstance(recording, Recording) else Recording(recording)
     names = [s["name"] for s in rec.manifest["segments"] if s.get("kind") == "profiles"]
     if segment is None:
