@@ -79,12 +79,15 @@ class _RecordGroup(click.Group):
 
 
 @click.group("record", cls=_RecordGroup, invoke_without_command=True)
-@click.option("--simulate", type=click.Choice(["walnut"]), default=None,
-              help="Record the simulated walnut conveyor (the twin) instead of a camera.")
+@click.option("--simulate", type=click.Choice(["walnut", "rig"]), default=None,
+              help="Record a twin instead of a camera: the simulated walnut conveyor, or the poultry rig's "
+                   "fillet pass (X-ray lines and the four CCDs' stripe profiles).")
 @click.option("--camera", "camera_uri", default=None, metavar="URI", help="Record this camera (pylon://...).")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="New shift store folder.")
 @click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
               help="Seconds of belt to record.")
+@click.option("--fillets", type=click.IntRange(min=1), default=None,
+              help="With --simulate rig: fillets crossing the rig (default 2).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated line.")
 @click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
               help="Camera lines per frame.")
@@ -95,11 +98,13 @@ class _RecordGroup(click.Group):
 @click.option("--json", "as_json", is_flag=True, help="Print the store's description as JSON at the end.")
 @click.pass_context
 def record(ctx: click.Context, simulate: str | None, camera_uri: str | None, out: str | None, seconds: float,
-           seed: int, lines_per_frame: int, trigger_source: str, chunk_lines: int, as_json: bool) -> None:
-    """Record a line (a camera, or the simulated walnut conveyor) into an appendable shift store.
+           fillets: int | None, seed: int, lines_per_frame: int, trigger_source: str, chunk_lines: int,
+           as_json: bool) -> None:
+    """Record a line (a camera, the simulated walnut conveyor or the poultry rig's twin) into an
+    appendable shift store.
 
     `foodvision record info STORE` describes a store; `foodvision walnut sort --recording STORE`
-    replays it, complete or not.
+    and `foodvision rig inspect STORE --rig RIG.json` replay one, complete or not.
     """
     if ctx.invoked_subcommand is not None:
         return
@@ -109,6 +114,19 @@ def record(ctx: click.Context, simulate: str | None, camera_uri: str | None, out
         raise click.UsageError("give exactly one source: --simulate walnut or --camera URI")
     if out is None:
         raise click.UsageError("--out STORE is required")
+    if fillets is not None and simulate != "rig":
+        raise click.UsageError("--fillets is for --simulate rig (the walnut line records --seconds)")
+    if simulate == "rig":
+        from foodvision.io.store import RigStore
+        from foodvision.sim.rig_store import record_rig_twin
+
+        try:
+            record_rig_twin(out, fillets=fillets or 2, seed=seed, chunk_ticks=chunk_lines)
+        except (StoreError, FileExistsError, FileNotFoundError, ValueError) as exc:
+            raise click.ClickException(str(exc)) from None
+        d = RigStore(out).describe()
+        click.echo(json.dumps(d) if as_json else f"recorded {d['lines']} ticks of the rig into {out} ({d['format']})")
+        return
     try:
         if simulate:
             from foodvision.sim.walnut_line import LineConfig, SimulatedLine
@@ -150,15 +168,19 @@ def record(ctx: click.Context, simulate: str | None, camera_uri: str | None, out
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def record_info(store: str, as_json: bool) -> None:
     """Describe a shift store: lines safely stored, complete or not, format."""
-    from foodvision.io.store import ShiftStore, StoreError
+    from foodvision.io.store import StoreError, open_store
 
     try:
-        d = ShiftStore(store).describe()
+        d = open_store(store).describe()
     except StoreError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
     if as_json:
         click.echo(json.dumps(d))
+    elif d.get("line") == "poultry":
+        click.echo(f"{store}: {d['lines']} ticks of the poultry rig (X-ray {d['n_pixels']} px, cameras "
+                   f"{', '.join(d['cameras'])}), {d['chunks']} chunks, "
+                   f"{'complete' if d['complete'] else 'INCOMPLETE (writer did not close)'}; {d['format']}")
     else:
         click.echo(f"{store}: {d['lines']} lines x {d['width']} ({d['dtype']}), {d['chunks']} chunks, "
                    f"{'complete' if d['complete'] else 'INCOMPLETE (writer did not close)'}; {d['format']}")

@@ -42,8 +42,8 @@ from foodvision.acquire.frames import FrameCounter
 from foodvision.acquire.settings import CameraConfigError, CameraSettings
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, decode_rows
 
-__all__ = ["RIG_ROLES", "RigCameraSource", "decode_profile_frame", "emulated_rig", "encode_profile_frame",
-           "parse_roles"]
+__all__ = ["RIG_ROLES", "RigCameraSource", "camera_roles", "camera_source", "decode_profile_frame", "emulated_rig",
+           "encode_profile_frame", "parse_roles"]
 
 logger = logging.getLogger(__name__)
 
@@ -329,3 +329,51 @@ class _Losing:
             k, self._k = self._k, self._k + 1
             if k not in self._lose:
                 return g
+
+
+def camera_roles(cameras: Any = (), line_config: Any = None) -> dict[str, str]:
+    """``{role: uri}`` of the rig's devices from ``--camera`` items and a line configuration file.
+
+    ``cameras`` items are ``ROLE=URI`` or ``emulator`` (every role on pylon's emulator,
+    ``pylon://emulator/0`` .. ``/4`` in the order of :data:`RIG_ROLES`); the line file's
+    ``[cameras.<role>]`` tables whose role is one of :data:`RIG_ROLES` come first, the
+    options override them.  Every role must end up with a device.
+
+    Raises
+    ------
+    ValueError
+        A malformed item, an unknown role, or a role without a device.
+    """
+    roles: dict[str, str] = {}
+    if line_config is not None:
+        roles.update({r: e.uri for r, e in line_config.cameras.items() if r in RIG_ROLES})
+    items = list(cameras)
+    if "emulator" in items:
+        items.remove("emulator")
+        roles.update({r: f"pylon://emulator/{i}" for i, r in enumerate(RIG_ROLES)})
+    roles.update(parse_roles(items))
+    missing = [r for r in RIG_ROLES if r not in roles]
+    if missing:
+        raise ValueError(f"the rig needs a device for every role {', '.join(RIG_ROLES)}; missing "
+                         f"{', '.join(missing)} (give --camera ROLE=URI, --camera emulator, or [cameras.ROLE] in "
+                         "the line configuration file)")
+    return roles
+
+
+def camera_source(recording: Any, roles: dict[str, str], *, block: int = 256) -> emulated_rig:
+    """The context manager of ``rig inspect RECORDING --camera ...``: the recording's fillet pass
+    (a TIFF recording or a rig store) served by the emulated devices of ``roles``.
+
+    Raises
+    ------
+    CameraConfigError
+        A role on a device that is not pylon's emulator: a live rig also acquires its X-ray
+        references (dark, bright) before the run, which this build does not do yet.
+    """
+    live = {r: u for r, u in roles.items() if not u.startswith("pylon://emulator")}
+    if live:
+        raise CameraConfigError(f"rig devices {live}: only emulated devices (pylon://emulator/N) are served by "
+                                "this build; a live rig's acquisition of the X-ray references is not built yet")
+    from foodvision.xray.source import open_fillet_pass
+
+    return emulated_rig(open_fillet_pass(recording), roles, block=block)

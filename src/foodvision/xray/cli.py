@@ -76,10 +76,20 @@ def inspection_options(f):
 @click.option("--simulate", "simulate_plc", is_flag=True,
               help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
 @scada_option
+@click.option("--camera", "cameras", multiple=True, metavar="ROLE=URI",
+              help="Take the ticks from the rig's devices, one per role (xray, A1, A2, B1, B2; repeat the option), "
+                   "or 'emulator' for all five on pylon's emulator: RECORDING's fillet pass is then served by the "
+                   "emulated devices (docs/camera-stack.md).")
+@click.option("--line-config", "line_config_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Line configuration file (TOML): the devices of the roles ([cameras.xray], [cameras.A1]...).")
 @serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None, **web):
-    """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
+            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None,
+            cameras=(), line_config_path=None, **web):
+    """Detect bone fragments and foreign bodies in the fillet pass of RECORDING (a recording folder or a
+    rig shift store of 'foodvision record --simulate rig')."""
+    import contextlib
+
     from rich.console import Console
     from rich.progress import Progress
     from threadpoolctl import threadpool_limits
@@ -88,6 +98,17 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     from foodvision.xray.run import inspect_recording
 
     err = Console(stderr=True)
+    cam_ctx = contextlib.nullcontext(None)
+    if cameras or line_config_path:
+        from foodvision.acquire.rig import camera_roles, camera_source
+        from foodvision.acquire.settings import CameraConfigError
+        from foodvision.io.lineconfig import LineConfigError, load_line_config
+
+        try:
+            lf = load_line_config(line_config_path) if line_config_path else None
+            cam_ctx = camera_source(recording, camera_roles(cameras, lf))
+        except (LineConfigError, CameraConfigError, ValueError) as exc:
+            raise click.BadParameter(str(exc), param_hint="--camera") from None
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
     from pathlib import Path
 
@@ -98,11 +119,13 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     page = _start_page(web, recording, rig_json, out, err)
     scada = start_scada(scada_at, err)
     try:
-        with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs:
+        with threadpool_limits(1), plc_observer(plc_uri, simulate_plc, recording, out, belt_speed) as plc_obs, \
+                cam_ctx as cam_src:
             obs = [o for o in (rec, plc_obs, page and page.observer, scada) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report, observers=obs)
+                                      segment=segment, force=force, report=not no_report, observers=obs,
+                                      source=cam_src)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -112,9 +135,11 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=obs)
+                                          observers=obs, source=cam_src)
             if plc_obs is not None:
                 s["plc"] = plc_obs.summary()
+            if cam_src is not None:
+                s["cameras"] = cam_src.summary()
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
         err.print(f"[red]error:[/red] {exc}")
         if rec is not None:
