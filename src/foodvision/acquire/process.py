@@ -299,6 +299,8 @@ class ProcessCamera:
         import subprocess
         import sys
 
+        from foodvision.acquire.pylon import parse_uri
+
         self.shm_name = SHM_PREFIX + secrets.token_hex(6)
         self._shm = shared_memory.SharedMemory(name=self.shm_name, create=True,
                                                size=_Ring.nbytes(self.slots, self.slot_bytes))
@@ -310,7 +312,14 @@ class ProcessCamera:
         os.set_blocking(freed_w, False)
         self._freed = freed_w if self.spec.wait_for_reader else None
         self._bell, self._credit, self._bell_eof = bell_r, 0, False
-        env = {**os.environ, "PYLON_CAMEMU": os.environ.get("PYLON_CAMEMU", str(max(1, self.spec.emulators)))}
+        # the child is a fresh pylon: it creates as many emulated devices as this one or the spec asks for,
+        # and at least up to the device of the URI
+        _serial, idx = parse_uri(self.uri)
+        try:
+            here = int(os.environ.get("PYLON_CAMEMU", "0"))
+        except ValueError:
+            here = 0
+        env = {**os.environ, "PYLON_CAMEMU": str(max(1, here, self.spec.emulators, (idx or 0) + 1))}
         try:
             try:
                 self._proc = subprocess.Popen(

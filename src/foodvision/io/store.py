@@ -38,7 +38,7 @@ import numpy as np
 from foodvision.io.atomic import atomic_write_json
 
 __all__ = ["RIG_STORE_FORMAT", "STORE_FORMAT", "RigStore", "RigStoreWriter", "ShiftStoreWriter", "ShiftStore",
-           "StoreError", "is_store", "open_store"]
+           "StoreError", "is_store", "open_store", "write_rig_store"]
 
 STORE_FORMAT = "foodvision-shift-store/1"
 
@@ -395,6 +395,39 @@ class RigStore:
                 "line": "poultry", "n_pixels": self.info["n_pixels"], "cameras": self.cameras,
                 "chunk_lines": self.info["chunk_lines"], "chunks": -(-self.lines // self.info["chunk_lines"]),
                 "meta": self.meta, "path": str(self.path)}
+
+
+def write_rig_store(segment: Any, out: str | os.PathLike, *, chunk_ticks: int = 512, block: int = 256,
+                    meta: dict[str, Any] | None = None) -> RigStoreWriter:
+    """Append a fillet pass (a recording's ``"profiles"`` segment, or any reader with its members) to a new
+    rig store, ``block`` ticks at a time, and close the store.
+
+    Parameters
+    ----------
+    segment : ProfileSegment-like
+        ``n_ticks``, ``n_pixels``, ``first_tick``, ``name``, ``rig``, ``xray_lines()``,
+        ``profiles()`` (row codes uint16, amps uint8), ``xray_references()``.
+    out : path-like
+        New store folder.
+    chunk_ticks, block : int
+        Ticks per stored chunk; ticks appended at a time.
+    meta : dict, optional
+        Stored with the data; the segment's name and first tick are added.
+    """
+    if isinstance(block, bool) or int(block) != block or block < 1:
+        raise StoreError(f"block must be a positive integer, got {block!r}")
+    dark, bright = segment.xray_references()
+    xr, prof = segment.xray_lines(), segment.profiles()
+    first = int(getattr(segment, "first_tick", 0))
+    meta = {**(meta or {}), "segment": getattr(segment, "name", None), "first_tick": first}
+    w = RigStoreWriter(out, int(segment.n_pixels), {c: int(r.shape[1]) for c, (r, _) in prof.items()}, dark=dark,
+                       bright=bright, rig=getattr(segment, "rig", None), chunk_ticks=chunk_ticks, meta=meta)
+    for k0 in range(0, int(segment.n_ticks), int(block)):
+        k1 = min(int(segment.n_ticks), k0 + int(block))
+        w.append(np.asarray(xr[k0:k1]), {c: (np.asarray(r[k0:k1]), np.asarray(a[k0:k1])) for c, (r, a) in prof.items()},
+                 np.arange(first + k0, first + k1))
+    w.close()
+    return w
 
 
 def _read_committed(path: Path) -> dict[str, Any]:

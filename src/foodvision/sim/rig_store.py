@@ -17,8 +17,6 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 __all__ = ["record_rig_twin"]
 
 
@@ -47,7 +45,7 @@ def record_rig_twin(out: str | os.PathLike, *, fillets: int = 2, seed: int = 0, 
         The store's :meth:`~foodvision.io.store.RigStore.describe`.
     """
     from foodvision.io.atomic import atomic_write_bytes
-    from foodvision.io.store import RigStore, RigStoreWriter
+    from foodvision.io.store import RigStore, write_rig_store
     from foodvision.sim.twin import simulate_recording
     from foodvision.xray.source import open_fillet_pass
 
@@ -63,17 +61,8 @@ def record_rig_twin(out: str | os.PathLike, *, fillets: int = 2, seed: int = 0, 
         rec = tmp / "rec"
         simulate_recording(rec, seed=int(seed), fillets=int(fillets), progress=progress)
         seg = open_fillet_pass(rec)
-        dark, bright = seg.xray_references()
-        xr, prof = seg.xray_lines(), seg.profiles()
-        meta = {"line": "poultry", "source": "simulated", "seed": int(seed), "fillets": int(fillets),
-                "segment": seg.name, "first_tick": seg.first_tick}
-        with RigStoreWriter(out, seg.n_pixels, {c: int(r.shape[1]) for c, (r, _) in prof.items()}, dark=dark,
-                            bright=bright, rig=seg.rig, chunk_ticks=chunk_ticks, meta=meta) as w:
-            for k0 in range(0, seg.n_ticks, int(block)):
-                k1 = min(seg.n_ticks, k0 + int(block))
-                w.append(np.asarray(xr[k0:k1]), {c: (np.asarray(r[k0:k1]), np.asarray(a[k0:k1]))
-                                                 for c, (r, a) in prof.items()},
-                         np.arange(seg.first_tick + k0, seg.first_tick + k1))
+        write_rig_store(seg, out, chunk_ticks=chunk_ticks, block=block,
+                        meta={"line": "poultry", "source": "simulated", "seed": int(seed), "fillets": int(fillets)})
         for name in ("truth.json", "fillets_truth.json"):     # the simulator's truth, for scoring only
             atomic_write_bytes(out / name, (rec / name).read_bytes())
     finally:
