@@ -204,3 +204,17 @@ def test_a_store_whose_writer_was_killed_is_replayed_up_to_its_last_chunk(rig_st
     assert d["complete"] is False and d["lines"] == st.lines
     s = _inspect([str(part), "--rig", str(rig_store / "truth.json"), "--out", str(tmp_path / "insp")])
     assert s["n_ticks"] == st.lines
+
+
+def test_rig_inspect_refuses_incomplete_or_live_roles_naming_them(tmp_path):
+    from foodvision.xray.cli import inspect
+
+    rig = tmp_path / "RIG.json"
+    rig.write_text("{}")
+    base = [str(tmp_path), "--rig", str(rig), "--no-report", "--json"]
+    res = CliRunner().invoke(inspect, [*base, "--camera", "xray=pylon://emulator/0"])
+    assert res.exit_code == 2 and "missing A1, A2, B1, B2" in res.output
+    res = CliRunner().invoke(inspect, [*base, "--camera", "emulator", "--camera", "A1=pylon://21345678"])
+    assert res.exit_code == 2 and "pylon://21345678" in res.output and "references" in res.output
+    res = CliRunner().invoke(inspect, [*base, "--camera", "C9=pylon://emulator/0"])
+    assert res.exit_code == 2 and "role 'C9'" in res.output

@@ -254,6 +254,7 @@ class ProcessCamera:
 
     Examples
     --------
+    >>> from foodvision.acquire import CameraBlockSource, CameraSettings
     >>> spec = AcquisitionSpec("pylon://emulator", CameraSettings(width=256, height=64,
     ...                        trigger_source="Software"), frames=10, software_trigger=True)
     >>> with ProcessCamera(spec) as cam:                                   # doctest: +SKIP
