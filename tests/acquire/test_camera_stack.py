@@ -96,7 +96,7 @@ def _decisions(path):
     return out
 
 
-def _run(model, tmp_path, name, camera, lose=()):
+def _run(model, tmp_path, name, camera, lose=(), acquisition="process"):
     from foodvision.io.audit import AuditLog
     from foodvision.sim.camera_feed import CameraFedLine
     from foodvision.sim.walnut_line import LineConfig, SimulatedLine
@@ -107,7 +107,8 @@ def _run(model, tmp_path, name, camera, lose=()):
     path = tmp_path / f"{name}.jsonl"
     with AuditLog(path, fsync=False) as audit:
         if camera:
-            with CameraFedLine(SimulatedLine(cfg, seed=seed), seconds, EMU, lose_frames=lose) as line:
+            with CameraFedLine(SimulatedLine(cfg, seed=seed), seconds, EMU, lose_frames=lose,
+                               acquisition=acquisition) as line:
                 s = simulate_sort(seconds, seed, model, audit=audit, line=line)
                 s["camera"] = line.describe()["camera"]
         else:
@@ -115,10 +116,12 @@ def _run(model, tmp_path, name, camera, lose=()):
     return s, path
 
 
-def test_twin_through_the_camera_decides_as_the_same_frames_read_directly(model, tmp_path):
+@pytest.mark.parametrize("acquisition", ["process", "thread"])
+def test_twin_through_the_camera_decides_as_the_same_frames_read_directly(model, tmp_path, acquisition):
     direct, pd = _run(model, tmp_path, "direct", camera=False)
-    cam, pc = _run(model, tmp_path, "camera", camera=True)
+    cam, pc = _run(model, tmp_path, "camera", camera=True, acquisition=acquisition)
     assert cam["camera"]["frames"] > 10 and cam["camera"]["gaps"] == 0
+    assert cam["camera"].get("acquisition", "thread") == acquisition
     assert direct["late_decisions"] == cam["late_decisions"] == 0
     assert _decisions(pc) == _decisions(pd)
     for k in ("fragments", "shells", "shell_escapes", "meat_lost", "rejected", "jets"):
