@@ -157,3 +157,17 @@ def test_the_child_ends_when_its_parent_is_killed(tmp_path):
         if parent.poll() is None:
             parent.kill()
             parent.wait(30)
+
+
+def test_the_child_ends_by_itself_when_no_frame_comes():
+    before = _segments()
+    # frame-start trigger on an input nothing drives: every grab times out
+    spec = AcquisitionSpec(EMU, CameraSettings(width=128, height=16, trigger_source="Line1"), timeout_ms=200,
+                           max_timeouts=2)
+    with ProcessCamera(spec) as cam:
+        pid = cam.pid
+        src = CameraBlockSource(cam, timeout_ms=5000)
+        assert list(src) == []
+        assert cam.ended and _wait(lambda: _gone(pid))
+        assert src.summary()["failed_grabs"] >= 2
+    assert cam.exitcode == 0 and _segments() == before
