@@ -125,3 +125,22 @@ def test_record_the_twin_and_replay_it_with_the_sorter(model, tmp_path):
     assert s["fragments"] > 20 and s["decisions_logged"] == s["fragments"] and s["source"]["lines"] == 2560
     res = CliRunner().invoke(sort, ["--recording", str(st), "--simulate", "--model", str(mp)])
     assert res.exit_code != 0 and "--recording" in res.output
+
+
+def test_record_an_emulated_camera_into_a_store(tmp_path):
+    from foodvision.acquire.cli import record
+
+    out = tmp_path / "cam-shift"
+    res = CliRunner().invoke(record, ["--camera", "pylon://emulator", "--trigger-source", "Software",
+                                      "--seconds", "0.2", "--lines-per-frame", "128", "--chunk-lines", "256",
+                                      "--out", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    d = json.loads(res.output[res.output.index("{"):])
+    s = ShiftStore(out)
+    assert d["complete"] and d["lines"] == s.lines > 0 and s.lines % 128 == 0
+    assert d["meta"]["device"]["device_class"] == "BaslerCamEmu"
+    _, ticks = s.read()
+    assert np.array_equal(ticks, np.arange(s.lines))          # no frame lost
+    res = CliRunner().invoke(record, ["--camera", "pylon://emulator", "--trigger-source", "Line9",
+                                      "--out", str(tmp_path / "bad")])
+    assert res.exit_code == 2 and "TriggerSource" in res.output

@@ -138,18 +138,24 @@ def record(ctx: click.Context, simulate: str | None, camera_uri: str | None, out
             blocks = line.blocks(seconds)
             width = cfg.width_px
         else:
-            from foodvision.acquire.pylon import PylonCamera
-            from foodvision.acquire.settings import CameraSettings
+            from foodvision.acquire.process import AcquisitionSpec, ProcessCamera
+            from foodvision.acquire.settings import CameraConfigError, CameraSettings
             from foodvision.acquire.source import CameraBlockSource
             from foodvision.sim.walnut_line import LineConfig
 
             cfg = LineConfig()
-            cam = PylonCamera(camera_uri).open()
-            ctx.call_on_close(cam.close)
-            cam.configure(CameraSettings(width=cfg.width_px, height=lines_per_frame, trigger_source=trigger_source))
-            cam.start()
             n_frames = int(-(-seconds * cfg.line_rate_hz // lines_per_frame))
-            src = CameraBlockSource(cam, frames=n_frames, software_trigger=trigger_source == "Software", prefetch=8)
+            software = trigger_source == "Software"
+            # grabbed by a child process (shared-memory ring); software triggers wait for the writer
+            spec = AcquisitionSpec(camera_uri, CameraSettings(width=cfg.width_px, height=lines_per_frame,
+                                                              trigger_source=trigger_source),
+                                   frames=n_frames, software_trigger=software, wait_for_reader=software)
+            try:
+                cam = ProcessCamera(spec).open()
+            except CameraConfigError as exc:
+                raise click.BadParameter(str(exc), param_hint="--camera") from None
+            ctx.call_on_close(cam.close)
+            src = CameraBlockSource(cam)
             blocks = iter(src)
             width = cfg.width_px
             meta = {"line": "walnut", "source": camera_uri, "line_rate_hz": cfg.line_rate_hz,
