@@ -21,6 +21,7 @@ Options of the top-level group set up logging for every command (:mod:`foodvisio
 
 from __future__ import annotations
 
+import errno
 import importlib
 import logging
 
@@ -75,7 +76,54 @@ class LazyGroup(click.Group):
             formatter.write_dl(rows)
 
 
-@click.group(cls=LazyGroup, lazy_commands=_GROUPS, context_settings={"help_option_names": ["-h", "--help"]})
+_DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
+
+
+def _disk_full_error(exc: BaseException) -> OSError | None:
+    """The ENOSPC/EDQUOT ``OSError`` in the cause/context chain of ``exc``, if any."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        if isinstance(exc, OSError) and exc.errno in _DISK_FULL:
+            return exc
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def _out_argument(args: list[str]) -> str | None:
+    """The value of ``--out``/``--audit``/``--log-file`` in the remaining arguments, for a message."""
+    for i, a in enumerate(args):
+        for opt in ("--out", "--audit", "--log-file"):
+            if a == opt and i + 1 < len(args):
+                return args[i + 1]
+            if a.startswith(opt + "="):
+                return a.split("=", 1)[1]
+    return None
+
+
+class RootGroup(LazyGroup):
+    """The top-level group: a full disk (``ENOSPC``/``EDQUOT``) anywhere under any command is
+    reported as one message naming the path, with exit code 1, instead of a traceback."""
+
+    def invoke(self, ctx: click.Context):
+        args = [*getattr(ctx, "_protected_args", []), *ctx.args]
+        try:
+            return super().invoke(ctx)
+        except Exception as exc:
+            full = _disk_full_error(exc)
+            if full is None:
+                raise
+            where = full.filename or full.filename2
+            where = f"'{where}'" if where else (f"under '{_out_argument(args)}'" if _out_argument(args)
+                                                 else "(the writer did not name the file)")
+            logger.error("disk full writing %s: %s", where, full.strerror)
+            raise click.ClickException(
+                f"disk full: cannot write {where} ({full.strerror}); free space on that file system or "
+                "write elsewhere, then rerun (files written atomically before the failure are complete; "
+                "the one being written was not created)") from exc
+
+
+@click.group(cls=RootGroup, lazy_commands=_GROUPS, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="foodvision")
 @click.option("-v", "--verbose", count=True,
               help="Log more on stderr: -v INFO, -vv DEBUG (default: warnings and errors only).")

@@ -8,6 +8,8 @@ import sys
 import click
 import numpy as np
 
+from foodvision._cliparams import FiniteFloat
+
 __all__ = ["camera", "record"]
 
 
@@ -83,7 +85,7 @@ class _RecordGroup(click.Group):
               help="Record the simulated walnut conveyor (the twin) instead of a camera.")
 @click.option("--camera", "camera_uri", default=None, metavar="URI", help="Record this camera (pylon://...).")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="New shift store folder.")
-@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
+@click.option("--seconds", type=FiniteFloat(min=0, min_open=True), default=10.0, show_default=True,
               help="Seconds of belt to record.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated line.")
 @click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,

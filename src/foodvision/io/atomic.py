@@ -71,6 +71,12 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, overwrite: bool = 
         if not overwrite and path.exists():
             raise FileExistsError(f"'{path}' appeared while it was being written; not overwriting it")
         os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if exc.filename is None:  # a failed write() names no file: name the destination (e.g. disk full)
+            raise type(exc)(exc.errno, exc.strerror, str(path)) from exc
+        raise
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

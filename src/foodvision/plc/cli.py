@@ -9,6 +9,8 @@ import time
 
 import click
 
+from foodvision._cliparams import FiniteFloat
+
 __all__ = ["plc", "simulate", "plc_option", "missing_extra"]
 
 
@@ -99,9 +101,9 @@ def plc() -> None:
 @click.option("--protocol", type=click.Choice(["opcua", "modbus"]), required=True, help="Protocol to serve.")
 @click.option("--host", default="127.0.0.1", show_default=True, help="Interface to bind.")
 @click.option("--port", type=click.IntRange(0, 65535), required=True, help="TCP port (0: a free one, printed).")
-@click.option("--line-rate", type=click.FloatRange(min=0), default=5000.0, show_default=True,
+@click.option("--line-rate", type=FiniteFloat(min=0), default=5000.0, show_default=True,
               help="Free-running encoder, ticks per second (0: only driven by the client's Drive).")
-@click.option("--seconds", type=click.FloatRange(min=0), default=0.0, show_default=True,
+@click.option("--seconds", type=FiniteFloat(min=0), default=0.0, show_default=True,
               help="Stop after this many seconds (0: run until interrupted).")
 def simulate(protocol: str, host: str, port: int, line_rate: float, seconds: float) -> None:
     """Serve a PLC simulator: an encoder counter, actions executed at their counts, everything recorded."""

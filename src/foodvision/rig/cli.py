@@ -20,6 +20,8 @@ from pathlib import Path
 
 import click
 
+from foodvision._cliparams import FINITE
+
 
 def _emit(d: dict) -> None:
     from foodvision.io.atomic import json_default
@@ -59,7 +61,7 @@ class _Bar:
               help="Rig description JSON (default: the built-in rig; see docs/rig.md).")
 @click.option("--write-rig-description", "write_rig", type=click.Path(dir_okay=False), default=None,
               help="Write the rig description used to this file (a template to edit).")
-@click.option("--laser-sheet", "laser_sheet", type=float, nargs=3, default=None,
+@click.option("--laser-sheet", "laser_sheet", type=FINITE, nargs=3, default=None,
               metavar="OFFSET_MM TILT_X TILT_Y",
               help="Misalign the twin's laser sheet: Z_w = OFFSET_MM + tan(TILT_Y) X_w + tan(TILT_X) Y_w "
                    "(mm, radians; overrides the rig description's 'laser'; default: the description's, "

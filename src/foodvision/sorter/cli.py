@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from foodvision._cliparams import FINITE, FiniteFloat
 from foodvision.io.atomic import new_run_dir
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
@@ -19,7 +20,7 @@ __all__ = ["sort"]
 @click.command("sort")
 @click.option("--simulate", is_flag=True, help="Take the line blocks from the simulated line-scan conveyor "
               "(the only source in this build; a camera driver would be another source).")
-@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
+@click.option("--seconds", type=FiniteFloat(min=0, min_open=True), default=10.0, show_default=True,
               help="Seconds of belt to run.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulated line.")
 @click.option("--model", "model_path", type=click.Path(exists=True, dir_okay=False),
@@ -31,18 +32,18 @@ __all__ = ["sort"]
 @click.option("--audit", "audit_path", type=click.Path(dir_okay=False),
               help="Audit log path (default: RUN/audit.jsonl). An existing file is an error unless --force.")
 @click.option("--force", is_flag=True, help="Replace an existing audit log given with --audit.")
-@click.option("--target-shell-recall", type=click.FloatRange(0, 1, min_open=True), default=0.999, show_default=True,
+@click.option("--target-shell-recall", type=FiniteFloat(0, 1, min_open=True), default=0.999, show_default=True,
               help="Operating point: threshold with at least this out-of-fold shell recall.")
-@click.option("--threshold", type=float, default=None, help="Explicit decision threshold (overrides the target).")
-@click.option("--rate", "arrival_rate", type=click.FloatRange(min=0, min_open=True), default=200.0,
+@click.option("--threshold", type=FINITE, default=None, help="Explicit decision threshold (overrides the target).")
+@click.option("--rate", "arrival_rate", type=FiniteFloat(min=0, min_open=True), default=200.0,
               show_default=True, help="Fragments per second from the feeder.")
-@click.option("--speed", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+@click.option("--speed", type=FiniteFloat(min=0, min_open=True), default=1.0, show_default=True,
               help="Belt speed, m/s (the line rate follows it).")
-@click.option("--valve-latency-ms", type=click.FloatRange(min=0), default=10.0, show_default=True,
+@click.option("--valve-latency-ms", type=FiniteFloat(min=0), default=10.0, show_default=True,
               help="Valve latency of the machine, ms.")
-@click.option("--nozzle-distance-mm", type=click.FloatRange(min=0, min_open=True), default=150.0, show_default=True,
+@click.option("--nozzle-distance-mm", type=FiniteFloat(min=0, min_open=True), default=150.0, show_default=True,
               help="Camera line to nozzle line, mm.")
-@click.option("--bad-block-rate", type=click.FloatRange(0, 1), default=0.0, show_default=True,
+@click.option("--bad-block-rate", type=FiniteFloat(0, 1), default=0.0, show_default=True,
               help="Probability of a faulty block (dropped, dark or saturated) on the simulated line.")
 @click.option("--late-policy", type=click.Choice(["reject", "accept"]), default="reject", show_default=True,
               help="What a decision that comes too late does.")

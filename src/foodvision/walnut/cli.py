@@ -17,6 +17,7 @@ from typing import Any
 
 import click
 
+from foodvision._cliparams import FINITE, FiniteFloat
 from foodvision._progress import Progress
 from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.io.atomic import json_default
@@ -54,17 +55,17 @@ def _fail(msg: str) -> None:
 @click.command("synth")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Dataset folder to create.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the generator.")
-@click.option("--difficulty", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+@click.option("--difficulty", type=FiniteFloat(min=0.0), default=1.0, show_default=True,
               help="Confuser strength (1 = nominal physics, 0 = easiest).")
-@click.option("--scale", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+@click.option("--scale", type=FiniteFloat(min=0.0, min_open=True), default=1.0, show_default=True,
               help="Multiply table 5.1's counts (213/217/212/209) by this.")
-@click.option("--min-size-mm", type=click.FloatRange(min=0.0, min_open=True), default=5.0, show_default=True,
+@click.option("--min-size-mm", type=FiniteFloat(min=0.0, min_open=True), default=5.0, show_default=True,
               help="Smallest equal-area diameter of a fragment (chapter 7: below 5 mm on request).")
-@click.option("--max-size-mm", type=click.FloatRange(min=0.0, min_open=True), default=25.0, show_default=True)
-@click.option("--mm-per-px", type=click.FloatRange(min=0.0, min_open=True), default=0.2, show_default=True)
-@click.option("--illumination", type=click.FloatRange(min=0.0, min_open=True), default=1.0, show_default=True,
+@click.option("--max-size-mm", type=FiniteFloat(min=0.0, min_open=True), default=25.0, show_default=True)
+@click.option("--mm-per-px", type=FiniteFloat(min=0.0, min_open=True), default=0.2, show_default=True)
+@click.option("--illumination", type=FiniteFloat(min=0.0, min_open=True), default=1.0, show_default=True,
               help="Lamp level relative to nominal (chapter 7).")
-@click.option("--motion-blur-px", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+@click.option("--motion-blur-px", type=FiniteFloat(min=0.0), default=0.0, show_default=True,
               help="Belt motion during the exposure, pixels (chapter 7).")
 @click.option("--force", is_flag=True, help="Write into a non-empty folder, replacing files.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout, no progress bar.")
@@ -231,8 +232,8 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
 @click.command("classify")
 @click.argument("model_path", metavar="MODEL", type=click.Path(exists=True, dir_okay=False))
 @click.argument("images", nargs=-1, required=True, type=click.Path())
-@click.option("--threshold", type=float, default=None, help="Decision threshold (default 0, the SVM's own).")
-@click.option("--shell-recall", type=click.FloatRange(0.0, 1.0, min_open=True), default=None,
+@click.option("--threshold", type=FINITE, default=None, help="Decision threshold (default 0, the SVM's own).")
+@click.option("--shell-recall", type=FiniteFloat(0.0, 1.0, min_open=True), default=None,
               help="Choose the threshold for this out-of-fold shell recall instead.")
 @click.option("--json", "as_json", is_flag=True, help="Print results as JSON on stdout, no progress bar.")
 def classify(model_path: str, images: tuple[str, ...], threshold: float | None, shell_recall: float | None,

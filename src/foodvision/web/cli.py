@@ -13,6 +13,8 @@ from typing import Any
 
 import click
 
+from foodvision._cliparams import FiniteFloat
+
 __all__ = ["serve_options", "start_live", "finish_live", "serve"]
 
 logger = logging.getLogger(__name__)
@@ -32,7 +34,7 @@ def serve_options(f):
                      help="Allow --serve on an address other than 127.0.0.1/::1/localhost (needs a token)."),
         click.option("--serve-token", "serve_token", default=None, metavar="TOKEN",
                      help="Access token of the page (default $FOODVISION_WEB_TOKEN); required with --serve-public."),
-        click.option("--serve-linger", "serve_linger", type=click.FloatRange(min=0), default=0.0, show_default=True,
+        click.option("--serve-linger", "serve_linger", type=FiniteFloat(min=0), default=0.0, show_default=True,
                      help="Keep serving the finished run this many seconds before exiting."),
     ]
     for o in reversed(opts):
@@ -143,7 +145,7 @@ def _replay(live, run_dir: Path) -> str:
               help="Address of the page (port 0: any free port).")
 @click.option("--public", is_flag=True, help="Allow an address other than 127.0.0.1/::1/localhost (needs a token).")
 @click.option("--token", default=None, help="Access token (default $FOODVISION_WEB_TOKEN); required with --public.")
-@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--seconds", type=FiniteFloat(min=0, min_open=True), default=None,
               help="Stop after this many seconds (default: serve until interrupted).")
 def serve(run_dir: str, bind: str, public: bool, token: str | None, seconds: float | None) -> None:
     """Serve the operator page of a finished run (a 'walnut sort' run folder or a 'rig inspect' output)."""

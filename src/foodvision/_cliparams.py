@@ -1,0 +1,47 @@
+"""Shared click parameter types of the command line.
+
+Every float option of every ``foodvision`` command uses :class:`FiniteFloat`
+(or its range form), so that ``nan``, ``inf`` and ``-inf`` are refused when the
+command line is parsed, before any work or any output.  A NaN threshold compares
+false with everything (``score > nan`` is never true), so it would silently label
+everything one class; an infinite speed or size runs out of memory or time.
+"""
+
+from __future__ import annotations
+
+import math
+
+import click
+
+__all__ = ["FiniteFloat", "FINITE"]
+
+
+class FiniteFloat(click.FloatRange):
+    """A float option that must be finite (not NaN nor +-inf), optionally within a range.
+
+    Same arguments as :class:`click.FloatRange` (``min``, ``max``, ``min_open``,
+    ``max_open``, ``clamp``); with none, any finite float.  ``click.FloatRange``
+    alone lets NaN through (every comparison with NaN is false) and inf through
+    an open upper bound.
+    """
+
+    name = "finite float"
+
+    def convert(self, value, param, ctx):
+        rv = click.types.FloatParamType.convert(self, value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number (NaN and infinities are refused); "
+                      "give a finite value", param, ctx)
+        return super().convert(rv, param, ctx)
+
+    def _describe_range(self) -> str:
+        if self.min is None and self.max is None:
+            return "finite"
+        return super()._describe_range()
+
+    def __repr__(self) -> str:
+        return f"FiniteFloat({self._describe_range()})"
+
+
+FINITE = FiniteFloat()
+"""Any finite float (the replacement of ``type=float`` in options)."""

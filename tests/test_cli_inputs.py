@@ -1,0 +1,99 @@
+"""Hostile inputs at the command line: every float option refuses NaN/inf, and a full disk
+gives a message naming the path instead of a traceback."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import click
+import pytest
+from click.testing import CliRunner
+
+from foodvision._cliparams import FiniteFloat
+from foodvision.cli import main
+
+
+def _walk(cmd: click.Command, ctx: click.Context, path: tuple[str, ...]):
+    yield path, cmd
+    if isinstance(cmd, click.Group):
+        for name in cmd.list_commands(ctx):
+            sub = cmd.get_command(ctx, name)
+            yield from _walk(sub, click.Context(sub, parent=ctx, info_name=name), (*path, name))
+
+
+def all_commands():
+    ctx = click.Context(main, info_name="foodvision")
+    return list(_walk(main, ctx, ()))
+
+
+def test_every_float_option_is_finite():
+    cmds = all_commands()
+    assert len(cmds) > 30  # the whole tree was walked (groups are imported lazily)
+    loose = []
+    n_float = 0
+    for path, cmd in cmds:
+        for p in cmd.params:
+            if isinstance(p.type, click.types.FloatParamType):
+                n_float += 1
+                if not isinstance(p.type, FiniteFloat):
+                    loose.append(f"{' '.join(path)} {p.opts}")
+    assert n_float > 40
+    assert not loose, f"float options that accept NaN/inf: {loose}"
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "NaN"])
+def test_classify_threshold_nan_is_refused(tmp_path, value):
+    model = tmp_path / "m.skops"
+    model.write_bytes(b"x")  # never read: the option is refused at parse time
+    img = tmp_path / "a.png"
+    img.write_bytes(b"x")
+    r = CliRunner().invoke(main, ["walnut", "classify", str(model), str(img), "--threshold", value])
+    assert r.exit_code == 2, r.output
+    assert "--threshold" in r.output and "not a finite number" in r.output
+
+
+@pytest.mark.parametrize("args", [
+    ["walnut", "sort", "--simulate", "--threshold", "nan"],
+    ["walnut", "sort", "--simulate", "--threshold", "inf"],
+    ["walnut", "sort", "--simulate", "--rate", "nan"],
+    ["walnut", "synth", "--out", "X", "--min-size-mm", "nan"],
+    ["rig", "inspect", ".", "--rig", "pyproject.toml", "--belt-speed", "inf"],
+    ["calib", "tsai", "--cx", "nan"],
+])
+def test_float_options_refuse_nan(args):
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 2, r.output
+    assert "not a finite number" in r.output
+
+
+@pytest.fixture
+def tiny_fs(tmp_path):
+    """A 1 MiB tmpfs (a real full disk); skipped when this process may not mount one."""
+    d = tmp_path / "tiny"
+    d.mkdir()
+    if shutil.which("mount") is None:
+        pytest.skip("no mount command: cannot make a small file system")
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"mounting a 1 MiB tmpfs was refused ({r.stderr.strip()}): needs root or CAP_SYS_ADMIN")
+    try:
+        yield d
+    finally:
+        subprocess.run(["umount", "-l", str(d)], check=False)
+
+
+def _run(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+    return subprocess.run([sys.executable, "-m", "foodvision", *args], capture_output=True, text=True, env=env,
+                          cwd=cwd, timeout=600)
+
+
+def test_disk_full_synth_is_a_message(tiny_fs):
+    r = _run("walnut", "synth", "--out", str(tiny_fs / "ds"), "--scale", "0.5", "--json")
+    assert r.returncode == 1, r.stderr
+    assert "disk full" in r.stderr and str(tiny_fs) in r.stderr
+    assert "Traceback" not in r.stderr
