@@ -132,3 +132,113 @@ def test_corrupt_or_truncated_file_is_named(tmp_path, name):
         src.xray_lines()
         src.xray_references()
         src.ccd_frame("A1", 10)
+
+
+# --------------------------------------------------------------------------- hostile manifests
+def _edit_manifest(rec, fn):
+    mp = rec / "manifest.json"
+    m = json.loads(mp.read_text())
+    fn(m)
+    mp.write_text(json.dumps(m))
+
+
+@pytest.mark.parametrize("rel, why", [
+    ("../../../../../../etc/passwd", "outside the recording"),
+    ("/etc/passwd", "absolute path"),
+    ("/dev/zero", "absolute path"),
+    ("calibration", "not a regular file"),
+    (7, "must be a relative file path"),
+])
+@pytest.mark.parametrize("key", ["xray", "ccd"])
+def test_manifest_paths_stay_inside_the_recording(tmp_path, rel, why, key):
+    rec = tmp_path / "rec"
+    _write(rec)
+
+    def edit(m):
+        if key == "ccd":
+            m["segments"][0]["ccd"]["A1"] = rel
+        else:
+            m["segments"][0]["xray"] = rel
+    _edit_manifest(rec, edit)
+    src = RecordingSource(rec)
+    with pytest.raises(RecordingFormatError, match=why) as ei:
+        src.ccd_frame("A1", 10) if key == "ccd" else src.xray_lines()
+    assert "root:" not in str(ei.value)  # no byte of /etc/passwd is printed
+
+
+def test_manifest_symlink_out_of_the_recording_is_refused(tmp_path):
+    rec = tmp_path / "rec"
+    _write(rec)
+    outside = tmp_path / "secret.tif"
+    (rec / "calibration" / "xray.tif").rename(outside)
+    (rec / "calibration" / "xray.tif").symlink_to(outside)
+    with pytest.raises(RecordingFormatError, match="outside the recording"):
+        RecordingSource(rec).xray_lines()
+
+
+def test_frames_of_another_shape_than_ccd_shape_are_refused(tmp_path):
+    """A stack of 6 x 8 frames under a manifest that says 12 x 16: refused, naming both shapes."""
+    rec = tmp_path / "rec"
+    _write(rec)
+    _edit_manifest(rec, lambda m: m["segments"][0]["ccd_shape"].update(A1=[12, 16]))
+    src = RecordingSource(rec)
+    with pytest.raises(RecordingFormatError, match=r"6 x 8 pixels .* ccd_shape of camera A1 is 12 x 16"):
+        src.ccd_frame("A1", 10)
+    assert src.ccd_frame("B1", 10).shape == (6, 8)
+
+
+def test_uint16_frames_are_a_message(tmp_path):
+    import tifffile
+
+    rec = tmp_path / "rec"
+    _write(rec)
+    tifffile.imwrite(rec / "calibration" / "ccd_A1.tif", np.zeros((5, 6, 8), np.uint16))
+    with pytest.raises(RecordingFormatError, match="uint16 frames; CCD frames of a recording are uint8"):
+        RecordingSource(rec).ccd_frame("A1", 10)
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("first_tick", -3, r"'first_tick' = -3; it must be an integer >= 0"),
+    ("first_tick", 1.5, r"'first_tick' = 1.5"),
+    ("n_ticks", 0, r"'n_ticks' = 0; it must be an integer >= 1"),
+    ("dropped_lines", [10, 99], r"'dropped_lines' with 99"),
+    ("dropped_lines", [-1], r"'dropped_lines' with -1"),
+    ("dropped_lines", "all", r"'dropped_lines' with 'all'"),
+    ("dropped_lines", [11, 11], r"distinct"),
+    ("dropped_frames", {"A1": [3]}, r"'dropped_frames' of camera A1"),
+    ("n_ticks", None, r"lacks 'n_ticks' \(the number of encoder ticks"),
+    ("first_tick", None, r"lacks 'first_tick' \(the encoder count"),
+])
+def test_nonsense_tick_fields_are_refused(tmp_path, key, value, match):
+    rec = tmp_path / "rec"
+    _write(rec)
+
+    def edit(m):
+        if value is None:
+            del m["segments"][0][key]
+        else:
+            m["segments"][0][key] = value
+    _edit_manifest(rec, edit)
+    with pytest.raises(RecordingFormatError, match=match):
+        RecordingSource(rec)
+
+
+@pytest.mark.parametrize("value, match", [
+    ("1", r"the string '1': write the number 1 without quotes"),
+    (True, r"format_version True"),
+])
+def test_format_version_message(tmp_path, value, match):
+    rec = tmp_path / "rec"
+    _write(rec)
+    _edit_manifest(rec, lambda m: m.update(format_version=value))
+    with pytest.raises(RecordingFormatError, match=match):
+        Recording(rec)
+
+
+@pytest.mark.parametrize("value", [-0.4, 0, float("nan"), "0.4", None])
+def test_nonsense_pitch_is_refused(tmp_path, value):
+    rec = tmp_path / "rec"
+    _write(rec)
+    _edit_manifest(rec, lambda m: m["rig"].update(pitch_mm=value))
+    with pytest.raises(RecordingFormatError, match=r"rig 'pitch_mm' = .*finite number > 0"):
+        Recording(rec)

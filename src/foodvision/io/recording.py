@@ -23,6 +23,7 @@ succeeds; an existing ``REC`` is an error unless ``overwrite=True``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -38,7 +39,7 @@ from foodvision.io.atomic import atomic_write_json
 
 __all__ = ["RECORDING_FORMAT", "RECORDING_VERSION", "RecordingWriter", "Recording", "FramesSegment",
            "SegmentWriter", "MissingFrameError", "RecordingFormatError", "register_segment_kind", "ROW_SCALE",
-           "ROW_MISSING", "encode_rows", "decode_rows"]
+           "ROW_MISSING", "encode_rows", "decode_rows", "manifest_file", "segment_ticks", "read_tiff"]
 
 RECORDING_FORMAT = "foodvision-recording"
 RECORDING_VERSION = 1
@@ -60,6 +61,124 @@ class MissingFrameError(LookupError):
         super().__init__(f"camera {camera}, frame (tick) {tick}: {reason}")
         self.camera = camera
         self.tick = tick
+
+
+# ============================================================================= manifest checks
+def manifest_file(root: str | os.PathLike, rel: Any, what: str) -> Path:
+    """Resolve a path named in a recording's manifest, refusing anything outside the recording.
+
+    Parameters
+    ----------
+    root : path-like
+        The recording folder.
+    rel : str
+        The path as the manifest gives it: relative to ``root``, with ``/`` separators.
+    what : str
+        What the path is, for the message (e.g. ``"segment 'calibration' key 'xray'"``).
+
+    Returns
+    -------
+    Path
+        ``root / rel``, which resolves (symbolic links followed) inside ``root`` to an existing
+        regular file.
+
+    Raises
+    ------
+    RecordingFormatError
+        ``rel`` is not a string, is absolute, leaves the recording (``..`` or a symbolic link
+        pointing out), is missing, or is not a regular file (a folder, a device such as
+        ``/dev/zero``, a FIFO).  The file is never opened, so no byte of it is printed.
+    """
+    root = Path(root)
+    if not isinstance(rel, str) or not rel:
+        raise RecordingFormatError(f"recording '{root}': {what} must be a relative file path (string), "
+                                   f"got {rel!r}")
+    if os.path.isabs(rel) or rel.startswith(("/", "\\")) or (len(rel) > 1 and rel[1] == ":"):
+        raise RecordingFormatError(f"recording '{root}': {what} is the absolute path {rel!r}; a manifest may only "
+                                   "name files inside the recording, relative to its folder")
+    p = root / rel
+    try:
+        real = p.resolve(strict=False)
+        inside = real.is_relative_to(root.resolve(strict=False))
+    except (OSError, RuntimeError) as exc:  # symlink loop
+        raise RecordingFormatError(f"recording '{root}': {what} {rel!r} cannot be resolved ({exc})") from None
+    if not inside:
+        raise RecordingFormatError(f"recording '{root}': {what} {rel!r} resolves to '{real}', outside the "
+                                   "recording; a manifest may only name files inside its folder")
+    if not p.exists():
+        raise RecordingFormatError(f"recording '{root}': file '{rel}' named in the manifest ({what}) is missing")
+    if not p.is_file():
+        raise RecordingFormatError(f"recording '{root}': {what} {rel!r} is not a regular file (a folder, device "
+                                   "or pipe); a manifest may only name regular files")
+    return p
+
+
+def _manifest_int(root: Path, entry: dict[str, Any], key: str, *, minimum: int, meaning: str) -> int:
+    """``entry[key]`` as an int >= ``minimum``, or a :class:`RecordingFormatError` that says what the key is."""
+    name = entry.get("name")
+    if key not in entry:
+        raise RecordingFormatError(f"{root / 'manifest.json'}: segment {name!r} lacks '{key}' ({meaning}); "
+                                   "the manifest is incomplete: re-record or restore it")
+    v = entry[key]
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        raise RecordingFormatError(f"{root / 'manifest.json'}: segment {name!r} has '{key}' = {v!r}; it must be an "
+                                   f"integer >= {minimum} ({meaning})")
+    return v
+
+
+def segment_ticks(root: str | os.PathLike, entry: dict[str, Any]) -> tuple[int, int, set[int]]:
+    """Check a segment entry's ``first_tick``, ``n_ticks`` and ``dropped_lines``.
+
+    Parameters
+    ----------
+    root : path-like
+        The recording folder (for messages).
+    entry : dict
+        The segment's manifest entry.
+
+    Returns
+    -------
+    first_tick, n_ticks : int
+        ``first_tick >= 0`` (encoder counts start at 0), ``n_ticks >= 1``.
+    dropped_lines : set of int
+        Ticks whose X-ray line was dropped; each an integer tick of the segment.
+
+    Raises
+    ------
+    RecordingFormatError
+        Naming the key, what it means and the value found.
+    """
+    root = Path(root)
+    first = _manifest_int(root, entry, "first_tick", minimum=0, meaning="the encoder count of the segment's "
+                          "first tick")
+    n = _manifest_int(root, entry, "n_ticks", minimum=1, meaning="the number of encoder ticks the segment holds")
+    dl = entry.get("dropped_lines", [])
+    bad = None if isinstance(dl, list) else dl
+    if bad is None:
+        bad = next((t for t in dl if isinstance(t, bool) or not isinstance(t, int)
+                    or not first <= t < first + n), None)
+    if bad is not None or (isinstance(dl, list) and len(set(dl)) != len(dl)):
+        raise RecordingFormatError(f"{root / 'manifest.json'}: segment {entry.get('name')!r} has 'dropped_lines' "
+                                   f"with {bad!r}; it must be a list of distinct integer ticks in "
+                                   f"{first}..{first + n - 1} (the segment's ticks)")
+    return first, n, set(dl)
+
+
+def read_tiff(root: str | os.PathLike, path: Path, *, memmap: bool = False) -> np.ndarray:
+    """Read a TIFF of a recording; a truncated or corrupt file raises :class:`RecordingFormatError` naming it
+    (relative to the recording ``root``); ``memmap`` maps an uncompressed file instead of reading it."""
+    root = Path(root)
+    name = path.relative_to(root) if path.is_relative_to(root) else path
+    if memmap:
+        try:
+            return tifffile.memmap(path, mode="r")
+        except (ValueError, OSError):
+            pass  # compressed or non-contiguous: read it whole
+    try:
+        return tifffile.imread(path)
+    except Exception as exc:  # tifffile raises ValueError, TiffFileError, struct.error, ... on bad files
+        raise RecordingFormatError(f"recording '{root}': file '{name}' is corrupt or truncated "
+                                   f"({type(exc).__name__}: {str(exc)[:200]}); re-record or restore it") from None
 
 
 # ============================================================================= stripe-row codec
@@ -351,11 +470,20 @@ class FramesSegment:
             if k not in entry:
                 raise RecordingFormatError(f"{root / 'manifest.json'}: segment '{entry.get('name')}' lacks '{k}'")
         self.name = entry["name"]
-        self.first_tick = int(entry["first_tick"])
-        self.n_ticks = int(entry["n_ticks"])
+        self.first_tick, self.n_ticks, self.dropped_lines = segment_ticks(root, entry)
+        if not isinstance(entry["ccd"], dict):
+            raise RecordingFormatError(f"{root / 'manifest.json'}: segment '{self.name}' key 'ccd' must map camera "
+                                       f"names to files, got {type(entry['ccd']).__name__}")
         self.cameras = sorted(entry["ccd"])
-        self.dropped = {c: set(v) for c, v in entry.get("dropped_frames", {}).items()}
-        self.dropped_lines = set(entry.get("dropped_lines", []))
+        self.shapes = self._ccd_shapes(root, entry)
+        self.dropped = {}
+        for c, v in (entry.get("dropped_frames") or {}).items():
+            probe = {"name": self.name, "first_tick": self.first_tick, "n_ticks": self.n_ticks, "dropped_lines": v}
+            try:
+                self.dropped[c] = segment_ticks(root, probe)[2]
+            except RecordingFormatError as exc:
+                raise RecordingFormatError(str(exc).replace("'dropped_lines'", f"'dropped_frames' of camera {c}")
+                                           ) from None
         self._stacks: dict[str, np.ndarray] = {}
         self._xray: np.ndarray | None = None
 
@@ -363,34 +491,38 @@ class FramesSegment:
     def ticks(self) -> range:
         return range(self.first_tick, self.first_tick + self.n_ticks)
 
+    @staticmethod
+    def _ccd_shapes(root: Path, entry: dict[str, Any]) -> dict[str, tuple[int, int]]:
+        """``ccd_shape`` of the manifest: camera -> (H, W), each a positive int (empty if absent)."""
+        shapes = entry.get("ccd_shape") or {}
+        out = {}
+        for c, hw in (shapes.items() if isinstance(shapes, dict) else [("?", shapes)]):
+            if (not isinstance(hw, (list, tuple)) or len(hw) != 2
+                    or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in hw)):
+                raise RecordingFormatError(f"{root / 'manifest.json'}: segment '{entry.get('name')}' has ccd_shape "
+                                           f"{hw!r} for camera {c}; it must be [rows, columns], positive integers")
+            out[c] = (hw[0], hw[1])
+        return out
+
     def _file(self, key: str, cam: str | None = None) -> Path:
         rel = self.entry["ccd"][cam] if cam is not None else self.entry[key]
-        p = self.root / rel
-        if not p.exists():
-            raise RecordingFormatError(f"recording '{self.root}': file '{rel}' named in the manifest is missing")
-        return p
+        what = f"segment '{self.name}' camera {cam}" if cam is not None else f"segment '{self.name}' key '{key}'"
+        return manifest_file(self.root, rel, what)
 
     def _read(self, path: Path, *, memmap: bool = False) -> np.ndarray:
         """Read a TIFF of the segment; a truncated or corrupt file raises :class:`RecordingFormatError` naming it."""
-        if memmap:
-            try:
-                return tifffile.memmap(path, mode="r")
-            except (ValueError, OSError):
-                pass  # compressed or non-contiguous: read it whole
-        try:
-            return tifffile.imread(path)
-        except Exception as exc:  # tifffile raises ValueError, TiffFileError, struct.error, ... on bad files
-            raise RecordingFormatError(f"recording '{self.root}': file '{path.relative_to(self.root)}' is corrupt "
-                                       f"or truncated ({type(exc).__name__}: {exc}); re-record or restore it"
-                                       ) from None
+        return read_tiff(self.root, path, memmap=memmap)
 
     def xray_lines(self) -> np.ndarray:
         """All X-ray lines, uint16 (n_ticks, n_pixels); dropped lines are zero (see :attr:`dropped_lines`)."""
         if self._xray is None:
             arr = self._read(self._file("xray"))
             if arr.ndim != 2 or arr.shape[0] != self.n_ticks:
-                raise RecordingFormatError(f"'{self.entry['xray']}' must be (n_ticks={self.n_ticks}, n_pixels), "
-                                           f"got {arr.shape}")
+                raise RecordingFormatError(f"recording '{self.root}': '{self.entry['xray']}' must be "
+                                           f"(n_ticks={self.n_ticks}, n_pixels), got {arr.shape}")
+            if arr.dtype != np.uint16:
+                raise RecordingFormatError(f"recording '{self.root}': '{self.entry['xray']}' holds {arr.dtype} "
+                                           "lines; X-ray lines of a recording are uint16")
             self._xray = arr
         return self._xray
 
@@ -410,9 +542,20 @@ class FramesSegment:
             arr = self._read(self._file("ccd", cam), memmap=True)
             if arr.ndim == 2:
                 arr = arr[None]
-            if arr.shape[0] != self.n_ticks:
-                raise RecordingFormatError(f"'{self.entry['ccd'][cam]}' holds {arr.shape[0]} frames, the manifest "
-                                           f"says {self.n_ticks}")
+            rel = self.entry["ccd"][cam]
+            if arr.ndim != 3 or arr.shape[0] != self.n_ticks:
+                raise RecordingFormatError(f"recording '{self.root}': '{rel}' holds {arr.shape[0]} frames of shape "
+                                           f"{arr.shape[1:]}, the manifest says {self.n_ticks} frames")
+            if arr.dtype != np.uint8:
+                raise RecordingFormatError(f"recording '{self.root}': '{rel}' holds {arr.dtype} frames; CCD frames "
+                                           "of a recording are uint8 (8-bit grey): convert the stack (e.g. "
+                                           "uint16 >> 8) and re-record")
+            want = self.shapes.get(cam)
+            if want is not None and tuple(arr.shape[1:]) != want:
+                raise RecordingFormatError(f"recording '{self.root}': '{rel}' holds frames of {arr.shape[1]} x "
+                                           f"{arr.shape[2]} pixels (rows x columns) but the manifest's ccd_shape "
+                                           f"of camera {cam} is {want[0]} x {want[1]}: the frames are not from "
+                                           "this camera or were resampled; a calibration from them would be wrong")
             self._stacks[cam] = arr
         return self._stacks[cam]
 
@@ -478,12 +621,26 @@ class Recording:
             raise RecordingFormatError(f"'{mpath}' is not valid JSON: {exc}") from None
         if m.get("format") != RECORDING_FORMAT:
             raise RecordingFormatError(f"'{mpath}': format must be '{RECORDING_FORMAT}', got {m.get('format')!r}")
-        if m.get("format_version") != RECORDING_VERSION:
-            raise RecordingFormatError(f"'{mpath}': format_version {m.get('format_version')!r} is not supported "
-                                       f"(this reader reads {RECORDING_VERSION})")
+        v = m.get("format_version")
+        if v != RECORDING_VERSION or isinstance(v, bool):
+            hint = (f"; it is the string {v!r}: write the number {RECORDING_VERSION} without quotes"
+                    if isinstance(v, str) and v.strip() == str(RECORDING_VERSION) else "")
+            raise RecordingFormatError(f"'{mpath}': format_version {v!r} is not supported (this reader reads "
+                                       f"the integer {RECORDING_VERSION}){hint}")
         for k in ("rig", "segments"):
             if k not in m:
                 raise RecordingFormatError(f"'{mpath}' lacks '{k}'")
+        if not isinstance(m["rig"], dict):
+            raise RecordingFormatError(f"'{mpath}': 'rig' must be an object (the public rig description), "
+                                       f"got {type(m['rig']).__name__}")
+        if not isinstance(m["segments"], list) or not all(isinstance(g, dict) and "name" in g for g in m["segments"]):
+            raise RecordingFormatError(f"'{mpath}': 'segments' must be a list of objects with a 'name'")
+        for k in ("pitch_mm", "pixel_mm"):
+            if k in m["rig"]:
+                x = m["rig"][k]
+                if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0:
+                    raise RecordingFormatError(f"'{mpath}': rig '{k}' = {x!r}; it must be a finite number > 0 "
+                                               f"(mm per {'encoder tick' if k == 'pitch_mm' else 'pixel'})")
         self.manifest = m
         self.rig = m["rig"]
         self.calibration_model = m.get("calibration_model")

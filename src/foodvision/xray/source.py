@@ -31,7 +31,10 @@ from foodvision.io.recording import (
     RecordingFormatError,
     TickData,
     decode_rows,
+    manifest_file,
+    read_tiff,
     register_segment_kind,
+    segment_ticks,
 )
 from foodvision.xray.block import TickBlock, as_tick_block
 
@@ -60,8 +63,7 @@ class ProfileSegment:
                 raise RecordingFormatError(f"{self.root / 'manifest.json'}: profiles segment "
                                            f"'{entry.get('name')}' lacks '{k}'")
         self.name = entry["name"]
-        self.first_tick = int(entry["first_tick"])
-        self.n_ticks = int(entry["n_ticks"])
+        self.first_tick, self.n_ticks, self.dropped_lines = segment_ticks(self.root, entry)
         self.n_pixels = int(entry["n_pixels"])
         self.scale = int(entry.get("row_scale", ROW_SCALE))
         self.missing = int(entry.get("row_missing", ROW_MISSING))
@@ -70,11 +72,8 @@ class ProfileSegment:
         self._xray = None
         self._prof = None
 
-    def _path(self, rel: str) -> Path:
-        p = self.root / rel
-        if not p.exists():
-            raise RecordingFormatError(f"recording '{self.root}': file '{rel}' named in the manifest is missing")
-        return p
+    def _path(self, rel: str, what: str = "a file") -> Path:
+        return manifest_file(self.root, rel, f"segment '{self.name}' {what}")
 
     # --- Source protocol -------------------------------------------------------------------
     @property
@@ -88,13 +87,9 @@ class ProfileSegment:
     def xray_lines(self) -> np.ndarray:
         """uint16 (n_ticks, n_pixels), memory-mapped."""
         if self._xray is None:
-            import tifffile
 
-            p = self._path(self.entry["xray"])
-            try:
-                arr = tifffile.memmap(p, mode="r")
-            except (ValueError, OSError):
-                arr = tifffile.imread(p)
+            p = self._path(self.entry["xray"], "key 'xray'")
+            arr = read_tiff(self.root, p, memmap=True)
             if arr.shape != (self.n_ticks, self.n_pixels):
                 raise RecordingFormatError(f"'{self.entry['xray']}' has shape {arr.shape}, the manifest says "
                                            f"({self.n_ticks}, {self.n_pixels})")
@@ -102,10 +97,9 @@ class ProfileSegment:
         return self._xray
 
     def xray_references(self) -> tuple[np.ndarray, np.ndarray]:
-        import tifffile
 
-        return (tifffile.imread(self._path(self.entry["xray_dark"])).reshape(-1),
-                tifffile.imread(self._path(self.entry["xray_bright"])).reshape(-1))
+        return (read_tiff(self.root, self._path(self.entry["xray_dark"], "key 'xray_dark'")).reshape(-1),
+                read_tiff(self.root, self._path(self.entry["xray_bright"], "key 'xray_bright'")).reshape(-1))
 
     def ccd_frame(self, camera: str, tick: int) -> np.ndarray:
         raise MissingFrameError(camera, tick, f"segment '{self.name}' stores stripe profiles, not frames")
@@ -115,8 +109,14 @@ class ProfileSegment:
         if self._prof is None:
             out = {}
             for c, d in self.entry["profiles"].items():
-                r = np.load(self._path(d["row"]), mmap_mode="r")
-                a = np.load(self._path(d["amp"]), mmap_mode="r")
+                rp, ap = self._path(d["row"], f"camera {c} 'row'"), self._path(d["amp"], f"camera {c} 'amp'")
+                try:
+                    r = np.load(rp, mmap_mode="r", allow_pickle=False)
+                    a = np.load(ap, mmap_mode="r", allow_pickle=False)
+                except (ValueError, OSError, EOFError) as exc:
+                    raise RecordingFormatError(f"recording '{self.root}': profiles of camera {c} in '{self.name}' "
+                                               f"are corrupt or truncated ({type(exc).__name__}: "
+                                               f"{str(exc)[:200]}); re-record or restore them") from None
                 if r.shape[0] != self.n_ticks or r.shape != a.shape:
                     raise RecordingFormatError(f"profiles of camera {c} in '{self.name}' have shapes {r.shape}, "
                                                f"{a.shape}; expected ({self.n_ticks}, cols) each")
@@ -138,7 +138,7 @@ class ProfileSegment:
 
     def __iter__(self) -> Iterator[TickData]:
         xr = self.xray_lines()
-        dropped = set(self.entry.get("dropped_lines", []))
+        dropped = self.dropped_lines
         for i, t in enumerate(self.ticks):
             yield TickData(t, None if t in dropped else np.asarray(xr[i]), {c: None for c in self.cameras},
                            ["profiles_only"])
