@@ -242,3 +242,15 @@ def test_nonsense_pitch_is_refused(tmp_path, value):
     _edit_manifest(rec, lambda m: m["rig"].update(pitch_mm=value))
     with pytest.raises(RecordingFormatError, match=r"rig 'pitch_mm' = .*finite number > 0"):
         Recording(rec)
+
+
+def test_ccd_shape_must_match_the_rig_sensor(tmp_path):
+    """Frames and ccd_shape both resampled by 2: the rig's sensor size (640 x 480) disagrees."""
+    rec = tmp_path / "rec"
+    _write(rec)
+
+    def edit(m):
+        m["rig"]["ccds"] = {"A1": {"width": 16, "height": 12}}
+    _edit_manifest(rec, edit)
+    with pytest.raises(RecordingFormatError, match=r"ccd_shape \[6, 8\] for camera A1 .* sensor is 12 x 16"):
+        Recording(rec)

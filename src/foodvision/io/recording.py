@@ -641,6 +641,15 @@ class Recording:
                 if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x <= 0:
                     raise RecordingFormatError(f"'{mpath}': rig '{k}' = {x!r}; it must be a finite number > 0 "
                                                f"(mm per {'encoder tick' if k == 'pitch_mm' else 'pixel'})")
+        ccds = m["rig"].get("ccds") if isinstance(m["rig"].get("ccds"), dict) else {}
+        for g in m["segments"]:
+            for c, hw in (g.get("ccd_shape") or {}).items() if isinstance(g.get("ccd_shape"), dict) else ():
+                spec = ccds.get(c) if isinstance(ccds.get(c), dict) else {}
+                if {"height", "width"} <= set(spec) and list(hw) != [spec["height"], spec["width"]]:
+                    raise RecordingFormatError(
+                        f"'{mpath}': segment '{g['name']}' has ccd_shape {list(hw)} for camera {c} but the rig "
+                        f"description says its sensor is {spec['height']} x {spec['width']} (rows x columns): "
+                        "the frames are not from this camera or were resampled")
         self.manifest = m
         self.rig = m["rig"]
         self.calibration_model = m.get("calibration_model")

@@ -72,6 +72,9 @@ def inspection_options(f):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (audit log, crops, report); default RECORDING-inspection.")
 @inspection_options
+@click.option("--no-rig-check", "no_rig_check", is_flag=True,
+              help="Inspect even if the rig file does not fit the recording (cameras, sensors, stripe rows on "
+                   "empty belt; see docs/reliability.md).")
 @db_options
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
@@ -79,8 +82,11 @@ def inspection_options(f):
 @scada_option
 @serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None, **web):
+            no_rig_check=False, db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False,
+            scada_at=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
+    from pathlib import Path
+
     from rich.console import Console
     from rich.progress import Progress
     from threadpoolctl import threadpool_limits
@@ -89,8 +95,9 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     from foodvision.xray.run import inspect_recording
 
     err = Console(stderr=True)
+    if not Path(recording).name:  # '.', '..': name the default output after the folder itself
+        recording = str(Path(recording).resolve())
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
-    from pathlib import Path
 
     from foodvision.plc.loop import plc_observer
 
@@ -103,7 +110,8 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             obs = [o for o in (rec, plc_obs, page and page.observer, scada) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report, observers=obs)
+                                      segment=segment, force=force, report=not no_report, observers=obs,
+                                      rig_check=not no_rig_check)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -113,7 +121,7 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=obs)
+                                          observers=obs, rig_check=not no_rig_check)
             if plc_obs is not None:
                 s["plc"] = plc_obs.summary()
     except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:

@@ -466,6 +466,37 @@ def _sheet_plane(rig: dict) -> tuple[dict | None, str]:
     return dict(zip(("offset_mm", "tilt_x", "tilt_y"), vals)), src
 
 
+def lut_cameras(rig_json) -> dict:
+    """The CCD cameras whose plane ``Z_w = 0`` is the laser sheet, as :func:`load_rig_luts` builds its tables from.
+
+    Parameters
+    ----------
+    rig_json : path-like or dict
+        ``RIG.json`` of ``rig calibrate`` (or the twin's ``truth.json``).
+
+    Returns
+    -------
+    dict[str, TsaiCamera]
+        RIG.json's ``ccd_laser_sheet`` cameras if present, else its ``ccd`` cameras (made to look
+        at the rig's sheet when it knows one off the beam plane).
+    """
+    from foodvision.camera import TsaiCamera  # noqa: PLC0415
+
+    rig = read_rig_json(rig_json)
+    plane, _ = _sheet_plane(rig)
+    cams = rig.get("ccd_laser_sheet") or rig["ccd"]
+    to_sheet = plane is not None and not rig.get("ccd_laser_sheet")
+    out = {}
+    for name, d in cams.items():
+        cam = TsaiCamera.from_dict(d)
+        if to_sheet:
+            from foodvision.rig.coplanarity import sheet_camera  # noqa: PLC0415
+
+            cam = sheet_camera(cam, plane)
+        out[name] = cam
+    return out
+
+
 def read_rig_json(rig_json) -> dict:
     """The calibrated rig as a dict: ``RIG.json`` (or the twin's ``truth.json``) read from a path, or a dict checked.
 
@@ -474,14 +505,51 @@ def read_rig_json(rig_json) -> dict:
     FileNotFoundError, ValueError, KeyError
         A missing file, invalid JSON, or no ``ccd`` / ``xray`` section.
     """
+    where = f"rig file '{rig_json}'" if isinstance(rig_json, (str, os.PathLike)) else "rig JSON"
     if isinstance(rig_json, (str, os.PathLike)):
         rig = read_json(rig_json, "rig file", hint="run 'foodvision rig calibrate' first")
     else:
         rig = rig_json
+    if not isinstance(rig, dict):
+        raise ValueError(f"{where} must hold a JSON object (the output of 'rig calibrate'), got a "
+                         f"{type(rig).__name__}: {str(rig)[:40]!r}")
     for k in ("ccd", "xray"):
         if k not in rig:
             raise KeyError(f"rig JSON lacks '{k}': expected the schema of 'rig calibrate' (ccd, xray)")
+    for sect in ("ccd", "ccd_laser_sheet"):
+        cams = rig.get(sect)
+        if sect == "ccd_laser_sheet" and not cams:
+            continue
+        if not isinstance(cams, dict) or not cams or not all(isinstance(d, dict) for d in cams.values()):
+            raise ValueError(f"{where}: '{sect}' must map camera names to calibrated cameras (objects), "
+                             f"got {str(cams)[:60]!r}")
+        for name, d in cams.items():
+            _check_rig_numbers(d, f"{where}: {sect}.{name}")
+    if not isinstance(rig["xray"], dict):
+        raise ValueError(f"{where}: 'xray' must be an object (the line-scan camera), got {str(rig['xray'])[:60]!r}")
+    _check_rig_numbers(rig["xray"], f"{where}: xray")
     return rig
+
+
+_RIG_NUMBERS = ("f", "kappa1", "cx", "cy", "ncx", "nfx", "dx", "dy", "sx", "width", "height", "pixel_mm", "n_pixels")
+
+
+def _check_rig_numbers(d: dict, where: str) -> None:
+    """Every numeric field of a calibrated camera must be a finite number (``R``, ``T``: arrays of them)."""
+    for k in _RIG_NUMBERS:
+        if k in d:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{where}.{k} must be a finite number, got {v!r}; the rig file is damaged or "
+                                 "hand-edited: re-run 'foodvision rig calibrate'")
+    for k in ("R", "T"):
+        if k in d:
+            try:
+                a = np.asarray(d[k], dtype=np.float64)
+            except (TypeError, ValueError):
+                a = None
+            if a is None or a.size == 0 or not np.isfinite(a).all():
+                raise ValueError(f"{where}.{k} must be an array of finite numbers, got {str(d[k])[:60]!r}")
 
 
 def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0), *,
@@ -523,7 +591,7 @@ def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0), *,
     offsets are ``RIG.luts.npz``'s ``<cam>_tick_offset``, recomputed from the
     plane and the sheet points of the LUTs (:func:`sheet_tick_offsets`).
     """
-    from foodvision.camera import LineScanCamera, TsaiCamera, build_ccd_xray_luts  # noqa: PLC0415
+    from foodvision.camera import LineScanCamera, build_ccd_xray_luts  # noqa: PLC0415
 
     rig = read_rig_json(rig_json)
     xr = LineScanCamera.from_dict(rig["xray"])
@@ -541,12 +609,9 @@ def load_rig_luts(rig_json, image_shape=None, height_range_mm=(0.0, 60.0), *,
         if pitch is None:
             raise KeyError("rig JSON lacks 'pitch_mm', needed for the laser sheet's tick offsets "
                            "(or pass sheet_delay=False)")
+    lut_cams = lut_cameras(rig)
     for name, d in cams.items():
-        cam = TsaiCamera.from_dict(d)
-        if to_sheet:
-            from foodvision.rig.coplanarity import sheet_camera  # noqa: PLC0415
-
-            cam = sheet_camera(cam, plane)
+        cam = lut_cams[name]
         shape = image_shape or (int(d.get("height", 480)), int(d.get("width", 640)))
         lut = build_ccd_xray_luts(cam, xr, image_shape=shape, height_range_mm=height_range_mm)
         luts[name] = (lut.position, lut.path)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.io.observers import ObserverSet
 from foodvision.xray.pipeline import Inspector, InspectorConfig
 from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts, read_rig_json
+from foodvision.xray.rigcheck import check_rig_fits
 from foodvision.xray.source import open_fillet_pass
 
 __all__ = ["inspect_recording", "belt_pixel_mm", "worst_cases", "TICK_RATE_NOTE"]
@@ -87,10 +89,31 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
     return uniq[:n]
 
 
+def _move_stale_crops(crops: Path, written: set[str]) -> dict[str, Any] | None:
+    """Move the crops in ``crops`` that this run did not write (an earlier run's, e.g. with more products,
+    before ``--force``) into ``crops/../crops-replaced/<UTC time>/``: the folder then holds exactly this run's
+    crops, and nothing an earlier audit log refers to is deleted.  Returns ``{"n", "to"}`` or None."""
+    if not crops.is_dir():
+        return None
+    stale = sorted(f for f in crops.iterdir() if f.is_file() and f.name not in written and not f.name.startswith("."))
+    if not stale:
+        return None
+    dest = crops.parent / "crops-replaced" / time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    k = 1
+    while dest.exists():
+        dest = dest.with_name(dest.name.split("~")[0] + f"~{k}")
+        k += 1
+    dest.mkdir(parents=True)
+    for f in stale:
+        os.replace(f, dest / f.name)
+    logger.warning("moved %d crops of an earlier run (not written by this one) to %s", len(stale), dest)
+    return {"n": len(stale), "to": str(dest)}
+
+
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress: Progress | None = None, report: bool = True, block: int = 256,
-                      sheet_delay: bool = True, observers: Any = None) -> dict[str, Any]:
+                      sheet_delay: bool = True, observers: Any = None, rig_check: bool = True) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -114,6 +137,11 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         offsets when the rig's sheet is off the beam plane (default; see
         :class:`foodvision.xray.range.SheetRegistration`).  False: frame k with
         line k (the coplanar assumption), for comparison.
+    rig_check : bool
+        Before anything is written, check that the rig file fits the recording (cameras,
+        sensors, stripe rows on empty belt: :func:`foodvision.xray.rigcheck.check_rig_fits`)
+        and raise :class:`~foodvision.xray.rigcheck.RigMismatchError` if not (default).
+        False skips it (``rig inspect --no-rig-check``); the summary's ``rig_check`` says which.
     observers : iterable of LineObserver, optional
         Told of the run's start, every finished product (its decision and, for a
         reject, a reject command), the running counts, and the final summary
@@ -127,10 +155,13 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     from foodvision.xray.evaluate import evaluate, load_truth
 
     rec = Path(recording)
+    if not rec.name:  # '.', '..', '/': the default output folder is named after the resolved folder
+        rec = rec.resolve()
     seg = open_fillet_pass(rec, segment)
     # read once, and before the output folder is touched (a bad rig file deletes no old audit log):
     # the LUTs and the belt geometry below come from this dict
     rig = read_rig_json(rig_json)
+    fit = check_rig_fits(seg, rig) if rig_check else {"ok": None, "note": "skipped (--no-rig-check)"}
     out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
     result_file = out / "inspection.json"
     if result_file.exists() and not force:
@@ -174,6 +205,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                             "rejected": sum(q["decision"] == "reject" for q in products),
                             "tick": int(p["ticks"][1]), "n_ticks": seg.n_ticks})
         wall = time.perf_counter() - t0
+    summary_stale = _move_stale_crops(out / "crops", {p["crop"] for p in products if p.get("crop")})
     check = verify_audit_log(audit_path)
     logger.info("%d products, %d rejected, in %.1f s; audit log ok: %s", len(products),
                 sum(p["decision"] == "reject" for p in products), wall, check.ok)
@@ -190,7 +222,8 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                                         "scale": insp.mapping.scale_} if insp.mapping is not None else None,
                                "psf_sigma_px": insp.psf_sigma_px, "lut_cameras": info.get("ccd_source"),
                                "laser_sheet": info.get("laser_sheet"), "sheet_delay": delay,
-                               "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out)}
+                               "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out),
+                               "rig_check": fit, "stale_crops_moved": summary_stale}
     truth = None
     try:
         truth = load_truth(rec)
