@@ -56,6 +56,51 @@ def _check_not_collinear(xy: np.ndarray, name: str, what: str) -> None:
                                "coplanar calibration needs points spread over the plane, not along one line")
 
 
+def _check_in_frame(px: np.ndarray, sensor: SensorConstants, cx0: float, cy0: float,
+                    image_size: tuple[int, int] | None) -> None:
+    """Refuse image points and an initial principal point outside the frame, naming the first bad point.
+
+    Columns run over ``0 .. Nfx - 1`` (a frame-grabber line has Nfx pixels); rows over
+    ``0 .. height - 1`` with ``image_size = (width, height)``, else ``0 .. 2 Nfx`` (no CCD frame is
+    taller than twice its width).  Half a pixel of slack either side: a centroid can sit on the edge.
+    """
+    if image_size is not None:
+        try:
+            width, height = (float(v) for v in image_size)
+        except (TypeError, ValueError):
+            raise ValueError(f"image_size must be (width, height) in pixels, got {image_size!r}") from None
+        if not (width >= 1 and height >= 1):
+            raise ValueError(f"image_size must be (width, height) >= 1 pixel, got {image_size!r}")
+        frame = f"columns 0..{width - 1:g}, rows 0..{height - 1:g}"
+    else:
+        width, height = float(sensor.nfx), 2.0 * float(sensor.nfx)
+        frame = f"columns 0..{width - 1:g} (Nfx = {sensor.nfx:g}), rows 0..{height - 1:g} (2 Nfx: no image size given)"
+    bad = (px[:, 0] < -0.5) | (px[:, 0] > width - 0.5) | (px[:, 1] < -0.5) | (px[:, 1] > height - 0.5)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise CalibrationError(f"pixels: {int(bad.sum())} image point(s) lie outside the frame ({frame}), first "
+                               f"point {i} at (col {px[i, 0]:.6g}, row {px[i, 1]:.6g}); image points are pixel "
+                               "coordinates measured in the image: check the columns' order (Xf = column, "
+                               "Yf = row) and the sensor's Nfx")
+    if not (0.0 <= cx0 <= width - 1) or not (0.0 <= cy0 <= height - 1):
+        raise CalibrationError(f"cx0, cy0 = ({cx0:.6g}, {cy0:.6g}): the initial principal point lies outside the "
+                               f"frame ({frame}); pass the image centre")
+
+
+def _check_unique(P: np.ndarray, px: np.ndarray) -> None:
+    """Refuse a target point given more than once: the fit would count it twice and its reported standard
+    deviations would shrink by sqrt(k) for a k-fold duplicate, for no new information."""
+    _, first, counts = np.unique(P, axis=0, return_index=True, return_counts=True)
+    if (counts > 1).any():
+        dup = np.flatnonzero((P == P[first[np.argmax(counts > 1)]]).all(axis=1))
+        same_px = bool(np.all(px[dup] == px[dup[0]]))
+        raise CalibrationError(f"world_points: {int((counts > 1).sum())} target point(s) appear more than once, "
+                               f"e.g. rows {dup.tolist()} at {P[dup[0]].tolist()}"
+                               f"{' with the same pixel' if same_px else ' (seen at different pixels)'}; give each "
+                               "point once (average repeated measurements first): duplicates make the reported "
+                               "standard deviations too small by sqrt(k)")
+
+
 def _check_on_plane_zw0(P: np.ndarray) -> None:
     """Raise a :class:`CalibrationError` saying why ``P`` is not a coplanar target on Zw = 0."""
     scale = float(np.abs(P).max()) or 1.0
@@ -281,7 +326,8 @@ def _pixel_stats(cam: TsaiCamera, P: np.ndarray, px: np.ndarray) -> tuple[dict, 
 
 def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy0: float, *,
                    objective: str = "pixel", max_nfev: int = 2000,
-                   degenerate_tilt_deg: float = 5.0, fixed: Iterable[str] = ()) -> TsaiCalibration:
+                   degenerate_tilt_deg: float = 5.0, fixed: Iterable[str] = (),
+                   image_size: tuple[int, int] | None = None) -> TsaiCalibration:
     """Tsai's coplanar calibration (section 4.2.2) plus a pixel-error refinement.
 
     The seven steps as written: (1) distorted sensor coordinates from
@@ -318,6 +364,10 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
         ``cy0`` (pass the sensor centre).  For points that cannot determine
         them; :func:`~foodvision.camera.tsai_select.select_tsai_model`
         chooses from the data.
+    image_size : (width, height) or None
+        Image size in pixels.  Image points and ``cx0, cy0`` must lie in the frame: columns
+        ``0 .. width - 1`` (default ``0 .. Nfx - 1``), rows ``0 .. height - 1`` (default
+        ``0 .. 2 Nfx``), with half a pixel of slack.
 
     Returns
     -------
@@ -328,7 +378,8 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     Raises
     ------
     CalibrationError
-        Fewer than 5 points, collinear points, points off Zw = 0, a singular
+        Fewer than 5 points, collinear points, points off Zw = 0, image points or
+        ``cx0, cy0`` outside the frame, a target point given twice, a singular
         linear system, or no solution imaging every point.
     ValueError
         NaN/inf, wrong shapes, mismatched lengths, unknown objective.
@@ -354,6 +405,8 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     if n < 5:
         raise CalibrationError(f"world_points: coplanar Tsai calibration needs at least 5 points, got {n}; give at "
                                "least 5 non-collinear target points (more, spread over the image, calibrate better)")
+    _check_in_frame(px, sensor, cx0, cy0, image_size)
+    _check_unique(P, px)
     _check_on_plane_zw0(P)
     _check_not_collinear(P[:, :2], "world_points", "target points")
     _check_not_collinear(px, "pixels", "image points (target seen edge-on?)")

@@ -138,6 +138,7 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
     fits: dict[str, TsaiCalibration] = {}
     sq: dict[str, np.ndarray] = {}
     fvar: dict[str, float] = {}
+    given_size = image_size  # the frame check of calibrate_tsai uses only a size the caller knows
     if image_size is None:
         image_size = (int(round(sensor.nfx)), int(round(2 * cy0 + 1)))
     w, h = int(image_size[0]), int(image_size[1])
@@ -147,7 +148,8 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
         for name in models:
             fixed = TSAI_MODELS[name]
             try:
-                fits[name] = calibrate_tsai(P, px, sensor, cx0, cy0, objective=objective, fixed=fixed)
+                fits[name] = calibrate_tsai(P, px, sensor, cx0, cy0, objective=objective, fixed=fixed,
+                                             image_size=given_size)
             except CalibrationError:
                 if name == "full":
                     raise
@@ -165,7 +167,8 @@ def select_tsai_model(world_points, pixels, sensor: SensorConstants, cx0: float,
             for test in folds:
                 train = np.setdiff1d(np.arange(n), test)
                 try:
-                    cal = calibrate_tsai(P[train], px[train], sensor, cx0, cy0, objective=objective, fixed=fixed)
+                    cal = calibrate_tsai(P[train], px[train], sensor, cx0, cy0, objective=objective, fixed=fixed,
+                                         image_size=given_size)
                     pred = cal.camera.project(P[test])
                     e2[test] = np.sum((pred - px[test]) ** 2, axis=1)
                     frame_preds.append(cal.camera.project(Pf))

@@ -316,7 +316,8 @@ def calibrate_ccd_from_frame(frame: np.ndarray, model: dict, pub: dict, *, name:
     where = f"camera {name}, frame (tick) {tick}"
     while True:
         try:
-            cal = calibrate_tsai(world[keep], match.pixels[keep], sensor, pub["cx0"], pub["cy0"])
+            cal = calibrate_tsai(world[keep], match.pixels[keep], sensor, pub["cx0"], pub["cy0"],
+                                 image_size=(int(pub["width"]), int(pub["height"])) if "width" in pub else None)
         except CalibrationError as exc:
             raise RigCalibrationError(f"{where}: {exc}") from None
         out, sigma = find_outliers(cal.distances_px, 2, outlier_threshold)
