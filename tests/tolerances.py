@@ -17,6 +17,15 @@ TOL: dict[str, float] = {
     # noise-free recovery: LM converges to round-off; 1e-6 relative leaves room for the conditioning
     # of f/Tz (condition numbers ~1e4-1e6 at these geometries).
     "exact_recovery_rel": 1e-6,
+    # a camera written to JSON and read back: floats are written with repr (exact) and R is kept bit for bit
+    # (no re-orthonormalisation by SVD, whose last bits depend on LAPACK and the CPU), so the parameters,
+    # recomputed by the same code from the same bits, are equal: 0 ulp, on any CPU.
+    "json_roundtrip_ulp": 0,
+    # Tsai's R = Rz Ry Rx from its angles vs Willson's closed form: products of 3 sines/cosines (|x| <= 1), an
+    # FMA or another summation order moves each entry by a few ulps of 1 (2.2e-16): 1e-15 is ~4.5 ulps.
+    "euler_matrix_abs": 1e-15,
+    # ... and back through arctan2/hypot: the angles' condition number here is < 10, so 1e-14 rad (~45 ulps).
+    "euler_angle_abs": 1e-14,
     # round trips project <-> unproject, distort <-> undistort: float64 round-off after Newton.
     "roundtrip_px": 1e-7,
     "roundtrip_mm": 1e-7,

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 from camera_scenes import pins, random_ccd, random_xray, visible_grid
+from tolerances import TOL
 
 from foodvision.camera import LineScanCamera, TsaiCamera, calibrate_linescan, calibrate_tsai
 from foodvision.io.calibration import (
@@ -37,7 +38,10 @@ def test_roundtrip_tsai(tmp_path, tsai_cal):
     rec = load_calibration(p)
     assert rec.kind == "tsai" and rec.name == "A1" and rec.extra == {"frame": 17}
     assert isinstance(rec.camera, TsaiCamera)
-    assert np.allclose(rec.camera.params, tsai_cal.camera.params, rtol=1e-15, atol=0)
+    # R is stored and read back bit for bit (TsaiCamera keeps an orthonormal R as given, no SVD), and the
+    # Euler angles are recomputed from it by the same code: the parameters round-trip to the ulp bound
+    np.testing.assert_array_max_ulp(rec.camera.params, tsai_cal.camera.params, maxulp=TOL["json_roundtrip_ulp"])
+    np.testing.assert_array_equal(rec.camera.R, tsai_cal.camera.R)
     assert rec.std == pytest.approx(tsai_cal.std)
     assert np.allclose(rec.covariance, tsai_cal.covariance)
     assert rec.input_hash == tsai_cal.input_hash
@@ -51,7 +55,7 @@ def test_roundtrip_tsai(tmp_path, tsai_cal):
 def test_roundtrip_linescan_and_bare_camera(tmp_path, xray_cal):
     rec = load_calibration(save_calibration(tmp_path / "x.json", xray_cal))
     assert isinstance(rec.camera, LineScanCamera)
-    assert np.allclose(rec.camera.params, xray_cal.camera.params, rtol=1e-15, atol=0)
+    np.testing.assert_array_max_ulp(rec.camera.params, xray_cal.camera.params, maxulp=TOL["json_roundtrip_ulp"])
     assert rec.errors["px"]["rms"] == pytest.approx(xray_cal.errors["px"]["rms"])
     bare = load_calibration(save_calibration(tmp_path / "truth.json", xray_cal.camera))
     assert bare.std is None and bare.errors is None and bare.covariance is None

@@ -82,8 +82,8 @@ def test_euler_matches_willson_convention():
     W = np.array([[cy * cz, cz * sx_ * sy - cx * sz, sx_ * sz + cx * cz * sy],
                   [cy * sz, sx_ * sy * sz + cx * cz, cx * sy * sz - cz * sx_],
                   [-sy, cy * sx_, cx * cy]])
-    assert np.allclose(K.euler_to_matrix(rx, ry, rz), W, atol=1e-15)
-    assert np.allclose(K.matrix_to_euler(W), (rx, ry, rz), atol=1e-14)
+    assert np.allclose(K.euler_to_matrix(rx, ry, rz), W, rtol=0, atol=TOL["euler_matrix_abs"])
+    assert np.allclose(K.matrix_to_euler(W), (rx, ry, rz), rtol=0, atol=TOL["euler_angle_abs"])
 
 
 def test_mm_per_pixel_is_local_scale():
@@ -105,7 +105,7 @@ def test_to_dict_from_dict_roundtrip_and_keys():
     for k in ("f", "kappa1", "R", "T", "cx", "cy", "sx", "ncx", "nfx", "dx", "dy"):
         assert k in d
     cam2 = TsaiCamera.from_dict(d)
-    assert np.allclose(cam2.params, cam.params, rtol=0, atol=1e-12)
+    np.testing.assert_array_max_ulp(cam2.params, cam.params, maxulp=TOL["json_roundtrip_ulp"])
     with pytest.raises(KeyError, match="kappa1"):
         TsaiCamera.from_dict({k: v for k, v in d.items() if k != "kappa1"})
 

@@ -91,6 +91,12 @@ class SensorConstants:
 # ============================================================================= camera
 
 
+#: A matrix this close to orthonormal (max |R R^T - I|, a few float64 ulps) is kept bit for bit: re-projecting
+#: it onto the rotations (an SVD, whose last bits depend on the LAPACK build and the CPU) would change nothing
+#: but those bits, and a camera read back from its JSON file would then differ from the one written.
+_ROTATION_EXACT = 1e-14
+
+
 def _as_rotation(R: Any) -> np.ndarray:
     R = as_float_array(R, "R", shape=(3, 3))
     err = np.abs(R @ R.T - np.eye(3)).max()
@@ -98,6 +104,8 @@ def _as_rotation(R: Any) -> np.ndarray:
         raise ValueError(f"R must be a rotation matrix (orthonormal, det +1), got |R R^T - I| = {err:.2e} "
                          f"and det = {np.linalg.det(R):.6f}; build it with TsaiCamera.from_euler or "
                          "orthonormalise it first")
+    if err <= _ROTATION_EXACT:
+        return R.copy()
     return K.nearest_rotation(R)
 
 
