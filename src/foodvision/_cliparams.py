@@ -10,10 +10,11 @@ everything one class; an infinite speed or size runs out of memory or time.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import click
 
-__all__ = ["FiniteFloat", "FINITE"]
+__all__ = ["FiniteFloat", "FINITE", "check_out_folder"]
 
 
 class FiniteFloat(click.FloatRange):
@@ -45,3 +46,14 @@ class FiniteFloat(click.FloatRange):
 
 FINITE = FiniteFloat()
 """Any finite float (the replacement of ``type=float`` in options)."""
+
+
+def check_out_folder(path, option: str = "--out") -> None:
+    """Raise a :class:`click.UsageError` now, before any work, if the folder that would hold the output
+    file ``path`` does not exist or is not a folder (instead of failing after the work is done)."""
+    parent = Path(path).parent
+    if not parent.exists():
+        raise click.UsageError(f"{option} {path}: folder '{parent}' does not exist; create it first "
+                               f"(mkdir -p '{parent}') or choose another {option}")
+    if not parent.is_dir():
+        raise click.UsageError(f"{option} {path}: '{parent}' is not a folder")

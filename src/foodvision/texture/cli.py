@@ -21,7 +21,9 @@ from pathlib import Path
 
 import click
 
+from foodvision._cliparams import check_out_folder
 from foodvision.cluster.cli import client_from_options, cluster_options
+from foodvision.io.images import MAX_IMAGE_PIXELS
 from foodvision.texture.files import IMAGE_SUFFIXES, expand_paths, read_grey_uint8  # noqa: F401 (public names)
 
 
@@ -41,9 +43,13 @@ def texture() -> None:
 @click.option("--n-jobs", type=int, default=1, show_default=True, help="Threads (-1: all cores).")
 @click.option("--force", is_flag=True, help="Replace an existing --out file.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout; no progress bar.")
+@click.option("--max-pixels", type=click.IntRange(min=1), default=MAX_IMAGE_PIXELS, show_default=True,
+              help="Largest image (width x height) computed; a larger one is an error row (memory grows "
+                   "~30 bytes per pixel).")
 @cluster_options
 def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, features: str | None,
-                 n_jobs: int, force: bool, as_json: bool, scheduler: str | None, dask_workers: int | None) -> None:
+                 n_jobs: int, force: bool, as_json: bool, scheduler: str | None, dask_workers: int | None,
+                 max_pixels: int = MAX_IMAGE_PIXELS) -> None:
     """Compute the texture features of PATHS (images or folders) into a CSV file."""
     from rich.console import Console
     from rich.progress import (
@@ -65,6 +71,7 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
     out_path = Path(out)
     if out_path.exists() and not force:
         raise click.UsageError(f"--out {out_path} exists: pass --force to replace it or choose another file")
+    check_out_folder(out_path, "--out")
     try:
         subset = None if features is None else [f.strip() for f in features.split(",") if f.strip()]
         names = resolve_features(subset).names
@@ -84,7 +91,7 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
         task = progress.add_task("features", total=len(files))
         if client is None:
             for batch in chunks:
-                rows.extend(feature_rows(batch, names, mask_from_background, n_jobs))
+                rows.extend(feature_rows(batch, names, mask_from_background, n_jobs, max_pixels))
                 progress.advance(task, len(batch))
         else:
             # images are read on the workers, by path; rows come back in input order
@@ -95,7 +102,7 @@ def features_cmd(paths: tuple[str, ...], out: str, mask_from_background: bool, f
                 progress.advance(task, n - done_rows[0])
                 done_rows[0] = n
 
-            for part in map_ordered(client, feature_rows, chunks, shared=(names, mask_from_background, 1),
+            for part in map_ordered(client, feature_rows, chunks, shared=(names, mask_from_background, 1, max_pixels),
                                     progress=advance, key="texture-features"):
                 rows.extend(part)
     n_bad = sum(r[1] != "ok" for r in rows)

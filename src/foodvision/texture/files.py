@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from foodvision.io.images import MAX_IMAGE_PIXELS, ImageFileError, check_image_file, pillow_limit
+
 __all__ = ["IMAGE_SUFFIXES", "expand_paths", "feature_rows", "read_grey_uint8"]
 
 IMAGE_SUFFIXES = (".tif", ".tiff", ".png", ".bmp", ".jpg", ".jpeg", ".pgm")
@@ -27,19 +29,29 @@ def expand_paths(paths: Sequence[str | Path]) -> list[Path]:
     return out
 
 
-def read_grey_uint8(path: str | Path) -> np.ndarray:
+def read_grey_uint8(path: str | Path, *, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Read an 8-bit grey image (TIFF via tifffile, others via Pillow); RGB is converted to grey.
+
+    ``max_pixels``: largest width x height read (None: no limit); the header is checked first
+    (:func:`foodvision.io.images.check_image_file`), so nothing large is decoded.
 
     Raises
     ------
     TypeError
         The image is not 8-bit.
+    ImageFileError
+        Naming the file: a folder, not an image, truncated, multi-page, or over ``max_pixels``.
     """
     path = Path(path)
+    check_image_file(path, max_pixels=max_pixels)
     if path.suffix.lower() in (".tif", ".tiff"):
         import tifffile
 
-        img = np.asarray(tifffile.imread(path))
+        try:
+            img = np.asarray(tifffile.imread(path))
+        except Exception as exc:  # truncated strips, bad tags...: name the file
+            raise ImageFileError(f"image '{path}' cannot be read: it is corrupt or truncated "
+                                 f"({type(exc).__name__}: {str(exc)[:200]})") from None
         if img.ndim == 3 and img.shape[-1] in (3, 4):
             from skimage.color import rgb2gray
             from skimage.util import img_as_ubyte
@@ -48,15 +60,18 @@ def read_grey_uint8(path: str | Path) -> np.ndarray:
     else:
         from PIL import Image
 
-        with Image.open(path) as im:
-            img = np.asarray(im.convert("L") if im.mode not in ("L", "I;16", "I") else im)
+        try:
+            with pillow_limit(max_pixels), Image.open(path) as im:
+                img = np.asarray(im.convert("L") if im.mode not in ("L", "I;16", "I") else im)
+        except (OSError, Image.DecompressionBombError) as exc:
+            raise ImageFileError(f"image '{path}' cannot be read: {exc}") from None
     if img.dtype != np.uint8:
         raise TypeError(f"{path.name}: expected an 8-bit grey image, got dtype {img.dtype}; convert it to 8 bits")
     return img
 
 
 def feature_rows(paths: Sequence[str | Path], names: Sequence[str], mask_from_background: bool = False,
-                 n_jobs: int = 1) -> list[list[str]]:
+                 n_jobs: int = 1, max_pixels: int | None = MAX_IMAGE_PIXELS) -> list[list[str]]:
     """One CSV row ``[path, status, *features]`` per image of ``paths``, in order.
 
     Parameters
@@ -69,6 +84,8 @@ def feature_rows(paths: Sequence[str | Path], names: Sequence[str], mask_from_ba
         Segment each image with Otsu's threshold (else the whole image is foreground).
     n_jobs : int
         Threads of :func:`foodvision.texture.extract_batch`.
+    max_pixels : int or None
+        Largest image read (:func:`read_grey_uint8`); a larger one is an error row.
 
     Returns
     -------
@@ -84,7 +101,7 @@ def feature_rows(paths: Sequence[str | Path], names: Sequence[str], mask_from_ba
     images, masks, status = [], [], []
     for f in paths:
         try:
-            img = read_grey_uint8(f)
+            img = read_grey_uint8(f, max_pixels=max_pixels)
             images.append(img)
             masks.append(otsu_foreground(img) if mask_from_background else None)
             status.append("ok")

@@ -17,10 +17,11 @@ from typing import Any
 
 import click
 
-from foodvision._cliparams import FINITE, FiniteFloat
+from foodvision._cliparams import FINITE, FiniteFloat, check_out_folder
 from foodvision._progress import Progress
 from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.io.atomic import json_default
+from foodvision.io.images import MAX_IMAGE_PIXELS
 
 
 def _echo_json(obj: Any) -> None:
@@ -48,6 +49,10 @@ def _progress(description: str, total: int, quiet: bool) -> Iterator[Progress]:
         yield update
 
 
+#: Largest fragment diameter (pixels) ``walnut synth`` renders by default (the default dataset: 125 px).
+MAX_FRAGMENT_PX = 1000
+
+
 def _fail(msg: str) -> None:
     raise click.ClickException(msg)
 
@@ -69,14 +74,23 @@ def _fail(msg: str) -> None:
               help="Belt motion during the exposure, pixels (chapter 7).")
 @click.option("--force", is_flag=True, help="Write into a non-empty folder, replacing files.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout, no progress bar.")
+@click.option("--max-fragment-px", type=click.IntRange(min=1), default=MAX_FRAGMENT_PX, show_default=True,
+              help="Largest fragment diameter in pixels (--max-size-mm / --mm-per-px) rendered; images grow with "
+                   "its square.")
 def synth(out: str, seed: int, difficulty: float, scale: float, min_size_mm: float, max_size_mm: float,
-          mm_per_px: float, illumination: float, motion_blur_px: float, force: bool, as_json: bool) -> None:
+          mm_per_px: float, illumination: float, motion_blur_px: float, force: bool, as_json: bool,
+          max_fragment_px: int = MAX_FRAGMENT_PX) -> None:
     """Generate a synthetic backlit walnut dataset (PNG + labels.csv + dataset.json)."""
     from foodvision.sim.walnut import DEFAULT_COUNTS, GENERATOR_VERSION, GeneratorConfig
     from foodvision.walnut.dataset import write_dataset
 
     if max_size_mm < min_size_mm:
         _fail(f"--max-size-mm ({max_size_mm}) must be >= --min-size-mm ({min_size_mm})")
+    if max_size_mm / mm_per_px > max_fragment_px:
+        _fail(f"--max-size-mm {max_size_mm} at --mm-per-px {mm_per_px} is a fragment of "
+              f"{max_size_mm / mm_per_px:.0f} pixels across, over the limit of {max_fragment_px} (--max-fragment-px; "
+              "an image is a few times the fragment's size, its memory grows with the square): lower the size, "
+              "raise --mm-per-px, or raise --max-fragment-px")
     counts = {k: max(1, int(round(v * scale))) for k, v in DEFAULT_COUNTS.items()}
     cfg = GeneratorConfig(counts=counts, mm_per_px=mm_per_px, difficulty=difficulty, min_size_mm=min_size_mm,
                           max_size_mm=max_size_mm, illumination=illumination, motion_blur_px=motion_blur_px)
@@ -209,6 +223,7 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
 
     if Path(out).exists() and not force:
         _fail(f"'{out}' exists: choose another --out or pass --force")
+    check_out_folder(out, "--out")
     ds = _load(data)
     F = _features(ds, n_jobs, as_json)
     try:
@@ -236,8 +251,10 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
 @click.option("--shell-recall", type=FiniteFloat(0.0, 1.0, min_open=True), default=None,
               help="Choose the threshold for this out-of-fold shell recall instead.")
 @click.option("--json", "as_json", is_flag=True, help="Print results as JSON on stdout, no progress bar.")
+@click.option("--max-pixels", type=click.IntRange(min=1), default=MAX_IMAGE_PIXELS, show_default=True,
+              help="Largest image (width x height) classified; a larger one is an error entry.")
 def classify(model_path: str, images: tuple[str, ...], threshold: float | None, shell_recall: float | None,
-             as_json: bool) -> None:
+             as_json: bool, max_pixels: int = MAX_IMAGE_PIXELS) -> None:
     """Classify backlit fragment images (largest fragment of each) with a trained model.
 
     An image that cannot be read or holds no fragment is reported (status
@@ -261,7 +278,7 @@ def classify(model_path: str, images: tuple[str, ...], threshold: float | None, 
         for p in images:
             rec: dict[str, Any] = {"path": p}
             try:
-                img = read_image(p)
+                img = read_image(p, max_pixels=max_pixels)
                 lab, n = segment_fragments(img)
                 if n == 0:
                     raise ValueError("no fragment darker than the backlight found")
@@ -269,6 +286,9 @@ def classify(model_path: str, images: tuple[str, ...], threshold: float | None, 
                 rec.update(status="ok", label="shell" if score >= thr else "meat", score=score, n_fragments=n)
             except (DatasetError, ValueError) as exc:
                 rec.update(status="error", error=str(exc))
+            except MemoryError:
+                rec.update(status="error", error=f"image '{p}' needs more memory than is available; lower "
+                                                 "--max-pixels or free memory")
             results.append(rec)
             adv(len(results), len(images))
     n_err = sum(r["status"] != "ok" for r in results)

@@ -53,6 +53,7 @@ from foodvision.io.atomic import (
     atomic_write_json,
     atomic_write_text,
 )
+from foodvision.io.images import MAX_IMAGE_PIXELS, ImageFileError, check_image_file, pillow_limit
 from foodvision.texture import extract_batch
 from foodvision.walnut.labels import LABEL_OF_SUBTYPE, SUBTYPES
 from foodvision.walnut.labels import LABELS as _LABELS
@@ -71,24 +72,35 @@ class DatasetError(ValueError):
     """A dataset folder that does not follow the format (the message names the file, row and column)."""
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
+def read_image(path: str | os.PathLike, *, max_pixels: int | None = MAX_IMAGE_PIXELS) -> np.ndarray:
     """Read an image file as a 2-D uint8 grey array (colour -> luma), with a clear error.
 
     Parameters
     ----------
     path : path-like
+    max_pixels : int or None
+        Largest image (width x height) read (:data:`foodvision.io.images.MAX_IMAGE_PIXELS` by
+        default); None: no limit.
 
     Returns
     -------
     ndarray of uint8, shape (H, W)
+
+    Raises
+    ------
+    DatasetError
+        Naming the file: missing, a folder, not an image, truncated, 16-bit or float, more than
+        one page (multi-page TIFF), or over ``max_pixels`` (:func:`foodvision.io.images.check_image_file`).
     """
     from PIL import Image, UnidentifiedImageError
 
     path = Path(path)
-    if not path.is_file():
-        raise DatasetError(f"image '{path}' does not exist")
     try:
-        with Image.open(path) as im:
+        check_image_file(path, max_pixels=max_pixels)
+    except ImageFileError as exc:
+        raise DatasetError(str(exc)) from None
+    try:
+        with pillow_limit(max_pixels), Image.open(path) as im:
             im.load()
             if im.mode in ("I;16", "I;16B", "I;16L", "I", "F"):
                 raise DatasetError(f"image '{path}' is {im.mode} (16-bit or float); convert it to 8-bit grey first, "
@@ -96,7 +108,7 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
             if im.mode != "L":
                 im = im.convert("L")
             arr = np.asarray(im, dtype=np.uint8)
-    except (UnidentifiedImageError, OSError) as exc:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as exc:
         raise DatasetError(f"image '{path}' cannot be read: {exc}") from None
     return np.ascontiguousarray(arr)
 
