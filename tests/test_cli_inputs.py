@@ -97,3 +97,60 @@ def test_disk_full_synth_is_a_message(tiny_fs):
     assert r.returncode == 1, r.stderr
     assert "disk full" in r.stderr and str(tiny_fs) in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def _fill(fs: Path) -> None:
+    """Fill the file system: the next write of any size fails with ENOSPC."""
+    with open(fs / "filler", "wb") as fh:
+        try:
+            while True:
+                fh.write(b"\0" * 65536)
+                fh.flush()
+        except OSError:
+            pass
+
+
+def test_disk_full_calib_is_a_message(tiny_fs):
+    data = Path(__file__).resolve().parent / "data" / "tsai-willson" / "cc_cd.dat"
+    _fill(tiny_fs)
+    r = _run("calib", "tsai", str(data), "--ncx", "576", "--nfx", "576", "--dx", "0.023", "--dy", "0.023",
+             "--cx", "258", "--cy", "204", "--out", str(tiny_fs / "cal.json"))
+    assert r.returncode == 1, r.stderr
+    assert "disk full" in r.stderr and "cal.json" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_disk_full_rig_simulate_is_a_message(tiny_fs):
+    r = _run("rig", "simulate", "--out", str(tiny_fs / "REC"), "--fillets", "0", "--json")
+    assert r.returncode == 1, r.stderr
+    assert "disk full" in r.stderr and str(tiny_fs) in r.stderr and "Traceback" not in r.stderr
+
+
+def test_disk_full_rig_inspect_is_a_message(tiny_fs, tmp_path):
+    import numpy as np
+    from threadpoolctl import threadpool_limits
+
+    from foodvision.io.recording import RecordingWriter
+    from foodvision.sim.poultry import simulate_fillets
+    from foodvision.sim.rig import default_rig
+    from foodvision.sim.twin import RigTwin
+
+    rig = default_rig()
+    twin = RigTwin(rig, seed=3)
+    rec = tmp_path / "REC"
+    w = RecordingWriter(rec, rig.public(), None)
+    with threadpool_limits(1):
+        simulate_fillets(w, twin, 2, np.random.default_rng(5))
+    w.write_json("truth.json", twin.truth())
+    w.close()
+    _fill(tiny_fs)
+    r = _run("rig", "inspect", str(rec), "--rig", str(rec / "truth.json"), "--out", str(tiny_fs / "o"), "--json",
+             "--no-report")
+    assert r.returncode != 0, r.stderr
+    assert "disk full" in r.stderr and str(tiny_fs) in r.stderr and "Traceback" not in r.stderr
+
+
+def test_binary_audit_file_is_a_message(tmp_path):
+    p = tmp_path / "audit.jsonl"
+    p.write_bytes(bytes(range(256)) * 4)
+    r = CliRunner().invoke(main, ["audit", "verify", str(p)])
+    assert r.exit_code == 1 and "is not an audit log" in r.output and "UTF-8" in r.output

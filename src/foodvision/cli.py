@@ -24,6 +24,8 @@ from __future__ import annotations
 import errno
 import importlib
 import logging
+import os
+import re
 
 import click
 
@@ -86,6 +88,9 @@ def _disk_full_error(exc: BaseException) -> OSError | None:
         seen.add(id(exc))
         if isinstance(exc, OSError) and exc.errno in _DISK_FULL:
             return exc
+        if isinstance(exc, OSError) and exc.errno is None and re.search(r"\d+ requested and \d+ written", str(exc)):
+            # numpy's ndarray.tofile (used by tifffile) reports a short write without errno: the disk filled up
+            return OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} ({exc})", exc.filename)
         exc = exc.__cause__ or exc.__context__
     return None
 

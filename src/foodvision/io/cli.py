@@ -22,7 +22,14 @@ def audit() -> None:
               help="Also check that this results database holds exactly the log's decisions.")
 def verify(log: str, as_json: bool, db: str | None = None) -> None:
     """Check the hash chain of LOG; exit 1 if any line was altered, removed or inserted."""
-    res = verify_audit_log(log)
+    try:
+        res = verify_audit_log(log)
+    except UnicodeDecodeError as exc:  # a binary or foreign file: not an audit log at all
+        msg = (f"'{log}' is not an audit log: byte {exc.start} is not UTF-8 text ({exc.reason}); an audit log is "
+               "JSON lines written by foodvision")
+        click.echo(json.dumps({"ok": False, "n_records": 0, "first_bad_line": None, "reason": msg}) if as_json
+                   else f"BROKEN: {msg}")
+        sys.exit(1)
     rec = None
     if db is not None:
         from foodvision.records.verify import verify_records
