@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-__all__ = ["FiniteFloat", "FINITE", "check_out_folder"]
+__all__ = ["FiniteFloat", "FINITE", "POSITIVE", "NONNEGATIVE", "RATE", "check_out_folder"]
 
 
 class FiniteFloat(click.FloatRange):
@@ -46,6 +46,12 @@ class FiniteFloat(click.FloatRange):
 
 FINITE = FiniteFloat()
 """Any finite float (the replacement of ``type=float`` in options)."""
+POSITIVE = FiniteFloat(min=0, min_open=True)
+"""A finite float > 0 (sizes, pitches, speeds, times)."""
+NONNEGATIVE = FiniteFloat(min=0)
+"""A finite float >= 0."""
+RATE = FiniteFloat(0, 1, min_open=True, max_open=True)
+"""A probability strictly between 0 and 1 (false-alarm rates)."""
 
 
 def check_out_folder(path, option: str = "--out") -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from foodvision._cliparams import FINITE
+from foodvision._cliparams import FINITE, POSITIVE
 
 __all__ = ["calib", "read_points", "errors_table"]
 
@@ -139,13 +139,13 @@ def calib() -> None:
 
 @calib.command("tsai")
 @click.argument("points", type=click.Path(exists=True, dir_okay=False))
-@click.option("--ncx", type=FINITE, default=None, help="Sensor elements in x (Tsai's Ncx).")
-@click.option("--nfx", type=FINITE, default=None, help="Pixels in a frame-grabber line (Tsai's Nfx).")
-@click.option("--dx", type=FINITE, default=None, help="Sensor element pitch in x, mm.")
-@click.option("--dy", type=FINITE, default=None, help="Sensor element pitch in y, mm.")
+@click.option("--ncx", type=POSITIVE, default=None, help="Sensor elements in x (Tsai's Ncx).")
+@click.option("--nfx", type=POSITIVE, default=None, help="Pixels in a frame-grabber line (Tsai's Nfx).")
+@click.option("--dx", type=POSITIVE, default=None, help="Sensor element pitch in x, mm.")
+@click.option("--dy", type=POSITIVE, default=None, help="Sensor element pitch in y, mm.")
 @click.option("--cx", type=FINITE, default=None, help="Initial principal point column, px.")
 @click.option("--cy", type=FINITE, default=None, help="Initial principal point row, px.")
-@click.option("--sx", type=FINITE, default=None, help="Horizontal scale factor (kept fixed)  [default: 1.0]")
+@click.option("--sx", type=POSITIVE, default=None, help="Horizontal scale factor (kept fixed)  [default: 1.0]")
 @click.option("--start", type=click.Path(exists=True, dir_okay=False), default=None,
               help="A Tsai calibration file (e.g. from 'calib import') giving the sensor constants and the initial "
                    "principal point; options given on the command line win.")
@@ -224,7 +224,7 @@ def tsai_cmd(points, ncx, nfx, dx, dy, cx, cy, sx, start, objective, model, as_j
 
 @calib.command("linescan")
 @click.argument("points", type=click.Path(exists=True, dir_okay=False))
-@click.option("--pixel-mm", type=FINITE, default=0.4, show_default=True, help="Detector pitch, mm per pixel.")
+@click.option("--pixel-mm", type=POSITIVE, default=0.4, show_default=True, help="Detector pitch, mm per pixel.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of tables.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Also save the calibration file here.")
 @click.option("--name", default="xray", show_default=True, help="Camera name stored in the calibration file.")
@@ -398,10 +398,10 @@ def export_cmd(calibration, fmt, out, cameras, size, as_json, force) -> None:
 @calib.command("import")
 @click.argument("file", type=click.Path(exists=True, dir_okay=False))
 @click.option("--from", "src", type=click.Choice(["opencv"]), required=True, help="Format of FILE.")
-@click.option("--dx", type=FINITE, required=True, help="Sensor element pitch in x, mm (sets the scale of f).")
-@click.option("--dy", type=FINITE, required=True, help="Sensor element pitch in y, mm.")
-@click.option("--ncx", type=FINITE, default=None, help="Sensor elements in x (default: the image width).")
-@click.option("--nfx", type=FINITE, default=None, help="Pixels in a frame-grabber line (default: the image width).")
+@click.option("--dx", type=POSITIVE, required=True, help="Sensor element pitch in x, mm (sets the scale of f).")
+@click.option("--dy", type=POSITIVE, required=True, help="Sensor element pitch in y, mm.")
+@click.option("--ncx", type=POSITIVE, default=None, help="Sensor elements in x (default: the image width).")
+@click.option("--nfx", type=POSITIVE, default=None, help="Pixels in a frame-grabber line (default: the image width).")
 @click.option("--size", default=None, help="Image size WIDTHxHEIGHT, px, if FILE holds none.")
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="The foodvision calibration file.")
 @click.option("--name", default=None, help="Camera name stored in the file.")

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from foodvision._cliparams import FINITE
+from foodvision._cliparams import POSITIVE, RATE
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
@@ -50,9 +50,9 @@ def inspection_options(f):
     ``--force``, ``--json``."""
     opts = [
         click.option("--segment", default=None, help="Profiles segment to inspect (default: the first)."),
-        click.option("--belt-speed", "belt_speed", type=FINITE, default=0.42, show_default=True,
+        click.option("--belt-speed", "belt_speed", type=POSITIVE, default=0.42, show_default=True,
                      help="Line speed (m/s) for the real-time factor."),
-        click.option("--false-alarm-rate", type=FINITE, default=1e-2, show_default=True,
+        click.option("--false-alarm-rate", type=RATE, default=1e-2, show_default=True,
                      help="Nominal rate of noise-only detections per product (sets the threshold)."),
         click.option("--min-size", "min_size", type=int, default=3, show_default=True,
                      help="Smallest detection (pixels)."),

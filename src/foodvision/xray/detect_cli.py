@@ -8,18 +8,18 @@ from pathlib import Path
 
 import click
 
-from foodvision._cliparams import FINITE
+from foodvision._cliparams import NONNEGATIVE, POSITIVE, RATE
 
 __all__ = ["detect", "photons", "xray"]
 
 
 @click.command("detect")
 @click.argument("images", nargs=-1, required=True, type=click.Path(dir_okay=False))
-@click.option("--pixel-mm", "pixel_mm", type=FINITE, default=0.4, show_default=True,
+@click.option("--pixel-mm", "pixel_mm", type=POSITIVE, default=0.4, show_default=True,
               help="Pixel size at the product (mm): sets the filter and background scales.")
 @click.option("--polarity", type=click.Choice(["auto", "bright", "dark"]), default="auto", show_default=True,
               help="Contaminants brighter or darker than tissue; auto decides from each image.")
-@click.option("--false-alarm-rate", "false_alarm_rate", type=FINITE, default=1e-2, show_default=True,
+@click.option("--false-alarm-rate", "false_alarm_rate", type=RATE, default=1e-2, show_default=True,
               help="Expected noise-only detections per image (sets the random-field threshold).")
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Folder for the overlay PNGs (IMAGE-stem.overlay.png) and results.json; created if missing.")
@@ -88,17 +88,19 @@ def detect(images, pixel_mm, polarity, false_alarm_rate, out, force, as_json):
 
 
 @click.command("photons")
-@click.option("--kvp", type=FINITE, default=80.0, show_default=True, help="Tube voltage (kV).")
-@click.option("--ma", "tube_current_ma", type=FINITE, default=6.0, show_default=True, help="Tube current (mA).")
-@click.option("--line-ms", "line_time_ms", type=FINITE, default=0.952, show_default=True,
+@click.option("--kvp", type=POSITIVE, default=80.0, show_default=True, help="Tube voltage (kV).")
+@click.option("--ma", "tube_current_ma", type=POSITIVE, default=6.0, show_default=True, help="Tube current (mA).")
+@click.option("--line-ms", "line_time_ms", type=POSITIVE, default=0.952, show_default=True,
               help="Line (integration) time (ms).")
-@click.option("--sdd-mm", "source_detector_mm", type=FINITE, default=600.0, show_default=True,
+@click.option("--sdd-mm", "source_detector_mm", type=POSITIVE, default=600.0, show_default=True,
               help="Source-detector distance (mm).")
-@click.option("--pixel-mm", "pixel_mm", type=FINITE, default=0.4, show_default=True, help="Detector pixel pitch (mm).")
+@click.option("--pixel-mm", "pixel_mm", type=POSITIVE, default=0.4, show_default=True,
+              help="Detector pixel pitch (mm).")
 @click.option("--tdi", "tdi_stages", type=int, default=1, show_default=True, help="TDI stages.")
-@click.option("--al-mm", "al_mm", type=FINITE, default=1.0, show_default=True, help="Added aluminium filtration (mm).")
+@click.option("--al-mm", "al_mm", type=NONNEGATIVE, default=1.0, show_default=True,
+              help="Added aluminium filtration (mm).")
 @click.option("--scintillator", type=click.Choice(["gos", "csi"]), default="gos", show_default=True)
-@click.option("--screen-mm", "screen_mm", type=FINITE, default=0.8, show_default=True,
+@click.option("--screen-mm", "screen_mm", type=POSITIVE, default=0.8, show_default=True,
               help="Scintillator thickness (mm).")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def photons(kvp, tube_current_ma, line_time_ms, source_detector_mm, pixel_mm, tdi_stages, al_mm, scintillator,
