@@ -405,11 +405,11 @@ def calibrate_tsai(world_points, pixels, sensor: SensorConstants, cx0: float, cy
     if n < 5:
         raise CalibrationError(f"world_points: coplanar Tsai calibration needs at least 5 points, got {n}; give at "
                                "least 5 non-collinear target points (more, spread over the image, calibrate better)")
-    _check_in_frame(px, sensor, cx0, cy0, image_size)
-    _check_unique(P, px)
     _check_on_plane_zw0(P)
     _check_not_collinear(P[:, :2], "world_points", "target points")
     _check_not_collinear(px, "pixels", "image points (target seen edge-on?)")
+    _check_in_frame(px, sensor, cx0, cy0, image_size)
+    _check_unique(P, px)
     warns: list[str] = []
     steps: dict[str, Any] = {}
     Xw, Yw = P[:, 0], P[:, 1]
