@@ -146,3 +146,36 @@ def test_inspect_dot_and_stale_crops(recording, tmp_path, monkeypatch):
     moved = s["stale_crops_moved"]
     assert moved["n"] == 1 and (tmp_path / "REC-inspection" / "crops-replaced").is_dir()
     assert [p.name for p in (out / "crops-replaced").rglob("*.npz")] == ["product_00007.npz"]
+
+
+def _copy_with_manifest(rec, tmp_path, edit=None):
+    import shutil
+
+    mine = tmp_path / "REC"
+    shutil.copytree(rec, mine)
+    if edit is not None:
+        m = json.loads((mine / "manifest.json").read_text())
+        edit(m["segments"][-1])
+        (mine / "manifest.json").write_text(json.dumps(m))
+    return mine
+
+
+@pytest.mark.parametrize("rel, why", [("/dev/zero", "absolute path"), ("../../../../../etc/passwd", "outside")])
+def test_profile_paths_stay_inside_the_recording(recording, tmp_path, rel, why):
+    from foodvision.io.recording import RecordingFormatError
+
+    rec, _ = recording
+    mine = _copy_with_manifest(rec, tmp_path, lambda s: s["profiles"]["A1"].update(row=rel))
+    with pytest.raises(RecordingFormatError, match=why):
+        open_fillet_pass(mine).profiles()
+
+
+def test_truncated_reference_line_names_the_file(recording, tmp_path):
+    from foodvision.io.recording import RecordingFormatError
+
+    rec, _ = recording
+    mine = _copy_with_manifest(rec, tmp_path)
+    f = mine / "fillets" / "xray_dark.tif"
+    f.write_bytes(f.read_bytes()[:100])
+    with pytest.raises(RecordingFormatError, match=r"file 'fillets/xray_dark.tif' is corrupt or truncated"):
+        open_fillet_pass(mine).xray_references()
