@@ -3,15 +3,12 @@ gives a message naming the path instead of a traceback."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import click
 import pytest
 from click.testing import CliRunner
+from diskfull import fill, run_cli, tiny_fs  # noqa: F401 (tiny_fs is a fixture)
 
 from foodvision._cliparams import FiniteFloat
 from foodvision.cli import main
@@ -70,57 +67,24 @@ def test_float_options_refuse_nan(args):
     assert "not a finite number" in r.output
 
 
-@pytest.fixture
-def tiny_fs(tmp_path):
-    """A 1 MiB tmpfs (a real full disk); skipped when this process may not mount one."""
-    d = tmp_path / "tiny"
-    d.mkdir()
-    if shutil.which("mount") is None:
-        pytest.skip("no mount command: cannot make a small file system")
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(d)], capture_output=True, text=True)
-    if r.returncode != 0:
-        pytest.skip(f"mounting a 1 MiB tmpfs was refused ({r.stderr.strip()}): needs root or CAP_SYS_ADMIN")
-    try:
-        yield d
-    finally:
-        subprocess.run(["umount", "-l", str(d)], check=False)
-
-
-def _run(*args, cwd=None):
-    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
-    return subprocess.run([sys.executable, "-m", "foodvision", *args], capture_output=True, text=True, env=env,
-                          cwd=cwd, timeout=600)
-
-
 def test_disk_full_synth_is_a_message(tiny_fs):
-    r = _run("walnut", "synth", "--out", str(tiny_fs / "ds"), "--scale", "0.5", "--json")
+    r = run_cli("walnut", "synth", "--out", str(tiny_fs / "ds"), "--scale", "0.5", "--json")
     assert r.returncode == 1, r.stderr
     assert "disk full" in r.stderr and str(tiny_fs) in r.stderr
     assert "Traceback" not in r.stderr
 
 
-def _fill(fs: Path) -> None:
-    """Fill the file system: the next write of any size fails with ENOSPC."""
-    with open(fs / "filler", "wb") as fh:
-        try:
-            while True:
-                fh.write(b"\0" * 65536)
-                fh.flush()
-        except OSError:
-            pass
-
-
 def test_disk_full_calib_is_a_message(tiny_fs):
     data = Path(__file__).resolve().parent / "data" / "tsai-willson" / "cc_cd.dat"
-    _fill(tiny_fs)
-    r = _run("calib", "tsai", str(data), "--ncx", "576", "--nfx", "576", "--dx", "0.023", "--dy", "0.023",
+    fill(tiny_fs)
+    r = run_cli("calib", "tsai", str(data), "--ncx", "576", "--nfx", "576", "--dx", "0.023", "--dy", "0.023",
              "--cx", "258", "--cy", "204", "--out", str(tiny_fs / "cal.json"))
     assert r.returncode == 1, r.stderr
     assert "disk full" in r.stderr and "cal.json" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_disk_full_rig_simulate_is_a_message(tiny_fs):
-    r = _run("rig", "simulate", "--out", str(tiny_fs / "REC"), "--fillets", "0", "--json")
+    r = run_cli("rig", "simulate", "--out", str(tiny_fs / "REC"), "--fillets", "0", "--json")
     assert r.returncode == 1, r.stderr
     assert "disk full" in r.stderr and str(tiny_fs) in r.stderr and "Traceback" not in r.stderr
 
@@ -142,8 +106,8 @@ def test_disk_full_rig_inspect_is_a_message(tiny_fs, tmp_path):
         simulate_fillets(w, twin, 2, np.random.default_rng(5))
     w.write_json("truth.json", twin.truth())
     w.close()
-    _fill(tiny_fs)
-    r = _run("rig", "inspect", str(rec), "--rig", str(rec / "truth.json"), "--out", str(tiny_fs / "o"), "--json",
+    fill(tiny_fs)
+    r = run_cli("rig", "inspect", str(rec), "--rig", str(rec / "truth.json"), "--out", str(tiny_fs / "o"), "--json",
              "--no-report")
     assert r.returncode != 0, r.stderr
     assert "disk full" in r.stderr and str(tiny_fs) in r.stderr and "Traceback" not in r.stderr

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import tifffile
 from click.testing import CliRunner
+from diskfull import fill, run_cli, tiny_fs  # noqa: F401 (tiny_fs is a fixture)
 from PIL import Image
 
 from foodvision.cli import main
@@ -98,3 +99,11 @@ def test_synth_fragment_size_limit(tmp_path):
                                   "--max-size-mm", "2000"])
     assert r.exit_code == 1 and "--max-fragment-px" in r.output and "10000 pixels across" in r.output
     assert not (tmp_path / "ds").exists()
+
+
+def test_disk_full_sort_is_a_message(trained, tiny_fs):
+    _, model, _ = trained
+    fill(tiny_fs)
+    r = run_cli("walnut", "sort", "--simulate", "--seconds", "1", "--model", model, "--out", tiny_fs / "runs", "--json")
+    assert r.returncode == 1, r.stderr
+    assert "disk full" in r.stderr and str(tiny_fs) in r.stderr and "Traceback" not in r.stderr
