@@ -244,6 +244,15 @@ def test_nonsense_pitch_is_refused(tmp_path, value):
         Recording(rec)
 
 
+@pytest.mark.parametrize("shape", [5, [6], [6, "8"], [0, 8]])
+def test_nonsense_ccd_shape_is_a_message(tmp_path, shape):
+    rec = tmp_path / "rec"
+    _write(rec)
+    _edit_manifest(rec, lambda m: m["segments"][0]["ccd_shape"].update(A1=shape))
+    with pytest.raises(RecordingFormatError, match=r"ccd_shape .* for camera A1; it must be \[rows, columns\]"):
+        RecordingSource(rec)
+
+
 def test_ccd_shape_must_match_the_rig_sensor(tmp_path):
     """Frames and ccd_shape both resampled by 2: the rig's sensor size (640 x 480) disagrees."""
     rec = tmp_path / "rec"

@@ -645,7 +645,8 @@ class Recording:
         for g in m["segments"]:
             for c, hw in (g.get("ccd_shape") or {}).items() if isinstance(g.get("ccd_shape"), dict) else ():
                 spec = ccds.get(c) if isinstance(ccds.get(c), dict) else {}
-                if {"height", "width"} <= set(spec) and list(hw) != [spec["height"], spec["width"]]:
+                if (isinstance(hw, (list, tuple)) and {"height", "width"} <= set(spec)
+                        and list(hw) != [spec["height"], spec["width"]]):
                     raise RecordingFormatError(
                         f"'{mpath}': segment '{g['name']}' has ccd_shape {list(hw)} for camera {c} but the rig "
                         f"description says its sensor is {spec['height']} x {spec['width']} (rows x columns): "
