@@ -26,7 +26,7 @@ class FiniteFloat(click.FloatRange):
     an open upper bound.
     """
 
-    name = "finite float"
+    name = "float"
 
     def convert(self, value, param, ctx):
         rv = click.types.FloatParamType.convert(self, value, param, ctx)
