@@ -29,7 +29,8 @@ def archive() -> None:
 @cluster_options
 @db_options
 def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force,
-                as_json, scheduler, dask_workers, db=None, line_id=None, lot=None, product_code=None):
+                as_json, scheduler, dask_workers, db=None, line_id=None, lot=None, product_code=None,
+                no_rig_check=False):
     """Inspect every recording of RECORDINGS with one rig; merge the results (one audit log per recording)."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -71,7 +72,7 @@ def inspect_cmd(recordings, rig_json, out, segment, belt_speed, false_alarm_rate
                 task = prog.add_task("recordings", total=len(recordings))
                 doc = inspect_archive(recordings, rig_json, out, client=client, config=cfg,
                                       belt_speed_m_s=belt_speed, segment=segment, force=force,
-                                      report_html=not no_report, db=dbopts,
+                                      report_html=not no_report, db=dbopts, rig_check=not no_rig_check,
                                       progress=lambda d, t: prog.update(task, completed=d, total=t))
         except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
             err.print(f"[red]error:[/red] {exc}")

@@ -36,7 +36,8 @@ def _inspect_one(index: int, recordings: Sequence[str], rig: dict, out: str, opt
             summary = inspect_recording(rec, rig, folder, config=options["config"],
                                         belt_speed_m_s=options["belt_speed_m_s"], segment=options["segment"],
                                         force=options["force"], report=options["report"],
-                                        observers=[records] if records is not None else None)
+                                        observers=[records] if records is not None else None,
+                                        rig_check=options.get("rig_check", True))
     finally:
         rec_summary = records.close() if records is not None else None
     if rec_summary is not None:
@@ -126,7 +127,8 @@ def _merge(summaries: list[dict[str, Any]]) -> dict[str, Any]:
 def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dict, out: str | Path, *,
                     client: Any = None, config: Any = None, belt_speed_m_s: float = 0.42,
                     segment: str | None = None, force: bool = False, report_html: bool = True,
-                    progress: Progress | None = None, db: dict[str, Any] | None = None) -> dict[str, Any]:
+                    progress: Progress | None = None, db: dict[str, Any] | None = None,
+                    rig_check: bool = True) -> dict[str, Any]:
     """Inspect every recording of an archive with one calibrated rig; merge the results.
 
     Parameters
@@ -150,6 +152,9 @@ def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dic
         Write each recording's HTML report and the merged index.
     progress : callable(done, total), optional
         Recordings finished.
+    rig_check : bool
+        Check that the rig fits each recording before inspecting it (default; a recording it
+        does not fit is a failure, the others go on); False skips it (``--no-rig-check``).
     db : dict, optional
         ``{"url", "line_id", "lot", "product_code", "calibration_sha256"}``: every recording is
         also written to this results database (:mod:`foodvision.records`) as one run, from the
@@ -188,7 +193,8 @@ def inspect_archive(recordings: Sequence[str | Path], rig_json: str | Path | dic
         raise FileExistsError(f"'{merged_file}' exists: pass --force to replace the results, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     options = {"config": config or InspectorConfig(save_crops="all"), "belt_speed_m_s": float(belt_speed_m_s),
-               "segment": segment, "force": bool(force), "report": bool(report_html), "db": db}
+               "segment": segment, "force": bool(force), "report": bool(report_html), "db": db,
+               "rig_check": bool(rig_check)}
     t0 = time.perf_counter()
     n = len(recs)
     results: list[Any]

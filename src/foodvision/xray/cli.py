@@ -47,7 +47,7 @@ def _table(console, s: dict) -> None:
 def inspection_options(f):
     """The options of one inspection run, shared by ``rig inspect`` and ``archive inspect``:
     ``--segment``, ``--belt-speed``, ``--false-alarm-rate``, ``--min-size``, ``--no-report``,
-    ``--force``, ``--json``."""
+    ``--no-rig-check``, ``--force``, ``--json``."""
     opts = [
         click.option("--segment", default=None, help="Profiles segment to inspect (default: the first)."),
         click.option("--belt-speed", "belt_speed", type=POSITIVE, default=0.42, show_default=True,
@@ -57,6 +57,9 @@ def inspection_options(f):
         click.option("--min-size", "min_size", type=int, default=3, show_default=True,
                      help="Smallest detection (pixels)."),
         click.option("--no-report", is_flag=True, help="Skip the HTML report(s)."),
+        click.option("--no-rig-check", "no_rig_check", is_flag=True,
+                     help="Inspect even if the rig file does not fit the recording (cameras, sensors, stripe "
+                          "rows on empty belt; see docs/reliability.md)."),
         click.option("--force", is_flag=True, help="Replace existing results in --out."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar)."),
     ]
@@ -72,9 +75,6 @@ def inspection_options(f):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (audit log, crops, report); default RECORDING-inspection.")
 @inspection_options
-@click.option("--no-rig-check", "no_rig_check", is_flag=True,
-              help="Inspect even if the rig file does not fit the recording (cameras, sensors, stripe rows on "
-                   "empty belt; see docs/reliability.md).")
 @db_options
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
