@@ -8,6 +8,8 @@ import sys
 import click
 import numpy as np
 
+from foodvision._cliparams import FiniteFloat
+
 __all__ = ["camera", "record"]
 
 
@@ -84,7 +86,7 @@ class _RecordGroup(click.Group):
                    "fillet pass (X-ray lines and the four CCDs' stripe profiles).")
 @click.option("--camera", "camera_uri", default=None, metavar="URI", help="Record this camera (pylon://...).")
 @click.option("--out", type=click.Path(file_okay=False), default=None, help="New shift store folder.")
-@click.option("--seconds", type=click.FloatRange(min=0, min_open=True), default=10.0, show_default=True,
+@click.option("--seconds", type=FiniteFloat(min=0, min_open=True), default=10.0, show_default=True,
               help="Seconds of belt to record.")
 @click.option("--fillets", type=click.IntRange(min=1), default=None,
               help="With --simulate rig: fillets crossing the rig (default 2).")

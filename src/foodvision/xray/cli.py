@@ -7,6 +7,7 @@ import sys
 
 import click
 
+from foodvision._cliparams import POSITIVE, RATE
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
@@ -46,16 +47,19 @@ def _table(console, s: dict) -> None:
 def inspection_options(f):
     """The options of one inspection run, shared by ``rig inspect`` and ``archive inspect``:
     ``--segment``, ``--belt-speed``, ``--false-alarm-rate``, ``--min-size``, ``--no-report``,
-    ``--force``, ``--json``."""
+    ``--no-rig-check``, ``--force``, ``--json``."""
     opts = [
         click.option("--segment", default=None, help="Profiles segment to inspect (default: the first)."),
-        click.option("--belt-speed", "belt_speed", type=float, default=0.42, show_default=True,
+        click.option("--belt-speed", "belt_speed", type=POSITIVE, default=0.42, show_default=True,
                      help="Line speed (m/s) for the real-time factor."),
-        click.option("--false-alarm-rate", type=float, default=1e-2, show_default=True,
+        click.option("--false-alarm-rate", type=RATE, default=1e-2, show_default=True,
                      help="Nominal rate of noise-only detections per product (sets the threshold)."),
         click.option("--min-size", "min_size", type=int, default=3, show_default=True,
                      help="Smallest detection (pixels)."),
         click.option("--no-report", is_flag=True, help="Skip the HTML report(s)."),
+        click.option("--no-rig-check", "no_rig_check", is_flag=True,
+                     help="Inspect even if the rig file does not fit the recording (cameras, sensors, stripe "
+                          "rows on empty belt; see docs/reliability.md)."),
         click.option("--force", is_flag=True, help="Replace existing results in --out."),
         click.option("--json", "as_json", is_flag=True, help="Print one JSON object (no progress bar)."),
     ]
@@ -84,11 +88,12 @@ def inspection_options(f):
               help="Line configuration file (TOML): the devices of the roles ([cameras.xray], [cameras.A1]...).")
 @serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None,
-            cameras=(), line_config_path=None, **web):
+            no_rig_check=False, db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False,
+            scada_at=None, cameras=(), line_config_path=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING (a recording folder or a
     rig shift store of 'foodvision record --simulate rig')."""
     import contextlib
+    from pathlib import Path
 
     from rich.console import Console
     from rich.progress import Progress
@@ -98,6 +103,8 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     from foodvision.xray.run import inspect_recording
 
     err = Console(stderr=True)
+    if not Path(recording).name:  # '.', '..': name the default output after the folder itself
+        recording = str(Path(recording).resolve())
     cam_ctx = contextlib.nullcontext(None)
     if cameras or line_config_path:
         from foodvision.acquire.rig import camera_roles, camera_source
@@ -110,7 +117,6 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
         except (LineConfigError, CameraConfigError, ValueError) as exc:
             raise click.BadParameter(str(exc), param_hint="--camera") from None
     cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
-    from pathlib import Path
 
     from foodvision.plc.loop import plc_observer
 
@@ -125,7 +131,7 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                       segment=segment, force=force, report=not no_report, observers=obs,
-                                      source=cam_src)
+                                      source=cam_src, rig_check=not no_rig_check)
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -135,7 +141,7 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=obs, source=cam_src)
+                                          observers=obs, source=cam_src, rig_check=not no_rig_check)
             if plc_obs is not None:
                 s["plc"] = plc_obs.summary()
             if cam_src is not None:
