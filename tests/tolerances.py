@@ -140,6 +140,7 @@ TOL: dict[str, float] = {
     # f_XL recovery from 5000 noisy samples with 3 % outliers: coefficients within 3 sigma-ish
     "xray_fxl_a1_abs": 5e-4,
     "xray_fxl_a2_abs": 2e-5,
+    "xray_fxl_exact_rtol": 1e-9,  # noise-free data: f_XL coefficients recovered to rounding
     # f_XL fitted on the twin's beam-hardened data predicts the noise-free attenuation of meat to
     "xray_fxl_twin_abs": 0.01,
     # beam hardening: effective mu of 30 mm of meat is at least this much below that of 1 mm

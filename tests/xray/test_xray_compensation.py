@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from sklearn.utils.estimator_checks import check_estimator
 from tolerances import TOL
 
@@ -74,3 +76,13 @@ def test_bad_inputs():
         acc.fit(2)
     with pytest.raises(ValueError, match="same shape"):
         compensate(np.zeros(3), XLMapping().fit(np.arange(5.0)[:, None], np.arange(5.0)), np.zeros(4))
+
+
+@settings(max_examples=40, deadline=None)
+@given(a=st.floats(0.01, 0.08), b=st.floats(-5e-4, 0.0), n=st.integers(20, 400), lo=st.floats(0.5, 5.0))
+def test_exact_data_is_fitted_exactly(a, b, n, lo):
+    """Noise-free data: the residuals are rounding noise; the robust weights must not depend on them."""
+    D = np.linspace(lo, 40.0, n)
+    m = XLMapping().fit(D[:, None], a * D + b * D ** 2)
+    np.testing.assert_allclose(m.coef_[1:], [a, b], rtol=TOL["xray_fxl_exact_rtol"], atol=1e-12)
+    assert m.outlier_fraction_ == 0.0

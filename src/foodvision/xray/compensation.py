@@ -152,7 +152,9 @@ class XLMapping(RegressorMixin, BaseEstimator):
                 break
             pos = w0 > 0
             scale = _weighted_mad(res[pos], w0[pos])
-            if scale <= 0:
+            # an exact fit: the residuals are rounding noise, whose MAD would make the
+            # robust weights (and then the fit) depend on the CPU's last bits
+            if scale <= 64 * np.finfo(float).eps * max(float(np.max(np.abs(y[pos]))), 1e-300):
                 beta = beta_new
                 break
             u = res / (self.c * scale)
