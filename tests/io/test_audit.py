@@ -42,7 +42,7 @@ def test_tampering_is_detected(tmp_path, attack):
     p.write_text("".join(lines))
     res = verify_audit_log(p)
     assert not res.ok
-    expected = {"alter": 3, "delete": 2, "swap": 2, "insert": 5, "torn": 5}[attack]
+    expected = {"alter": 3, "delete": 2, "swap": 2, "insert": 5, "torn": 7}[attack]  # line 1: run start; 7: run end
     assert res.first_bad_line == expected
     with pytest.raises(ValueError, match="broken"):
         AuditLog(p)
@@ -54,7 +54,7 @@ def test_cli_verify(tmp_path):
     assert r.exit_code == 0 and json.loads(r.output)["ok"]
     p.write_text(p.read_text().replace('"tick":1', '"tick":7'))
     r = CliRunner().invoke(main, ["audit", "verify", str(p)])
-    assert r.exit_code == 1 and "BROKEN at line 2" in r.output
+    assert r.exit_code == 1 and "BROKEN at line 3" in r.output  # line 1 is the run start
 
 
 def test_atomic_write_refuses_overwrite(tmp_path):
