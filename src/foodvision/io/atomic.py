@@ -4,6 +4,11 @@ A write goes to a temporary file in the destination folder, is flushed and
 fsync'ed, then renamed over the destination (``os.replace`` is atomic on POSIX
 and Windows).  By default an existing destination is an error: pass
 ``overwrite=True`` to replace it on purpose.
+
+Permissions: a written file gets the mode an ordinary ``open`` would give it,
+0666 less the process umask (0644 under the usual umask 022), like the audit
+logs and TIFFs written directly; only the signing key is 0600
+(:mod:`foodvision.io.signing`).  Pass ``file_mode`` to choose another.
 """
 
 from __future__ import annotations
@@ -22,7 +27,26 @@ import numpy as np
 from foodvision.io.jsonfile import to_jsonable
 
 __all__ = ["atomic_write", "atomic_write_bytes", "atomic_write_text", "atomic_write_json", "json_default",
-           "new_run_dir", "atomic_write_npz"]
+           "new_run_dir", "atomic_write_npz", "default_file_mode", "remove_if_empty"]
+
+
+def _umask() -> int:
+    """The process umask, read without changing it where /proc allows (else set and restored)."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
+def default_file_mode() -> int:
+    """Mode of the files written here: 0666 less the umask (0644 under umask 022)."""
+    return 0o666 & ~_umask()
 
 
 def _check_destination(path: Path, overwrite: bool) -> None:
@@ -37,7 +61,7 @@ def _check_destination(path: Path, overwrite: bool) -> None:
 
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike, mode: str = "w", *, overwrite: bool = False,
-                 encoding: str | None = "utf-8") -> Iterator[IO[Any]]:
+                 encoding: str | None = "utf-8", file_mode: int | None = None) -> Iterator[IO[Any]]:
     """Open a temporary file next to ``path``; on success rename it onto ``path``.
 
     Parameters
@@ -51,6 +75,9 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, overwrite: bool = 
         raises :class:`FileExistsError`.
     encoding : str or None
         Text encoding (ignored for binary mode).
+    file_mode : int, optional
+        Permission bits of the file; default :func:`default_file_mode` (0644
+        under umask 022).
 
     Yields
     ------
@@ -63,6 +90,7 @@ def atomic_write(path: str | os.PathLike, mode: str = "w", *, overwrite: bool = 
     _check_destination(path, overwrite)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, default_file_mode() if file_mode is None else file_mode)
         kwargs = {} if "b" in mode else {"encoding": encoding, "newline": ""}
         with os.fdopen(fd, mode, **kwargs) as fh:
             yield fh
@@ -132,3 +160,15 @@ def new_run_dir(base: str | os.PathLike, prefix: str = "run-") -> Path:
             return run
         except FileExistsError:
             n += 1
+
+
+def remove_if_empty(folder: str | os.PathLike) -> bool:
+    """Remove ``folder`` if it holds nothing (a run that failed before writing); return True if removed.
+
+    Never removes a file: a folder with anything in it stays.
+    """
+    try:
+        os.rmdir(folder)
+    except OSError:
+        return False
+    return True

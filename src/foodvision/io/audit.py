@@ -48,7 +48,8 @@ from typing import Any
 from foodvision.io.atomic import json_default
 
 __all__ = ["AuditLog", "AuditVerification", "verify_audit_log", "GENESIS", "FSYNC_POLICIES", "public_key_file",
-           "move_aside", "MARKER"]
+           "move_aside", "MARKER", "open_audit_log",
+           "AuditVerificationError"]
 
 GENESIS = "0" * 64
 
@@ -61,6 +62,10 @@ MARKER = "_audit"
 _SIG_DOMAIN = b"foodvision-audit-v1\n"
 
 _log = logging.getLogger(__name__)
+
+
+class AuditVerificationError(RuntimeError):
+    """A run's audit log does not verify after the run (its command exits non-zero)."""
 
 
 def _canonical(record: dict[str, Any]) -> str:
@@ -117,27 +122,6 @@ def _fsync_policy(fsync: bool | str) -> str:
     if isinstance(fsync, str) and fsync in FSYNC_POLICIES:
         return fsync
     raise ValueError(f"fsync must be one of {FSYNC_POLICIES} (or True = 'each', False = 'close'), got {fsync!r}")
-
-
-def _resolve_key(key: Any):
-    """(private key or None, key file or None) from the ``key`` argument of :class:`AuditLog`."""
-    from foodvision.io import signing
-
-    if key is None:
-        return None, None
-    if isinstance(key, str) and key == "default":
-        k, path, created = signing.load_or_create_key()
-        if created:
-            _log.warning("created the signing key %s (keep a copy of its public half elsewhere)", path)
-        return k, path
-    if isinstance(key, (str, os.PathLike)):
-        k, path, created = signing.load_or_create_key(key)
-        if created:
-            _log.warning("created the signing key %s", path)
-        return k, path
-    if hasattr(key, "sign") and hasattr(key, "public_key"):
-        return key, None
-    raise TypeError(f"key must be 'default', a key file path, an Ed25519PrivateKey or None, got {type(key).__name__}")
 
 
 class _BackgroundSync:
@@ -213,9 +197,11 @@ class AuditLog:
     run_info : dict, optional
         JSON-serialisable facts recorded in the signed run-start record (the
         command, the model's signer, ...).
-    lock : bool
+    lock : bool or WriterLock
         Hold ``LOG.lock`` while open (default): a second writer gets
-        :class:`foodvision.io.lock.LockedError` naming this one.
+        :class:`foodvision.io.lock.LockedError` naming this one.  A
+        :class:`~foodvision.io.lock.WriterLock` of ``path`` already held by the
+        caller is taken over (released at :meth:`close`).
 
     Attributes
     ----------
@@ -254,7 +240,7 @@ class AuditLog:
     """
 
     def __init__(self, path: str | os.PathLike, *, fsync: bool | str = "each", key: Any = "default",
-                 run_info: dict[str, Any] | None = None, lock: bool = True) -> None:
+                 run_info: dict[str, Any] | None = None, lock: Any = True) -> None:
         from foodvision.io import signing
         from foodvision.io.lock import WriterLock
 
@@ -265,14 +251,18 @@ class AuditLog:
         self.count = 0
         self.run_records = 0
         self.previous_run: str | None = None
-        self._key, self.key_path = _resolve_key(key)
+        self.moved_aside: Path | None = None
+        self._key, self.key_path = signing.resolve_key(key)
         self._pub = signing.public_key_hex(self._key) if self._key is not None else None
         self.signer = signing.fingerprint(self._pub) if self._pub else None
         self._fh = None
         self._background = None
-        self._lock = WriterLock(self.path, "audit log") if lock else None
-        if self._lock is not None:
-            self._lock.acquire()
+        if isinstance(lock, WriterLock):        # taken by the caller (open_audit_log), released at close
+            self._lock = lock
+        else:
+            self._lock = WriterLock(self.path, "audit log") if lock else None
+            if self._lock is not None:
+                self._lock.acquire()
         try:
             self._open(run_info)
         except BaseException:
@@ -396,6 +386,67 @@ class AuditLog:
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         self.close("ok" if exc_type is None else f"error: {exc_type.__name__}: {exc}")
+
+
+def open_audit_log(path: str | os.PathLike, *, existing: str = "append", force: bool = False,
+                   fsync: bool | str = "each", key: Any = "default",
+                   run_info: dict[str, Any] | None = None) -> AuditLog:
+    """Open the audit log of a run: lock it first, then deal with what is there, never deleting a record.
+
+    Parameters
+    ----------
+    path : path-like
+        The log; its folder must exist.
+    existing : {"append", "refuse"}
+        What an existing non-empty log gets: ``"append"`` continues it with a
+        new run (a rerun after a killed run keeps every earlier record);
+        ``"refuse"`` raises :class:`FileExistsError` unless ``force``, which
+        moves it aside (:func:`move_aside`).  A broken existing log (torn tail
+        of a power failure, an edited line) is moved aside under ``force`` and
+        refused without it, in both modes.
+    force : bool
+    fsync, key, run_info
+        As :class:`AuditLog`.
+
+    Returns
+    -------
+    AuditLog
+        Open, holding ``LOG.lock``; ``moved_aside`` names the old log if one was moved.
+
+    Raises
+    ------
+    foodvision.io.lock.LockedError
+        Another live process writes the log (the message names it).
+    FileExistsError, ValueError
+        As described above.
+    """
+    from foodvision.io.lock import WriterLock
+
+    if existing not in ("append", "refuse"):
+        raise ValueError(f"existing must be 'append' or 'refuse', got {existing!r}")
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"folder '{path.parent}' for the audit log '{path.name}' does not exist: create it")
+    lock = WriterLock(path, "audit log").acquire()
+    moved = None
+    try:
+        if path.exists() and path.stat().st_size > 0:
+            check = verify_audit_log(path, live=True, allow_unsigned=True, public_keys=[])
+            if not check.ok or existing == "refuse":
+                if not force:
+                    if not check.ok:
+                        raise ValueError(f"existing audit log '{path}' is broken at line {check.first_bad_line}: "
+                                         f"{check.reason}; pass --force to move it aside (it is kept) and start a "
+                                         "new one")
+                    raise FileExistsError(f"audit log '{path}' exists: pass --force to move it aside (it is kept "
+                                          "as PATH.old-NNN) and start a new one, or choose another path")
+                moved = move_aside(path)
+        log = AuditLog(path, fsync=fsync, key=key, run_info=run_info, lock=lock)
+    except BaseException:
+        lock.release()
+        raise
+    log.moved_aside = moved
+    return log
 
 
 @dataclass

@@ -67,3 +67,30 @@ def verify(log: str, as_json: bool, db: str | None = None, public_keys: tuple[st
     if rec is not None and not as_json:
         click.echo(rec.message())
     sys.exit(0 if res.ok and (rec is None or rec.ok) else 1)
+
+
+def key_option(f):
+    """``--key FILE``: the Ed25519 signing key of what the command writes."""
+    return click.option("--key", "key_path", type=click.Path(dir_okay=False), default=None,
+                        help="Signing key file (default: $FOODVISION_KEY, else ~/.config/foodvision/signing.key; "
+                             "created with mode 0600 on first use).")(f)
+
+
+def trust_options(f):
+    """``--allow-unsigned`` and ``--trusted-key FILE`` of a command that loads a signed model."""
+    f = click.option("--trusted-key", "trusted_keys", multiple=True, type=click.Path(exists=True, dir_okay=False),
+                     help="Public key file of a model signer to trust (repeatable; the local signing key is "
+                          "always trusted).")(f)
+    return click.option("--allow-unsigned", is_flag=True,
+                        help="Use a model that is unsigned, wrongly signed or signed by an untrusted key "
+                             "(its hash is still checked; the summary records what was found).")(f)
+
+
+def trusted_key_list(files: tuple[str, ...] = (), key_path: str | None = None) -> list[str]:
+    """The public keys (hex) trusted by a command: ``--trusted-key`` files and the local key (click errors)."""
+    from foodvision.io.signing import KeyFileError, local_trusted_keys
+
+    try:
+        return local_trusted_keys(files, key_path)
+    except (KeyFileError, OSError) as exc:
+        raise click.BadParameter(str(exc), param_hint="--trusted-key / --key") from None

@@ -25,7 +25,8 @@ import os
 import stat
 from pathlib import Path
 
-__all__ = ["default_key_path", "load_or_create_key", "load_private_key", "read_public_keys", "public_key_hex",
+__all__ = ["default_key_path", "load_or_create_key", "resolve_key", "local_trusted_keys", "sign_digest",
+           "check_digest_signature", "load_private_key", "read_public_keys", "public_key_hex",
            "public_key_from_hex", "fingerprint", "write_public_key", "sign", "verify_signature", "KeyFileError",
            "KEY_ENV"]
 
@@ -197,3 +198,44 @@ def verify_signature(public_hex: str, signature_hex: str, message: bytes) -> boo
     except (InvalidSignature, ValueError, TypeError, KeyFileError):
         return False
     return True
+
+
+def resolve_key(key):
+    """(private key or None, key file or None) from a ``key`` argument.
+
+    ``"default"``: the key file of :func:`default_key_path`, created on first use; a path: that key file,
+    created on first use; a key object: itself; None: no signing.
+    """
+    import logging
+
+    if key is None:
+        return None, None
+    if isinstance(key, (str, os.PathLike)):
+        k, path, created = load_or_create_key(None if isinstance(key, str) and key == "default" else key)
+        if created:
+            logging.getLogger(__name__).warning("created the signing key %s (mode 0600); keep a copy of its "
+                                                "public half elsewhere to verify what it signs", path)
+        return k, path
+    if hasattr(key, "sign") and hasattr(key, "public_key"):
+        return key, None
+    raise TypeError(f"key must be 'default', a key file path, an Ed25519PrivateKey or None, got {type(key).__name__}")
+
+
+def local_trusted_keys(files=(), key=None) -> list[str]:
+    """Public keys (hex) a verifier on this machine trusts: those in ``files``, and the public half of the
+    local signing key (``key`` or :func:`default_key_path`) if that file exists (it is not created)."""
+    out = [k for f in files for k in read_public_keys(f)]
+    path = Path(key) if key is not None else default_key_path()
+    if path.is_file():
+        out.append(public_key_hex(load_private_key(path)))
+    return out
+
+
+def sign_digest(key, domain: str, digest: str) -> str:
+    """Signature (hex) of a content digest under a domain label (``"foodvision-model-v1"``)."""
+    return sign(key, f"{domain}\n{digest}".encode())
+
+
+def check_digest_signature(public_hex: str, signature_hex: str, domain: str, digest: str) -> bool:
+    """True if :func:`sign_digest` of ``digest`` under ``domain`` by ``public_hex`` gives ``signature_hex``."""
+    return verify_signature(public_hex, signature_hex, f"{domain}\n{digest}".encode())

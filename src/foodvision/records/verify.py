@@ -116,7 +116,7 @@ def verify_records(log: str | os.PathLike, db: str) -> RecordsVerification:
             return RecordsVerification(False, None, len(logged), 0, reason="the database holds no results schema")
         with engine.connect() as conn:
             cands = conn.execute(sa.select(runs.c.run_id, runs.c.audit_log, runs.c.line)
-                                 .where(runs.c.audit_head == chain.head)).all()
+                                 .where(runs.c.audit_head.in_({chain.head, chain.data_head}))).all()
             if len(cands) > 1:
                 same = [c for c in cands if c.audit_log and Path(c.audit_log).resolve() == path.resolve()]
                 cands = same if len(same) == 1 else cands

@@ -8,7 +8,8 @@ from pathlib import Path
 
 import click
 
-from foodvision.io.atomic import new_run_dir
+from foodvision.io.atomic import new_run_dir, remove_if_empty
+from foodvision.io.cli import key_option, trust_options
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
@@ -30,7 +31,8 @@ __all__ = ["sort"]
               help="Base folder; each run writes audit.jsonl and summary.json into a new run-NNN folder inside.")
 @click.option("--audit", "audit_path", type=click.Path(dir_okay=False),
               help="Audit log path (default: RUN/audit.jsonl). An existing file is an error unless --force.")
-@click.option("--force", is_flag=True, help="Replace an existing audit log given with --audit.")
+@click.option("--force", is_flag=True, help="Move an existing audit log given with --audit aside (kept as "
+              "LOG.old-NNN, never deleted) and start a new one.")
 @click.option("--target-shell-recall", type=click.FloatRange(0, 1, min_open=True), default=0.999, show_default=True,
               help="Operating point: threshold with at least this out-of-fold shell recall.")
 @click.option("--threshold", type=float, default=None, help="Explicit decision threshold (overrides the target).")
@@ -59,6 +61,8 @@ __all__ = ["sort"]
               help="Camera lines per frame (one sorter block) with --camera.")
 @click.option("--trigger-source", default="Line1", show_default=True,
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
+@key_option
+@trust_options
 @db_options
 @plc_option
 @scada_option
@@ -70,23 +74,25 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
          line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
          db: str | None = None, line_id: str | None = None, lot: str | None = None,
          product_code: str | None = None, plc_uri: str | None = None, scada_at: tuple[str, int] | None = None,
+         key_path: str | None = None, allow_unsigned: bool = False, trusted_keys: tuple[str, ...] = (),
          **web) -> None:
     """Run the real-time walnut sorter and account for every fragment.
 
     Prints (or with --json writes to stdout) fragments, fragments_per_s, realtime_factor, shells,
     shell_escapes, meats, meat_lost, latency_ms_p99, decisions_logged, mistimed_rejects and
-    shell_pieces_per_ton_meat; every decision is in the hash-chained audit log
-    (check it with `foodvision audit verify LOG`).
+    shell_pieces_per_ton_meat; every decision is in the signed, hash-chained audit log
+    (check it with `foodvision audit verify LOG`).  Every input (model and its signature, line
+    configuration, camera, recording) is checked before any output is touched; a failed start
+    leaves no empty run folder; a run whose audit log does not verify exits 1.
     """
     from rich.console import Console
 
-    from foodvision.io.audit import AuditLog
     from foodvision.sim.walnut_line import LineConfig
     from foodvision.sorter.dashboard import Dashboard
     from foodvision.sorter.pipeline import SorterConfig
     from foodvision.sorter.simulate import simulate_sort
     from foodvision.sorter.training import default_model
-    from foodvision.walnut.model import WalnutModel
+    from foodvision.walnut.cli import load_trusted_model, model_signature
 
     err = Console(stderr=True, quiet=as_json)
     line_file = None
@@ -129,26 +135,12 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             parse_uri(camera_uri)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--camera") from None
-    if audit_path is not None:
-        ap = Path(audit_path)
-        if ap.exists():
-            if not force:
-                raise click.UsageError(f"audit log '{ap}' exists: pass --force to replace it, or choose another "
-                                       "path (an audit log is never overwritten silently)")
-            ap.unlink()
-        if not ap.parent.exists():
-            raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
-    run_dir = new_run_dir(Path(out_base))
-    ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
-    rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
-
     mpath = None
     if model_path is not None:
-        try:
-            model = WalnutModel.load(model_path)
-        except (ValueError, FileNotFoundError) as exc:
-            raise click.UsageError(f"--model: {exc}") from None
-        err.print(f"model {model_path} ({model.sha256[:12]}...)")
+        model = load_trusted_model(model_path, allow_unsigned=allow_unsigned, trusted_keys=trusted_keys,
+                                   key_path=key_path, param_hint="--model")
+        err.print(f"model {model_path} ({model.sha256[:12]}..., signature {model.signature_status}"
+                  f"{', signer ' + model.signer if model.signer else ''})")
     else:
         from rich.progress import Progress
 
@@ -176,21 +168,41 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         raise click.UsageError("--plc runs the whole loop on the simulated line: give it with --simulate")
     from foodvision.plc.loop import plc_actuator
 
-    camera_line = None
-    if camera_uri is not None and simulate:
-        from foodvision.acquire.settings import CameraConfigError
-        from foodvision.sim.camera_feed import CameraFedLine
-        from foodvision.sim.walnut_line import SimulatedLine
+    run_info = {"command": "walnut sort", "model": str(model_path or mpath), "model_sha256": model.sha256,
+                "model_signature": model_signature(model)}
+    # the inputs are checked: now the outputs (an --audit log is locked, and moved aside under --force)
+    audit = _open_audit(Path(audit_path), force, key_path, run_info) if audit_path is not None else None
+    run_dir = new_run_dir(Path(out_base))
+    camera_line = page = scada = None
+    try:
+        ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
+        rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
+        if camera_uri is not None and simulate:
+            from foodvision.acquire.settings import CameraConfigError
+            from foodvision.sim.camera_feed import CameraFedLine
+            from foodvision.sim.walnut_line import SimulatedLine
 
-        try:
-            camera_line = CameraFedLine(SimulatedLine(line_cfg, seed=seed), seconds, camera_uri)
-        except (CameraConfigError, ValueError) as exc:
-            raise click.UsageError(f"--camera: {exc}") from None
-    page = _start_page(web, run_dir, model, model_path or mpath, err)
-    scada = start_scada(scada_at, err)
+            try:
+                camera_line = CameraFedLine(SimulatedLine(line_cfg, seed=seed), seconds, camera_uri)
+            except (CameraConfigError, ValueError) as exc:
+                raise click.UsageError(f"--camera: {exc}") from None
+        page = _start_page(web, run_dir, model, model_path or mpath, err)
+        scada = start_scada(scada_at, err)
+        if audit is None:
+            audit = _open_audit(ap, force, key_path, {**run_info, "run_dir": str(run_dir)})
+    except BaseException:
+        if audit is not None:
+            audit.close("error: the run did not start")
+        if camera_line is not None:
+            camera_line.close()
+        if page is not None:
+            page.stop()
+        stop_scada(scada)
+        remove_if_empty(run_dir)
+        raise
     observers = [o for o in (rec, page and page.observer, scada) if o is not None]
     try:
-        with AuditLog(ap, fsync="background") as audit, plc_actuator(plc_uri, audit, err) as actuator:
+        with audit, plc_actuator(plc_uri, audit, err) as actuator:
             if rec is not None:
                 rec.audit = audit          # the run's audit head goes with its records
             if store is not None:
@@ -239,7 +251,21 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
         scada_state = stop_scada(scada)
     if scada_state is not None:
         summary["scada"] = scada_state
+    summary["model_signature"] = model_signature(model)
     _finish(summary, ap, run_dir, model_path, as_json, rec, page, web, err)
+
+
+def _open_audit(path: Path, force: bool, key_path: str | None, run_info: dict):
+    """The run's audit log, locked (click errors: in use by another run, exists without --force, no folder)."""
+    from foodvision.io.audit import open_audit_log
+    from foodvision.io.lock import LockedError
+    from foodvision.io.signing import KeyFileError
+
+    try:
+        return open_audit_log(path, existing="refuse", force=force, fsync="background",
+                              key=key_path or "default", run_info=run_info)
+    except (LockedError, FileExistsError, FileNotFoundError, KeyFileError, ValueError) as exc:
+        raise click.UsageError(f"--audit: {exc}") from None
 
 
 def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_json: bool, rec, page, web,
@@ -247,9 +273,12 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
     from rich.console import Console
 
     from foodvision.io.atomic import atomic_write_json
+    from foodvision.io.audit import verify_audit_log
     from foodvision.sorter.dashboard import accounting_table
 
+    check = verify_audit_log(ap)
     summary["audit_log"] = str(ap)
+    summary["audit"] = {"path": str(ap), **check.to_dict()}     # its head: the link to this run's records
     summary["run_dir"] = str(run_dir)
     summary["model"] = str(model_path) if model_path else "default"
     if rec is not None:
@@ -270,6 +299,9 @@ def _finish(summary: dict, ap: Path, run_dir: Path, model_path: str | None, as_j
         out.print(f"summary:   {run_dir / 'summary.json'}")
         if rec is not None:
             out.print(records_line(summary["records"]))
+    if not check.ok:
+        err.print(f"[red]error:[/red] the audit log {ap} does not verify: line {check.first_bad_line}: {check.reason}")
+        sys.exit(1)
     sys.exit(0)
 
 

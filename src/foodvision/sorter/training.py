@@ -250,8 +250,9 @@ def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_f
     path = folder / f"sorter-default-{_key(n_fragments, seed, n_features)}.skops"
     if path.exists():
         try:
-            return WalnutModel.load(path), path
-        except Exception as exc:  # noqa: BLE001 - a broken cache is retrained, never trusted
+            # signed by the local key, or retrained: a cached file is not trusted for what it says it is
+            return WalnutModel.load(path, require_signature=True), path
+        except Exception as exc:  # noqa: BLE001 - a broken or unsigned cache is retrained, never trusted
             _log.warning("cached model %s is unreadable (%s: %s): retraining", path, type(exc).__name__, exc)
             if log:
                 log(f"cached model {path} is unreadable ({exc}); retraining")
@@ -260,5 +261,5 @@ def default_model(seed: int = 0, n_fragments: int = DEFAULT_TRAIN_FRAGMENTS, n_f
         log(f"training the default model ({n_fragments} fragments on the simulated line, seed {seed}); "
             f"cached at {path}")
     model = train_default_model(n_fragments, seed, n_features, progress=progress)
-    model.save(path, overwrite=True)     # atomic: a crash never leaves a torn cache file
-    return WalnutModel.load(path), path
+    model.save(path, overwrite=True)     # atomic: a crash never leaves a torn cache file; signed by the local key
+    return WalnutModel.load(path, require_signature=True), path

@@ -20,6 +20,7 @@ import click
 from foodvision._progress import Progress
 from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.io.atomic import json_default
+from foodvision.io.cli import key_option, trust_options
 
 
 def _echo_json(obj: Any) -> None:
@@ -45,6 +46,27 @@ def _progress(description: str, total: int, quiet: bool) -> Iterator[Progress]:
             prog.update(task, completed=done, total=total)
 
         yield update
+
+
+def load_trusted_model(path: str, *, allow_unsigned: bool = False, trusted_keys: tuple[str, ...] = (),
+                       key_path: str | None = None, param_hint: str = "MODEL"):
+    """Load a model for use: refuse one that is unsigned, wrongly signed or signed by an untrusted key unless
+    ``allow_unsigned`` (a click error naming ``param_hint``); ``model.signer`` / ``signature_status`` say what was
+    found."""
+    from foodvision.io.cli import trusted_key_list
+    from foodvision.walnut.model import WalnutModel
+
+    keys = trusted_key_list(trusted_keys, key_path)
+    try:
+        return WalnutModel.load(path, require_signature=not allow_unsigned, trusted_keys=keys)
+    except (ValueError, FileNotFoundError) as exc:
+        raise click.BadParameter(str(exc), param_hint=param_hint) from None
+
+
+def model_signature(model) -> dict[str, Any]:
+    """What a run summary records of its model's signature."""
+    return {"signer": model.signer, "signer_public_key": model.signer_public_key,
+            "signature": model.signature_status}
 
 
 def _fail(msg: str) -> None:
@@ -202,8 +224,10 @@ def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_fami
               help="Feature extraction workers.")
 @click.option("--force", is_flag=True, help="Replace an existing model file.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout, no progress bar.")
-def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: bool, as_json: bool) -> None:
-    """Train a shell/meat model on a dataset folder and save it (versioned, safe skops file)."""
+@key_option
+def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: bool, as_json: bool,
+          key_path: str | None = None) -> None:
+    """Train a shell/meat model on a dataset folder and save it (versioned, safe skops file, signed)."""
     from foodvision.walnut.model import train_model
 
     if Path(out).exists() and not force:
@@ -213,10 +237,14 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
     try:
         model = train_model(F, ds.labels, n_features=n_features, seed=seed, mm_per_px=ds.mm_per_px,
                             metadata={"dataset": str(ds.root), "dataset_counts": ds.counts()})
-        model.save(out, overwrite=force)
+        model.save(out, overwrite=force, key=key_path or "default")
     except (ValueError, FileExistsError) as exc:
         _fail(str(exc))
-    summary = {"model": str(out), "sha256": model.sha256, "feature_names": list(model.feature_names),
+    from foodvision.io.signing import default_key_path, fingerprint, public_key_hex, resolve_key
+
+    signer = fingerprint(public_key_hex(resolve_key(key_path or "default")[0]))
+    summary = {"model": str(out), "sha256": model.sha256, "signer": signer,
+               "key": str(key_path or default_key_path()), "feature_names": list(model.feature_names),
                "C": model.metadata["C"], "gamma": model.metadata["gamma"],
                "cv_accuracy": model.metadata["cv_accuracy"], "oof_accuracy": model.metadata["oof_accuracy"],
                "n_samples": model.metadata["n_samples"],
@@ -224,7 +252,8 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
     if as_json:
         _echo_json(summary)
     else:
-        click.echo(f"model {out} (sha256 {model.sha256[:16]}...): features {', '.join(model.feature_names)}; "
+        click.echo(f"model {out} (sha256 {model.sha256[:16]}..., signed by {signer}): "
+                   f"features {', '.join(model.feature_names)}; "
                    f"out-of-fold accuracy {100 * summary['oof_accuracy']:.2f} %")
 
 
@@ -235,23 +264,22 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
 @click.option("--shell-recall", type=click.FloatRange(0.0, 1.0, min_open=True), default=None,
               help="Choose the threshold for this out-of-fold shell recall instead.")
 @click.option("--json", "as_json", is_flag=True, help="Print results as JSON on stdout, no progress bar.")
+@trust_options
 def classify(model_path: str, images: tuple[str, ...], threshold: float | None, shell_recall: float | None,
-             as_json: bool) -> None:
+             as_json: bool, allow_unsigned: bool = False, trusted_keys: tuple[str, ...] = ()) -> None:
     """Classify backlit fragment images (largest fragment of each) with a trained model.
 
     An image that cannot be read or holds no fragment is reported (status
     "error") and the others are still classified; the exit code is then 1.
     """
     from foodvision.walnut.dataset import DatasetError, read_image
-    from foodvision.walnut.model import WalnutModel
     from foodvision.walnut.segmentation import segment_fragments
 
     if threshold is not None and shell_recall is not None:
         _fail("give --threshold or --shell-recall, not both")
-    try:
-        model = WalnutModel.load(model_path)
-    except (ValueError, FileNotFoundError) as exc:
-        _fail(str(exc))
+    model = load_trusted_model(model_path, allow_unsigned=allow_unsigned, trusted_keys=trusted_keys)
+    if model.signature_status != "valid":
+        click.echo(f"warning: model {model_path} signature {model.signature_status} (--allow-unsigned)", err=True)
     thr = 0.0 if threshold is None else float(threshold)
     if shell_recall is not None:
         thr = model.threshold_for_shell_recall(shell_recall)
@@ -272,7 +300,8 @@ def classify(model_path: str, images: tuple[str, ...], threshold: float | None, 
             adv(len(results), len(images))
     n_err = sum(r["status"] != "ok" for r in results)
     if as_json:
-        _echo_json({"model": model_path, "model_sha256": model.sha256, "threshold": thr,
+        _echo_json({"model": model_path, "model_sha256": model.sha256, "model_signature": model_signature(model),
+                    "threshold": thr,
                     "feature_names": list(model.feature_names), "results": results, "errors": n_err})
     else:
         for r in results:

@@ -24,6 +24,15 @@ same hash), and readers that do not know the key ignore it.
 :attr:`WalnutModel.sha256` is a hash of the model's content (names,
 parameters and arrays in a canonical byte layout), identical before saving and
 after loading, for audit logs.
+
+Signature: :meth:`WalnutModel.save` signs the content hash with the writer's
+Ed25519 key (:mod:`foodvision.io.signing`; ``--key``, ``$FOODVISION_KEY`` or
+``~/.config/foodvision/signing.key``) and records the signature and the
+signer's public key (keys ``"signature"``, ``"signer_public_key"``).  The hash
+check alone only catches damage: an edited model whose hash was recomputed
+passes it, but not the signature check of :meth:`WalnutModel.load` with
+``require_signature=True`` against a trusted key (what ``walnut classify`` and
+``walnut sort`` do unless ``--allow-unsigned``).
 """
 
 from __future__ import annotations
@@ -53,6 +62,9 @@ __all__ = ["WalnutModel", "train_model", "TRUSTED_TYPES", "MODEL_FORMAT", "MODEL
 MODEL_FORMAT = "foodvision.walnut.model"
 #: 2: the file records its content hash (``sha256``), checked on loading (1 did not).
 MODEL_FORMAT_VERSION = 2
+
+#: Domain label of a model's signature (what is signed: ``"foodvision-model-v1\\n" + sha256``).
+SIGNATURE_DOMAIN = "foodvision-model-v1"
 
 #: The only types a model file may contain (every node of its skops schema is checked).
 TRUSTED_TYPES: list[str] = [
@@ -196,6 +208,18 @@ class WalnutModel:
         else:
             self.oof_scores = self.oof_labels = None
         self._sha: str | None = None
+        #: signer's public key (hex) of the file this model was loaded from (None: unsigned or not loaded)
+        self.signer_public_key: str | None = None
+        #: "unsigned", "valid" (by a trusted key), "self-consistent" (no trusted key checked), "untrusted",
+        #: "invalid" (the signature does not match the content: an edited model) or None (not loaded)
+        self.signature_status: str | None = None
+
+    @property
+    def signer(self) -> str | None:
+        """Fingerprint of the key that signed the loaded file (:func:`foodvision.io.signing.fingerprint`)."""
+        from foodvision.io.signing import fingerprint
+
+        return fingerprint(self.signer_public_key) if self.signer_public_key else None
 
     # ------------------------------------------------------------------ scoring
     @property
@@ -390,13 +414,17 @@ class WalnutModel:
             self._sha = h.hexdigest()
         return self._sha
 
-    def save(self, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
-        """Write the model to a skops file atomically (error if it exists unless ``overwrite``).
+    def save(self, path: str | os.PathLike, *, overwrite: bool = False, key: Any = "default") -> Path:
+        """Write the model to a skops file atomically (error if it exists unless ``overwrite``), signed.
 
         Parameters
         ----------
         path : path-like
         overwrite : bool
+        key : "default", path-like, Ed25519PrivateKey or None
+            Signing key (:func:`foodvision.io.signing.resolve_key`): ``"default"``
+            is ``$FOODVISION_KEY`` or ``~/.config/foodvision/signing.key``,
+            created (0600) on first use; None writes an unsigned file.
 
         Returns
         -------
@@ -410,11 +438,30 @@ class WalnutModel:
         """
         import skops.io as sio
 
-        return atomic_write_bytes(path, sio.dumps(self._state()), overwrite=overwrite)
+        from foodvision.io import signing
+
+        state = self._state()
+        k, _ = signing.resolve_key(key)
+        if k is not None:
+            state["signature"] = signing.sign_digest(k, SIGNATURE_DOMAIN, self.sha256)
+            state["signer_public_key"] = signing.public_key_hex(k)
+        return atomic_write_bytes(path, sio.dumps(state), overwrite=overwrite)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> WalnutModel:
+    def load(cls, path: str | os.PathLike, *, require_signature: bool = False,
+             trusted_keys: Sequence[str] | None = None) -> WalnutModel:
         """Read a model written by :meth:`save`, trusting only :data:`TRUSTED_TYPES`.
+
+        Parameters
+        ----------
+        path : path-like
+        require_signature : bool
+            Refuse a model that is unsigned, whose signature does not match its
+            content, or that is signed by a key outside ``trusted_keys``.  False
+            (default): load it and say what was found in :attr:`signature_status`.
+        trusted_keys : sequence of str, optional
+            Public keys (hex) to trust; default the local signing key's public
+            half (:func:`foodvision.io.signing.local_trusted_keys`).
 
         Raises
         ------
@@ -422,7 +469,8 @@ class WalnutModel:
             Missing file; not a model file; another format version; a type in
             the file outside the trusted list (the file is not loaded); a
             damaged member; content that does not match the SHA-256 recorded
-            at saving (:attr:`sha256`: an edited or corrupted file).
+            at saving (:attr:`sha256`: an edited or corrupted file); with
+            ``require_signature``, a missing, wrong or untrusted signature.
         """
         import skops.io as sio
 
@@ -463,7 +511,32 @@ class WalnutModel:
         if recorded != actual:
             raise ValueError(f"'{path}' has been altered or damaged: its content hashes to {actual[:16]}..., "
                              f"not the recorded {str(recorded)[:16]}...; retrain it or restore the original")
+        model._check_signature(path, state, require_signature, trusted_keys)
         return model
+
+    def _check_signature(self, path: Path, state: dict, require: bool, trusted: Sequence[str] | None) -> None:
+        from foodvision.io import signing
+
+        sig, pub = state.get("signature"), state.get("signer_public_key")
+        if not isinstance(sig, str) or not isinstance(pub, str):
+            self.signature_status = "unsigned"
+        else:
+            self.signer_public_key = pub
+            if not signing.check_digest_signature(pub, sig, SIGNATURE_DOMAIN, self.sha256):
+                self.signature_status = "invalid"
+            elif trusted is None and not require:
+                self.signature_status = "self-consistent"
+            else:
+                keys = {k.lower() for k in (signing.local_trusted_keys() if trusted is None else trusted)}
+                self.signature_status = "valid" if pub.lower() in keys else "untrusted"
+        if not require or self.signature_status == "valid":
+            return
+        why = {"unsigned": "it is not signed (a model written before signing, or its signature was removed)",
+               "invalid": "its signature does not match its content (the model was edited and its hash recomputed)",
+               "untrusted": f"it is signed by key {self.signer}, which is not trusted here (pass that key's "
+                            "public file with --trusted-key if you trust it)"}[self.signature_status]
+        raise ValueError(f"refusing model '{path}': {why}; retrain it with `foodvision walnut train`, or pass "
+                         "--allow-unsigned to use it anyway")
 
     def __repr__(self) -> str:
         gamma = self.svc.gamma if self.gamma is None else format(self.gamma, ".4g")

@@ -7,6 +7,9 @@ import sys
 
 import click
 
+from foodvision.io.audit import AuditVerificationError
+from foodvision.io.cli import key_option
+from foodvision.io.lock import LockedError
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
@@ -77,8 +80,10 @@ def inspection_options(f):
               help="With --plc: serve a PLC simulator at URI in this process, its encoder driven by the recording.")
 @scada_option
 @serve_options
+@key_option
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None, **web):
+            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None,
+            key_path=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -102,7 +107,8 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             obs = [o for o in (rec, plc_obs, page and page.observer, scada) if o is not None] or None
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
-                                      segment=segment, force=force, report=not no_report, observers=obs)
+                                      segment=segment, force=force, report=not no_report, observers=obs,
+                                      key=key_path or "default")
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -112,17 +118,17 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=obs)
+                                          observers=obs, key=key_path or "default")
             if plc_obs is not None:
                 s["plc"] = plc_obs.summary()
-    except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
+    except (FileExistsError, FileNotFoundError, ValueError, KeyError, LockedError, AuditVerificationError) as exc:
         err.print(f"[red]error:[/red] {exc}")
         if rec is not None:
             rec.close()
         if page is not None:
             page.stop()
         stop_scada(scada)
-        sys.exit(2)
+        sys.exit(1 if isinstance(exc, AuditVerificationError) else 2)
     if rec is not None:
         s["records"] = rec.close()
     if scada is not None:

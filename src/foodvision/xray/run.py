@@ -9,7 +9,8 @@ from typing import Any
 
 from foodvision._progress import Progress
 from foodvision.io.atomic import atomic_write_json
-from foodvision.io.audit import AuditLog, verify_audit_log
+from foodvision.io.audit import AuditVerificationError, open_audit_log, verify_audit_log
+from foodvision.io.lock import WriterLock
 from foodvision.io.observers import ObserverSet
 from foodvision.xray.pipeline import Inspector, InspectorConfig
 from foodvision.xray.range import RangeMapper, SheetRegistration, load_rig_luts, read_rig_json
@@ -90,7 +91,7 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress: Progress | None = None, report: bool = True, block: int = 256,
-                      sheet_delay: bool = True, observers: Any = None) -> dict[str, Any]:
+                      sheet_delay: bool = True, observers: Any = None, key: Any = "default") -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -102,7 +103,14 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     out : path-like, optional
         Output folder (audit log, crops, ``inspection.json``, report); default
         ``<recording>-inspection``.  An existing folder holding results is an
-        error unless ``force``.
+        error unless ``force``.  Every input is read and checked before the
+        folder is touched; one inspection writes a folder at a time
+        (``inspection.json.lock``, naming its holder); its ``audit.jsonl`` is
+        never deleted: a rerun (after a killed run, or with ``force``) appends
+        a new signed run to it, so every earlier record is kept (a broken log
+        is moved aside under ``force``).
+    key : "default", path-like or None
+        Signing key of the audit log (:class:`foodvision.io.audit.AuditLog`).
     config : InspectorConfig, optional
     belt_speed_m_s : float
         Line speed for the real-time factor (0.42 m/s = 25 m/min).
@@ -123,24 +131,20 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     -------
     dict
         The ``rig inspect --json`` document (see ``docs/inspection.md``).
+
+    Raises
+    ------
+    foodvision.io.lock.LockedError
+        Another inspection writes the folder.
+    foodvision.io.audit.AuditVerificationError
+        The audit log does not verify after the run (the results are written, with ``audit.ok`` false).
     """
-    from foodvision.xray.evaluate import evaluate, load_truth
 
     rec = Path(recording)
     seg = open_fillet_pass(rec, segment)
     # read once, and before the output folder is touched (a bad rig file deletes no old audit log):
     # the LUTs and the belt geometry below come from this dict
     rig = read_rig_json(rig_json)
-    out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
-    result_file = out / "inspection.json"
-    if result_file.exists() and not force:
-        raise FileExistsError(f"'{result_file}' exists: pass --force to replace the results, or choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    audit_path = out / "audit.jsonl"
-    if audit_path.exists():
-        if not force:
-            raise FileExistsError(f"audit log '{audit_path}' exists: pass --force to start a new one")
-        audit_path.unlink()
     luts, info = load_rig_luts(rig, sheet_delay=sheet_delay)
     mapper = RangeMapper(luts, info["n_pixels"], tick_offsets=info["tick_offsets"])
     lo, hi = mapper.tick_offset_range
@@ -152,6 +156,25 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     pix = belt_pixel_mm(rig["xray"])
     dark, bright = seg.xray_references()
     cfg = config or InspectorConfig(save_crops="all")
+    # every input is read: now the output folder (locked, results refused without force, log continued)
+    out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
+    result_file = out / "inspection.json"
+    if result_file.exists() and not force:
+        raise FileExistsError(f"'{result_file}' exists: pass --force to replace the results, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    with WriterLock(result_file, "inspection folder"):
+        if result_file.exists() and not force:   # finished by another inspection while we started
+            raise FileExistsError(f"'{result_file}' exists: pass --force to replace the results, or choose "
+                                  "another --out")
+        return _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, bright, cfg, out,
+                        result_file, force, progress, report, block, belt_speed_m_s, observers, key)
+
+
+def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, bright, cfg, out, result_file, force,
+             progress, report, block, belt_speed_m_s, observers, key) -> dict[str, Any]:
+    from foodvision.xray.evaluate import evaluate, load_truth
+
+    audit_path = out / "audit.jsonl"
     products = []
     obs = ObserverSet(observers)
     obs.run_start({"line": "poultry", "recording": str(rec), "n_ticks": seg.n_ticks, "pitch_mm": pitch,
@@ -159,7 +182,9 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                    "crops_dir": str(out / "crops")})
     logger.info("inspecting %s (%d ticks, sheet delay %s) into %s", rec, seg.n_ticks,
                 "applied" if reg is not None else "not applied", out)
-    with AuditLog(audit_path, fsync=False) as audit:
+    with open_audit_log(audit_path, existing="append", force=force, fsync=False, key=key,
+                        run_info={"command": "rig inspect", "recording": str(rec), "rig_sha256": rig.get("sha256"),
+                                  "n_ticks": seg.n_ticks}) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
                          crops_dir=out / "crops")
         t0 = time.perf_counter()
@@ -174,6 +199,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                             "rejected": sum(q["decision"] == "reject" for q in products),
                             "tick": int(p["ticks"][1]), "n_ticks": seg.n_ticks})
         wall = time.perf_counter() - t0
+    run_records = audit.run_records
     check = verify_audit_log(audit_path)
     logger.info("%d products, %d rejected, in %.1f s; audit log ok: %s", len(products),
                 sum(p["decision"] == "reject" for p in products), wall, check.ok)
@@ -190,7 +216,10 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                                         "scale": insp.mapping.scale_} if insp.mapping is not None else None,
                                "psf_sigma_px": insp.psf_sigma_px, "lut_cameras": info.get("ccd_source"),
                                "laser_sheet": info.get("laser_sheet"), "sheet_delay": delay,
-                               "audit": {"path": str(audit_path), **check.to_dict()}, "output": str(out)}
+                               "audit": {"path": str(audit_path), **check.to_dict(), "run_records": run_records,
+                                         "previous_run": audit.previous_run,
+                                         "moved_aside": str(audit.moved_aside) if audit.moved_aside else None},
+                               "output": str(out)}
     truth = None
     try:
         truth = load_truth(rec)
@@ -221,4 +250,8 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     summary = _finite(summary)
     atomic_write_json(result_file, summary, overwrite=True)
     obs.run_end(summary)
+    if not check.ok:
+        raise AuditVerificationError(f"the audit log {audit_path} does not verify after the run: line "
+                                     f"{check.first_bad_line}: {check.reason} (results written to {out}, marked "
+                                     "audit.ok false)")
     return summary
