@@ -21,14 +21,10 @@ for _sub in sorted(p for p in _TESTS.iterdir() if p.is_dir() and not p.name.star
 #: tests/data with their sources and licences (tests/data/README.md).
 DATA = _TESTS / "data"
 
-# Audit logs and model files are signed (foodvision.io.signing): the suite signs with a key of its own,
-# created on first use in a temporary folder, never with the user's ~/.config/foodvision/signing.key.
-# Subprocesses started by tests inherit it.
-import atexit  # noqa: E402
+# Audit logs and model files are signed (foodvision.io.signing): the suite signs with a test key of its own
+# (created on first use, kept in the system's temporary folder so that models cached between test runs stay
+# trusted), never with the user's ~/.config/foodvision/signing.key.  Subprocesses started by tests inherit it.
 import os  # noqa: E402
-import shutil  # noqa: E402
 import tempfile  # noqa: E402
 
-_KEY_DIR = tempfile.mkdtemp(prefix="foodvision-test-key-")
-atexit.register(shutil.rmtree, _KEY_DIR, True)
-os.environ["FOODVISION_KEY"] = str(Path(_KEY_DIR) / "signing.key")
+os.environ["FOODVISION_KEY"] = str(Path(tempfile.gettempdir()) / f"foodvision-test-key-{os.getuid()}" / "signing.key")

@@ -105,7 +105,12 @@ def test_every_fsync_policy_writes_the_same_chain(tmp_path, fsync, mode):
     with AuditLog(ref) as log:
         log.extend([{"tick": i} for i in range(3)])
         log.append({"tick": 3})
-    assert p.read_bytes() == ref.read_bytes()
+    # the same data records (the signed run markers carry their time, so only they may differ)
+    def data(path):
+        return [{k: v for k, v in json.loads(ln).items() if k not in ("prev", "hash", "sig")}
+                for ln in path.read_text().splitlines() if '"_audit"' not in ln]
+
+    assert data(p) == data(ref) and len(data(p)) == 4
     ref.unlink()
 
 

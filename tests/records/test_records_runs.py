@@ -5,7 +5,7 @@ import json
 import sqlalchemy as sa
 from threadpoolctl import threadpool_limits
 
-from foodvision.io.audit import AuditLog
+from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.io.observers import LineObserver
 from foodvision.records.database import create_engine
 from foodvision.records.observer import RecordsObserver
@@ -57,7 +57,7 @@ def test_a_simulated_sort_is_recorded_exactly(model, pg_url, tmp_path):
     assert len(rows) == summary["fragments"]
     assert (run["line"], run["line_id"], run["lot_id"], run["product_code"]) == ("walnut", "W1", "LOT-7", "HALVES")
     assert run["model_sha256"] == summary["model_sha256"]
-    assert run["audit_head"] == AuditLog(ap).head
+    assert run["audit_head"] == verify_audit_log(ap).data_head   # the head before the run end
     assert run["ended_ms"] >= run["started_ms"] and run["records_spooled"] == 0
     assert run["summary"]["fragments"] == summary["fragments"]
     assert all(r["latency_ms"] is not None for r in rows)

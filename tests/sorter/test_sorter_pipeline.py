@@ -71,7 +71,7 @@ def test_too_small_fragment_is_rejected(model, tmp_path):
         s = _sorter(model, audit=log)
         cmds = _run(s, img)
     recs = [json.loads(x) for x in (tmp_path / "a.jsonl").read_text().splitlines()]
-    dec = [r for r in recs if r["type"] == "decision"]
+    dec = [r for r in recs if r.get("type") == "decision"]
     assert len(dec) == 1 and dec[0]["decision"] == "reject" and dec[0]["reason"] == "too_small"
     assert dec[0]["score"] is None and len(cmds) == 1 and cmds[0].reason == "too_small"
 
@@ -120,7 +120,7 @@ def test_bad_block_fires_the_whole_bank(model, tmp_path):
     assert (c.nozzle0, c.nozzle1) == (0, 63)
     assert c.open_tick <= 3 * 128 + 750 - 50 and c.close_tick >= 4 * 128 - 1 + 750 - 50
     recs = [json.loads(x) for x in (tmp_path / "a.jsonl").read_text().splitlines()]
-    assert [r["type"] for r in recs].count("region_reject") == 1
+    assert [r.get("type") for r in recs].count("region_reject") == 1
 
 
 @pytest.mark.parametrize("policy", ["reject", "accept"])
@@ -189,7 +189,7 @@ def test_every_decision_is_logged_and_tampering_is_detected(model, tmp_path):
     assert res.ok
     lines = p.read_text().splitlines()
     recs = [json.loads(x) for x in lines]
-    dec = [r for r in recs if r["type"] == "decision"]
+    dec = [r for r in recs if r.get("type") == "decision"]
     assert len(dec) == summary["decisions_logged"] == summary["fragments"] > 20
     for r in dec:
         for k in ("fragment_id", "tick", "position", "score", "decision", "model_sha256", "reason"):

@@ -67,12 +67,12 @@ def test_audit_log_records_rejects_and_verifies(small_pass, mapper, rig, tmp_pat
         insp, res = _run(mapper, lay, blocks, rig, audit=log, crops_dir=tmp_path / "crops")
     v = verify_audit_log(path)
     assert v.ok and v.n_records == sum(r["decision"] == "reject" for r in res) >= 1
-    rec = json.loads(path.read_text().splitlines()[0])
+    rec = json.loads(path.read_text().splitlines()[1])       # line 1: the signed run start
     for k in ("tick", "position_mm", "detections", "crop"):
         assert k in rec
     assert (tmp_path / "crops" / rec["crop"]).exists()
     lines = path.read_text().splitlines()
-    lines[0] = lines[0].replace('"reject"', '"accept"')
+    lines[1] = lines[1].replace('"reject"', '"accept"')
     path.write_text("\n".join(lines) + "\n")
     assert not verify_audit_log(path).ok
 

@@ -400,8 +400,9 @@ def open_audit_log(path: str | os.PathLike, *, existing: str = "append", force: 
     existing : {"append", "refuse"}
         What an existing non-empty log gets: ``"append"`` continues it with a
         new run (a rerun after a killed run keeps every earlier record);
-        ``"refuse"`` raises :class:`FileExistsError` unless ``force``, which
-        moves it aside (:func:`move_aside`).  A broken existing log (torn tail
+        ``"refuse"`` raises :class:`FileExistsError` for any existing file
+        (an empty one too) unless ``force``, which moves it aside
+        (:func:`move_aside`).  In ``"append"`` mode an empty file is a new log.  A broken existing log (torn tail
         of a power failure, an edited line) is moved aside under ``force`` and
         refused without it, in both modes.
     force : bool
@@ -430,11 +431,12 @@ def open_audit_log(path: str | os.PathLike, *, existing: str = "append", force: 
     lock = WriterLock(path, "audit log").acquire()
     moved = None
     try:
-        if path.exists() and path.stat().st_size > 0:
-            check = verify_audit_log(path, live=True, allow_unsigned=True, public_keys=[])
-            if not check.ok or existing == "refuse":
+        if path.exists() and (path.stat().st_size > 0 or existing == "refuse"):
+            check = (verify_audit_log(path, live=True, allow_unsigned=True, public_keys=[])
+                     if path.stat().st_size > 0 else None)
+            if check is None or not check.ok or existing == "refuse":
                 if not force:
-                    if not check.ok:
+                    if check is not None and not check.ok:
                         raise ValueError(f"existing audit log '{path}' is broken at line {check.first_bad_line}: "
                                          f"{check.reason}; pass --force to move it aside (it is kept) and start a "
                                          "new one")
