@@ -4,6 +4,7 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from fault_harness import forge_model
 
 from foodvision.cli import main
 
@@ -75,6 +76,15 @@ def test_train_and_classify(data, tmp_path):
     assert r.exit_code == 1
     c = json.loads(r.output)
     assert [x["status"] for x in c["results"]] == ["error", "ok"] and "bad.png" in c["results"][0]["error"]
+    # the model is signed by the trainer's key; an edited one (decision inverted, hash recomputed) is refused
+    assert len(t["signer"]) == 16 and c["model_signature"] == {**c["model_signature"], "signature": "valid",
+                                                               "signer": t["signer"]}
+    forged = forge_model(model, tmp_path / "forged.skops")
+    r = CliRunner().invoke(main, ["walnut", "classify", str(forged), str(shell[0]), "--json"])
+    assert r.exit_code == 2 and "edited" in r.output and "--allow-unsigned" in r.output
+    r = CliRunner().invoke(main, ["walnut", "classify", str(forged), str(shell[0]), "--json", "--allow-unsigned"])
+    assert r.exit_code == 0 and json.loads(r.stdout)["model_signature"]["signature"] == "invalid"
+    assert "signature invalid" in r.stderr
 
 
 def test_evaluate_cv_grids(data):

@@ -2,63 +2,16 @@
 two inspections of one folder never run at once (real processes; kill -9 by pid)."""
 
 import json
-import os
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from fault_harness import patched_run, wait_for
 from threadpoolctl import threadpool_limits
 
 from foodvision.cli import main
 from foodvision.io.audit import verify_audit_log
-
-SRC = str(Path(__file__).resolve().parents[2] / "src")
-
-# runs `foodvision ARGS` with the audit log's writer patched to act after its first reject record is written:
-# "kill" sends SIGKILL to its own pid; "pause" waits (bounded) until the file named by $FV_GO exists
-_PATCHED = """
-import os, signal, sys, time
-from foodvision.io import audit as A
-orig = A.AuditLog.extend
-def extend(self, recs):
-    h = orig(self, recs)
-    if any(r.get("event") == "reject" or r.get("type") == "decision" for r in recs):
-        if os.environ["FV_ACT"] == "kill":
-            os.kill(os.getpid(), signal.SIGKILL)
-        open(os.environ["FV_READY"], "w").close()
-        for _ in range(1200):
-            if os.path.exists(os.environ["FV_GO"]):
-                break
-            time.sleep(0.1)
-        A.AuditLog.extend = orig
-    return h
-A.AuditLog.extend = extend
-from foodvision.cli import main
-main(sys.argv[1:], prog_name="foodvision")
-"""
-
-
-def patched_run(args, act, tmp_path):
-    """Start ``foodvision ARGS`` in a real process whose audit writer kills or pauses itself after the
-    first decision record (see _PATCHED); return the process and the (ready, go) flag files."""
-    ready, go = tmp_path / f"ready-{act}", tmp_path / f"go-{act}"
-    env = {**os.environ, "PYTHONPATH": SRC, "FV_ACT": act, "FV_READY": str(ready), "FV_GO": str(go)}
-    proc = subprocess.Popen([sys.executable, "-c", _PATCHED, *map(str, args)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return proc, ready, go
-
-
-def wait_for(path, proc, timeout=600):
-    for _ in range(int(timeout / 0.1)):
-        if Path(path).exists():
-            return
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.1)
-    raise AssertionError(f"{path} did not appear")
 
 
 @pytest.fixture(scope="module")
@@ -146,9 +99,10 @@ def test_two_inspections_of_one_folder_do_not_run_at_once(fillet_rec, tmp_path):
     try:
         wait_for(ready, proc)
         r = _inspect(rec, rig, out, code=2)
-        assert f"pid {proc.pid}" in r.output and "another process" in r.output
+        msg = " ".join(r.output.split())
+        assert f"pid {proc.pid}" in msg and "another process" in msg
         r = _inspect(rec, rig, out, "--force", code=2)         # --force does not break a live writer's lock
-        assert f"pid {proc.pid}" in r.output
+        assert f"pid {proc.pid}" in " ".join(r.output.split())
     finally:
         go.touch()
         stdout, stderr = proc.communicate(timeout=900)
@@ -171,5 +125,5 @@ def test_inspection_whose_log_does_not_verify_exits_nonzero(fillet_rec, tmp_path
 
     monkeypatch.setattr(run, "verify_audit_log", cut_then_verify)
     r = _inspect(rec, rig, tmp_path / "o", code=1)
-    assert "does not verify" in r.output
+    assert "does not verify" in " ".join(r.output.split())
     assert json.loads((tmp_path / "o" / "inspection.json").read_text())["audit"]["ok"] is False

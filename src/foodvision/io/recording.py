@@ -242,7 +242,11 @@ class RecordingWriter:
         if not parent.exists():
             raise FileNotFoundError(f"folder '{parent}' for recording '{self.path.name}' does not exist")
         self.overwrite = overwrite
+        #: hidden partial folders of writers of this recording that died (killed), removed on this start
+        self.removed_stale = remove_stale_partials(self.path)
         self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=parent))
+        os.chmod(self.tmp, 0o777 & ~_umask())
+        (self.tmp / _OWNER_FILE).write_text(json.dumps(_owner()) + "\n")
         self.manifest: dict[str, Any] = {"format": RECORDING_FORMAT, "format_version": RECORDING_VERSION,
                                          "rig": rig, "calibration_model": model, "segments": []}
         self._open: SegmentWriter | None = None
@@ -291,6 +295,7 @@ class RecordingWriter:
         if self.closed:
             return self.path
         self._close_segment()
+        (self.tmp / _OWNER_FILE).unlink(missing_ok=True)
         atomic_write_json(self.tmp / "manifest.json", self.manifest)
         if self.path.exists():
             if not self.overwrite:
@@ -308,10 +313,13 @@ class RecordingWriter:
         return self.path
 
     def abort(self) -> None:
-        """Discard everything written so far."""
+        """Discard everything written so far (also when closing the open files fails, e.g. on a full disk)."""
+        import contextlib
+
         if self._open is not None:
             for tw in self._open._tw.values():
-                tw.close()
+                with contextlib.suppress(Exception):
+                    tw.close()
             self._open = None
         shutil.rmtree(self.tmp, ignore_errors=True)
         self.closed = True
@@ -324,6 +332,52 @@ class RecordingWriter:
             self.close()
         else:
             self.abort()
+
+
+_OWNER_FILE = ".writer.json"
+
+
+def _umask() -> int:
+    from foodvision.io.atomic import default_file_mode
+
+    return 0o666 & ~default_file_mode()
+
+
+def _owner() -> dict[str, Any]:
+    import socket
+    import time
+
+    return {"pid": os.getpid(), "host": socket.gethostname(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def remove_stale_partials(path: str | os.PathLike) -> list[Path]:
+    """Remove the hidden ``.REC.*.partial`` folders beside ``path`` left by writers that died; return them.
+
+    A partial folder names its writer (``.writer.json``: pid, host, start time); it is removed only if
+    that writer ran on this host and its process is gone.  Each removal is logged at WARNING.  A partial
+    folder without that file (written before it existed) or of a live writer is left alone.
+    """
+    import logging
+    import socket
+
+    from foodvision.io.lock import pid_alive
+
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    removed = []
+    for d in sorted(parent.glob(f".{path.name}.*.partial")):
+        try:
+            owner = json.loads((d / _OWNER_FILE).read_text())
+            pid, host = int(owner["pid"]), owner["host"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if host != socket.gethostname() or pid_alive(pid):
+            continue
+        shutil.rmtree(d, ignore_errors=True)
+        logging.getLogger(__name__).warning("removed '%s', the partial recording of a writer that died (pid %d "
+                                            "on %s, started %s)", d, pid, host, owner.get("started", "?"))
+        removed.append(d)
+    return removed
 
 
 # ============================================================================= reading

@@ -94,6 +94,7 @@ def synth(out: str, seed: int, difficulty: float, scale: float, min_size_mm: flo
           mm_per_px: float, illumination: float, motion_blur_px: float, force: bool, as_json: bool) -> None:
     """Generate a synthetic backlit walnut dataset (PNG + labels.csv + dataset.json)."""
     from foodvision.sim.walnut import DEFAULT_COUNTS, GENERATOR_VERSION, GeneratorConfig
+    from foodvision.io.lock import LockedError
     from foodvision.walnut.dataset import write_dataset
 
     if max_size_mm < min_size_mm:
@@ -105,7 +106,7 @@ def synth(out: str, seed: int, difficulty: float, scale: float, min_size_mm: flo
     try:
         with _progress("rendering fragments", sum(counts.values()), as_json) as adv:
             ds = write_dataset(out, seed, cfg, overwrite=force, progress=adv)
-    except FileExistsError as exc:
+    except (FileExistsError, LockedError) as exc:
         _fail(str(exc))
     summary = {"out": str(Path(out)), "n_images": len(ds), "counts": ds.counts(), "seed": seed,
                "mm_per_px": mm_per_px, "generator_version": GENERATOR_VERSION, "difficulty": difficulty,

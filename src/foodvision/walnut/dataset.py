@@ -399,7 +399,10 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
 
     Images go to ``out/images/NNNN_<subtype>.png``; ``labels.csv`` and
     ``dataset.json`` are written last, atomically.  ``out`` must not exist or
-    be empty unless ``overwrite``.
+    be empty unless ``overwrite``, or hold the partial dataset of a writer that
+    died (images only, no ``labels.csv``, its lock ``labels.csv.lock`` free):
+    that one is written again over, and said so (logged at WARNING).  One
+    writer per folder (:class:`foodvision.io.lock.WriterLock`).
 
     Parameters
     ----------
@@ -416,19 +419,46 @@ def write_dataset(out: str | os.PathLike, seed: int, config: Any = None, *, over
     WalnutDataset
         The written dataset (loaded back from its folder).
     """
-    import cv2
-
-    from foodvision.sim.walnut import (
-        GENERATOR_VERSION,
-        GeneratorConfig,
-        generate_fragments,
-    )
+    from foodvision.io.lock import WriterLock
+    from foodvision.sim.walnut import GeneratorConfig
 
     config = config or GeneratorConfig()
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not overwrite:
+    if out.exists() and any(out.iterdir()) and not overwrite and not _is_partial(out):
         raise FileExistsError(f"'{out}' exists and is not empty: choose another folder or pass overwrite=True "
                               "(--force)")
+    out.mkdir(parents=True, exist_ok=True)
+    with WriterLock(out / LABELS_FILE, "dataset folder") as lock:
+        if not overwrite and any(p.name != LABELS_FILE + ".lock" for p in out.iterdir()):
+            if not _is_partial(out):    # completed by another writer meanwhile
+                raise FileExistsError(f"'{out}' exists and is not empty: choose another folder or pass "
+                                      "overwrite=True (--force)")
+            import logging
+
+            logging.getLogger(__name__).warning(
+                "'%s' holds the partial dataset of an interrupted run%s: writing it again", out,
+                f" (pid {lock.stale.get('pid')}, started {lock.stale.get('started')})" if lock.stale else "")
+            overwrite = True
+        return _write_dataset(out, seed, config, overwrite, progress)
+
+
+def _is_partial(out: Path) -> bool:
+    """``out`` holds only what an interrupted :func:`write_dataset` leaves: ``images/NNNN_*.png`` (and its lock)."""
+    import re
+
+    names = {p.name for p in out.iterdir()}
+    if LABELS_FILE in names or not names <= {"images", SIDECAR_FILE, LABELS_FILE + ".lock"} or \
+            not (out / "images").is_dir():
+        return False
+    pat = re.compile(r"^\.?\d{4}_[a-z_]+\.png(\..*\.tmp)?$")
+    return all(pat.match(p.name) for p in (out / "images").iterdir())
+
+
+def _write_dataset(out: Path, seed: int, config: Any, overwrite: bool, progress: Progress | None) -> WalnutDataset:
+    import cv2
+
+    from foodvision.sim.walnut import GENERATOR_VERSION, generate_fragments
+
     (out / "images").mkdir(parents=True, exist_ok=True)
     total = _n_fragments(config)
     sub2lab = LABEL_OF_SUBTYPE
