@@ -93,8 +93,8 @@ def _fail(msg: str) -> None:
 def synth(out: str, seed: int, difficulty: float, scale: float, min_size_mm: float, max_size_mm: float,
           mm_per_px: float, illumination: float, motion_blur_px: float, force: bool, as_json: bool) -> None:
     """Generate a synthetic backlit walnut dataset (PNG + labels.csv + dataset.json)."""
-    from foodvision.sim.walnut import DEFAULT_COUNTS, GENERATOR_VERSION, GeneratorConfig
     from foodvision.io.lock import LockedError
+    from foodvision.sim.walnut import DEFAULT_COUNTS, GENERATOR_VERSION, GeneratorConfig
     from foodvision.walnut.dataset import write_dataset
 
     if max_size_mm < min_size_mm:
