@@ -231,19 +231,23 @@ def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: b
     """Train a shell/meat model on a dataset folder and save it (versioned, safe skops file, signed)."""
     from foodvision.walnut.model import train_model
 
+    from foodvision.io.signing import KeyFileError, default_key_path, fingerprint, public_key_hex, resolve_key
+
     if Path(out).exists() and not force:
         _fail(f"'{out}' exists: choose another --out or pass --force")
+    try:
+        key, _ = resolve_key(key_path or "default")      # before the work: a bad key file wastes no training
+    except (KeyFileError, OSError) as exc:
+        _fail(f"--key: {exc}")
     ds = _load(data)
     F = _features(ds, n_jobs, as_json)
     try:
         model = train_model(F, ds.labels, n_features=n_features, seed=seed, mm_per_px=ds.mm_per_px,
                             metadata={"dataset": str(ds.root), "dataset_counts": ds.counts()})
-        model.save(out, overwrite=force, key=key_path or "default")
+        model.save(out, overwrite=force, key=key)
     except (ValueError, FileExistsError) as exc:
         _fail(str(exc))
-    from foodvision.io.signing import default_key_path, fingerprint, public_key_hex, resolve_key
-
-    signer = fingerprint(public_key_hex(resolve_key(key_path or "default")[0]))
+    signer = fingerprint(public_key_hex(key))
     summary = {"model": str(out), "sha256": model.sha256, "signer": signer,
                "key": str(key_path or default_key_path()), "feature_names": list(model.feature_names),
                "C": model.metadata["C"], "gamma": model.metadata["gamma"],
