@@ -229,9 +229,8 @@ def evaluate(data: str, trials: int, seed: int, n_jobs: int, n_top: int, no_fami
 def train(data: str, out: str, n_features: int, seed: int, n_jobs: int, force: bool, as_json: bool,
           key_path: str | None = None) -> None:
     """Train a shell/meat model on a dataset folder and save it (versioned, safe skops file, signed)."""
-    from foodvision.walnut.model import train_model
-
     from foodvision.io.signing import KeyFileError, default_key_path, fingerprint, public_key_hex, resolve_key
+    from foodvision.walnut.model import train_model
 
     if Path(out).exists() and not force:
         _fail(f"'{out}' exists: choose another --out or pass --force")
