@@ -244,3 +244,29 @@ def test_writer_lock_names_holder_in_file(tmp_path):
             WriterLock(target).acquire()
     assert not (tmp_path / "out.lock").exists()
     time.sleep(0)
+
+
+def test_open_audit_log_never_deletes(tmp_path):
+    from foodvision.io.audit import open_audit_log
+
+    p = _log(tmp_path / "a.jsonl", n=3)
+    torn = p.read_text()[:-5]                         # a power failure tore the last line
+    p.write_text(torn)
+    for existing in ("append", "refuse"):
+        with pytest.raises(ValueError, match="broken at line"):
+            open_audit_log(p, existing=existing)
+    assert p.read_text() == torn and not (tmp_path / "a.jsonl.lock").exists()
+    with open_audit_log(p, existing="append", force=True) as log:
+        assert log.moved_aside == tmp_path / "a.jsonl.old-001"
+    assert (tmp_path / "a.jsonl.old-001").read_text() == torn and verify_audit_log(p).ok
+    with pytest.raises(FileExistsError, match="--force"):
+        open_audit_log(p, existing="refuse")
+    with open_audit_log(p, existing="append") as log:   # continued: a second run
+        log.append({"tick": 1})
+    assert verify_audit_log(p).runs == 2
+    empty = tmp_path / "empty.jsonl"
+    empty.write_text("")
+    with open_audit_log(empty, existing="append") as log:   # an empty file (a failed start) is a new log
+        assert log.moved_aside is None
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        open_audit_log(tmp_path / "nope" / "a.jsonl")
