@@ -156,6 +156,9 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     pix = belt_pixel_mm(rig["xray"])
     dark, bright = seg.xray_references()
     cfg = config or InspectorConfig(save_crops="all")
+    from foodvision.io.signing import resolve_key
+
+    key, _ = resolve_key(key)          # a bad key file is an input error too
     # every input is read: now the output folder (locked, results refused without force, log continued)
     out = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
     result_file = out / "inspection.json"
