@@ -90,7 +90,9 @@ def _decisions(path):
     out = []
     for line in path.read_text().splitlines():
         r = json.loads(line)
-        for k in ("hash", "prev", "latency_ms"):
+        if "_audit" in r:              # the signed run markers (pid, times) differ from run to run
+            continue
+        for k in ("hash", "prev", "sig", "latency_ms"):
             r.pop(k, None)
         out.append(r)
     return out

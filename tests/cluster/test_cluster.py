@@ -92,6 +92,13 @@ def _comparable(summary):
     return {k: v for k, v in summary.items() if k not in drop}
 
 
+def _records(log):
+    import json
+
+    return [{k: v for k, v in json.loads(ln).items() if k not in ("prev", "hash", "sig")}
+            for ln in log.read_text().splitlines() if '"_audit"' not in ln]
+
+
 def test_archive_inspect_equals_rig_inspect_on_each_recording(client, archive, tmp_path):
     from foodvision.archive import inspect_archive
     from foodvision.xray.run import inspect_recording
@@ -102,10 +109,11 @@ def test_archive_inspect_equals_rig_inspect_on_each_recording(client, archive, t
     for rec, s in zip(recs, doc["recordings"]):
         ref = inspect_recording(rec, rigfile, tmp_path / "ref" / rec.name, report=False)
         assert _comparable(s) == _comparable(ref)
-        for name in ("products.json", "audit.jsonl"):
-            assert (tmp_path / "dist" / rec.name / name).read_bytes() == (tmp_path / "ref" / rec.name / name
-                                                                             ).read_bytes()
-        assert s["audit"]["head"] == ref["audit"]["head"]
+        dist, local = tmp_path / "dist" / rec.name, tmp_path / "ref" / rec.name
+        assert (dist / "products.json").read_bytes() == (local / "products.json").read_bytes()
+        # the same records; the signed run markers around them (pid, host, times) are the run's own
+        assert _records(dist / "audit.jsonl") == _records(local / "audit.jsonl")
+        assert s["audit"]["ok"] and ref["audit"]["ok"] and s["audit"]["records"] == ref["audit"]["records"]
     # merged counts are the pooled counts of the recordings
     n_bone = sum(s["detection"]["bone"]["n"] for s in doc["recordings"])
     assert doc["detection"]["bone"]["n"] == n_bone
