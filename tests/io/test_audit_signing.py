@@ -5,7 +5,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 from click.testing import CliRunner
@@ -243,7 +242,6 @@ def test_writer_lock_names_holder_in_file(tmp_path):
         with pytest.raises(LockedError):    # a second lock in the same process is another open file: refused
             WriterLock(target).acquire()
     assert not (tmp_path / "out.lock").exists()
-    time.sleep(0)
 
 
 def test_open_audit_log_never_deletes(tmp_path):
