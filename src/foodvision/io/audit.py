@@ -102,10 +102,12 @@ def move_aside(path: str | os.PathLike) -> Path:
         if not dest.exists():
             try:
                 os.link(p, dest)        # never replaces an existing file
+                os.unlink(p)
             except FileExistsError:
                 n += 1
                 continue
-            os.unlink(p)
+            except OSError:             # no hard links on this file system: a rename (the name was free)
+                os.rename(p, dest)
             pub = public_key_file(p)
             if pub.exists():
                 os.replace(pub, public_key_file(dest))
