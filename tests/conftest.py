@@ -20,3 +20,11 @@ for _sub in sorted(p for p in _TESTS.iterdir() if p.is_dir() and not p.name.star
 #: Reference data of the suite (Willson's Tsai data, the rotated Brodatz tiles), shipped in
 #: tests/data with their sources and licences (tests/data/README.md).
 DATA = _TESTS / "data"
+
+# Audit logs and model files are signed (foodvision.io.signing): the suite signs with a test key of its own
+# (created on first use, kept in the system's temporary folder so that models cached between test runs stay
+# trusted), never with the user's ~/.config/foodvision/signing.key.  Subprocesses started by tests inherit it.
+import os  # noqa: E402
+import tempfile  # noqa: E402
+
+os.environ["FOODVISION_KEY"] = str(Path(tempfile.gettempdir()) / f"foodvision-test-key-{os.getuid()}" / "signing.key")

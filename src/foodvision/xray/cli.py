@@ -8,6 +8,9 @@ import sys
 import click
 
 from foodvision._cliparams import POSITIVE, RATE
+from foodvision.io.audit import AuditVerificationError
+from foodvision.io.cli import key_option
+from foodvision.io.lock import LockedError
 from foodvision.plc.cli import plc_option, scada_option, start_scada, stop_scada
 from foodvision.records.options import db_options, records_line, records_observer
 from foodvision.web.cli import finish_live, serve_options
@@ -87,9 +90,10 @@ def inspection_options(f):
 @click.option("--line-config", "line_config_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Line configuration file (TOML): the devices of the roles ([cameras.xray], [cameras.A1]...).")
 @serve_options
+@key_option
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
             no_rig_check=False, db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False,
-            scada_at=None, cameras=(), line_config_path=None, **web):
+            scada_at=None, cameras=(), line_config_path=None, key_path=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING (a recording folder or a
     rig shift store of 'foodvision record --simulate rig')."""
     import contextlib
@@ -131,7 +135,7 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             if as_json:
                 s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                       segment=segment, force=force, report=not no_report, observers=obs,
-                                      source=cam_src, rig_check=not no_rig_check)
+                                      source=cam_src, rig_check=not no_rig_check, key=key_path or "default")
             else:
                 with Progress(console=err, transient=True) as prog:
                     task = prog.add_task("inspecting", total=None)
@@ -141,19 +145,20 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
 
                     s = inspect_recording(recording, rig_json, out, config=cfg, belt_speed_m_s=belt_speed,
                                           segment=segment, force=force, progress=cb, report=not no_report,
-                                          observers=obs, source=cam_src, rig_check=not no_rig_check)
+                                          observers=obs, source=cam_src, rig_check=not no_rig_check,
+                                          key=key_path or "default")
             if plc_obs is not None:
                 s["plc"] = plc_obs.summary()
             if cam_src is not None:
                 s["cameras"] = cam_src.summary()
-    except (FileExistsError, FileNotFoundError, ValueError, KeyError) as exc:
+    except (FileExistsError, FileNotFoundError, ValueError, KeyError, LockedError, AuditVerificationError) as exc:
         err.print(f"[red]error:[/red] {exc}")
         if rec is not None:
             rec.close()
         if page is not None:
             page.stop()
         stop_scada(scada)
-        sys.exit(2)
+        sys.exit(1 if isinstance(exc, AuditVerificationError) else 2)
     if rec is not None:
         s["records"] = rec.close()
     if scada is not None:
