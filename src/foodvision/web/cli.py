@@ -41,10 +41,14 @@ def serve_options(f):
 
 
 def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[str, Any] | None = None,
-               echo=None):
-    """Start the live server asked for by the ``--serve`` options (None without ``--serve``).
+               echo=None, preload: tuple[str, ...] = ()):
+    """Start the live page asked for by the ``--serve`` options (None without ``--serve``).
 
-    Its address is printed with ``echo`` (default: to stderr, so that ``--json`` keeps stdout).
+    The page is served by a child process (:class:`~foodvision.web.process.LivePage`): the
+    line's process only pickles its events onto a pipe.  ``preload``: modules of the event
+    objects the child will receive (imported before the run starts, e.g.
+    ``foodvision.sorter.decision``).  Its address is printed with ``echo`` (default: to
+    stderr, so that ``--json`` keeps stdout).
 
     Raises
     ------
@@ -54,14 +58,16 @@ def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[s
     spec = web.get("serve")
     if not spec:
         return None
-    from foodvision.web.server import LiveServer, parse_bind
+    from foodvision.io.sidecar import SidecarError
+    from foodvision.web.process import LivePage
+    from foodvision.web.server import parse_bind
 
     try:
         host, port = parse_bind(spec)
-        live = LiveServer(host, port, public=bool(web.get("serve_public")), token=web.get("serve_token"),
-                          assets=assets, run_id=run_id)
+        live = LivePage(host, port, public=bool(web.get("serve_public")), token=web.get("serve_token"),
+                        assets=assets, run_id=run_id, preload=preload)
         live.start()
-    except (ValueError, ImportError, OSError) as exc:
+    except (ValueError, ImportError, OSError, SidecarError) as exc:
         raise click.UsageError(f"--serve: {exc}") from None
     (echo or (lambda m: click.echo(m, err=True)))(f"live page: {live.url}  (metrics: {live.url.split('?')[0]}metrics)")
     return live

@@ -52,8 +52,12 @@ class WebObserver(LineObserver):
     Channel keys: ``run_start`` (``(generation, meta, t)``), ``status`` (the running
     counters plus ``t``, ``latency_counts``), ``summary`` (the final summary); queued
     events: ``("reject", event, t)`` and, poultry, ``("product", record, t)``.
-    ``t`` is :func:`time.perf_counter` on the line.
+    ``t`` is :func:`time.perf_counter` on the line (:attr:`clock`; in a child process of
+    :mod:`foodvision.io.sidecar`, the time the line sent the event).
     """
+
+    #: the line's time of the current event (replaced by :func:`foodvision.io.sidecar.event_time` in a child)
+    clock = staticmethod(time.perf_counter)
 
     def __init__(self, channel: LossyChannel | None = None, *, run_id: str | None = None) -> None:
         self.channel = channel if channel is not None else LossyChannel(64)
@@ -81,14 +85,14 @@ class WebObserver(LineObserver):
         meta.setdefault("run_id", time.strftime("%Y%m%dT%H%M%S"))
         self.channel.set("summary", None)
         self.channel.set("status", None)
-        t = time.perf_counter()
+        t = self.clock()
         self._last_t = t
         self.channel.set("run_start", (self._gen, meta, t))
         if self._line == "poultry":
             self._lat = [0] * (len(INTERVAL_BOUNDS_S) + 1)
 
     def decisions(self, records: Sequence[Any]) -> None:
-        t = time.perf_counter()
+        t = self.clock()
         if self._line == "poultry":
             for p in records:
                 dec = p.get("decision", "accept")
@@ -111,11 +115,11 @@ class WebObserver(LineObserver):
                     self._lat_sum += ms / 1e3
 
     def reject_image(self, event: dict[str, Any]) -> None:
-        self.channel.put(("reject", event, time.perf_counter()))
+        self.channel.put(("reject", event, self.clock()))
 
     def status(self, state: dict[str, Any]) -> None:
         snap = dict(state)
-        snap["t"] = time.perf_counter()
+        snap["t"] = self.clock()
         snap["latency_counts"] = list(self._lat)
         snap["latency_sum_s"] = self._lat_sum
         if self._line == "poultry":

@@ -24,7 +24,7 @@ from typing import Any
 from foodvision.web.channel import LossyChannel
 from foodvision.web.observer import WebObserver
 
-__all__ = ["LiveServer", "parse_bind", "check_bind", "LOCAL_HOSTS", "TOKEN_ENV", "describe_asset"]
+__all__ = ["LiveServer", "parse_bind", "check_bind", "check_server_args", "LOCAL_HOSTS", "TOKEN_ENV", "describe_asset"]
 
 logger = logging.getLogger(__name__)
 
@@ -128,6 +128,23 @@ def describe_asset(path: str | os.PathLike | None, *, kind: str, sha256: str | N
     return out
 
 
+def check_server_args(host: str, port: int, *, public: bool = False, token: str | None = None,
+                      pump_hz: float = 2.0) -> str | None:
+    """Check the arguments of a live server against the binding rule; return the token to use.
+
+    The token is ``token``, else ``$FOODVISION_WEB_TOKEN`` when ``host`` is not this machine's
+    loopback.  Raises ValueError (the binding rule, a port outside 0..65535, ``pump_hz <= 0``).
+    """
+    if token is None and host not in LOCAL_HOSTS:
+        token = os.environ.get(TOKEN_ENV) or None
+    check_bind(host, public=public, token=token)
+    if not isinstance(port, int) or not 0 <= port <= 65535:
+        raise ValueError(f"port must be an integer in 0..65535, got {port!r}")
+    if not pump_hz > 0:
+        raise ValueError(f"pump_hz must be > 0, got {pump_hz!r}")
+    return token
+
+
 def _quiet_server(uvicorn):
     """uvicorn's server class, its housekeeping loop waking once a second instead of ten times.
 
@@ -179,13 +196,7 @@ class LiveServer:
                  assets: dict[str, Any] | None = None, run_id: str | None = None, channel_size: int = 64,
                  pump_hz: float = 2.0) -> None:
         _require_web()
-        if token is None and host not in LOCAL_HOSTS:
-            token = os.environ.get(TOKEN_ENV) or None
-        check_bind(host, public=public, token=token)
-        if not isinstance(port, int) or not 0 <= port <= 65535:
-            raise ValueError(f"port must be an integer in 0..65535, got {port!r}")
-        if not pump_hz > 0:
-            raise ValueError(f"pump_hz must be > 0, got {pump_hz!r}")
+        token = check_server_args(host, port, public=public, token=token, pump_hz=pump_hz)
         from foodvision.web.state import LiveState
 
         self.host, self.port, self.token = host, int(port), token
