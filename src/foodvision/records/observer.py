@@ -83,8 +83,10 @@ class RecordsObserver(LineObserver):
         self.decisions_seen += len(records)
         self.writer.submit("decisions", list(records), decision_row, _now_ms())
 
-    def run_end(self, summary: dict[str, Any]) -> None:
-        head = getattr(self.audit, "head", None) or (summary.get("audit") or {}).get("head")
+    def run_end(self, summary: dict[str, Any], audit_head: str | None = None) -> None:
+        """Record the end of the run; ``audit_head``: the audit log's head (default: :attr:`audit`'s, else the
+        summary's ``audit.head``)."""
+        head = audit_head or getattr(self.audit, "head", None) or (summary.get("audit") or {}).get("head")
         self.writer.submit("run_end", {"run_id": self.run_id, "ended_ms": _now_ms(), "audit_head": head,
                                        "summary": clean(summary)})
 

@@ -42,24 +42,30 @@ def check_db_options(db: str | None, line_id: str | None = None, lot: str | None
 
 
 def records_observer(db: str | None, run_dir: str | Path, *, line_id: str | None = None, lot: str | None = None,
-                     product_code: str | None = None, calibration_file: str | Path | None = None, **kw: Any) -> Any:
+                     product_code: str | None = None, calibration_file: str | Path | None = None,
+                     preload: tuple[str, ...] = (), **kw: Any) -> Any:
     """A :class:`~foodvision.records.observer.RecordsObserver` spooling to ``run_dir/records-spool.jsonl``,
-    or None without ``--db``; a usage error for ``--lot`` & co. without ``--db`` or a bad ``--db``.
+    run in a child process (:class:`~foodvision.records.process.RecordsProcess`), or None without
+    ``--db``; a usage error for ``--lot`` & co. without ``--db`` or a bad ``--db``.
 
-    ``calibration_file``: its SHA-256 is stored as the run's calibration hash."""
+    ``calibration_file``: its SHA-256 is stored as the run's calibration hash.  ``preload``: modules
+    of the decision objects (``foodvision.sorter.decision`` for the walnut line)."""
     check_db_options(db, line_id, lot, product_code)
     if db is None:
         return None
     try:
-        from foodvision.records.observer import RecordsObserver
+        from foodvision.io.sidecar import SidecarError
+        from foodvision.records.process import RecordsProcess
 
         if calibration_file is not None:
             import hashlib
 
             kw["calibration_sha256"] = hashlib.sha256(Path(calibration_file).read_bytes()).hexdigest()
-        return RecordsObserver(db, Path(run_dir) / "records-spool.jsonl", line_id=line_id, lot_id=lot,
-                               product_code=product_code, output_dir=run_dir, **kw)
-    except (ValueError, ImportError, FileNotFoundError) as exc:
+        if "audit_log" in kw and kw["audit_log"] is not None:
+            kw["audit_log"] = str(kw["audit_log"])
+        return RecordsProcess(db, Path(run_dir) / "records-spool.jsonl", line_id=line_id, lot_id=lot,
+                              product_code=product_code, output_dir=str(run_dir), preload=preload, **kw)
+    except (ValueError, ImportError, FileNotFoundError, SidecarError) as exc:
         raise click.UsageError(f"--db: {exc}") from None
 
 

@@ -140,7 +140,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             raise click.UsageError(f"folder '{ap.parent}' for the audit log does not exist")
     run_dir = new_run_dir(Path(out_base))
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
-    rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
+    rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap,
+                           preload=("foodvision.sorter.decision",))
 
     mpath = None
     if model_path is not None:
