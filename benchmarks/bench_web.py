@@ -6,8 +6,10 @@ In the same run, alternately (none, pages, none, pages, ...), on the default sim
 line (200 fragments/s, 1 m/s), with the same seed:
 
 * **none**: ``simulate_sort`` with no observer;
-* **pages**: ``simulate_sort`` with the live server's observer and ``--pages`` clients on
-  the live stream.  A client does what the page does: it reads every frame of
+* **pages**: ``simulate_sort`` with the live page of ``walnut sort --serve`` (a
+  :class:`~foodvision.web.process.LivePage`: the server in a child process; ``--thread``: a
+  :class:`~foodvision.web.server.LiveServer` in a thread of the line's process, as before)
+  and ``--pages`` clients on the live stream.  A client does what the page does: it reads every frame of
   ``/events`` and fetches each new reject picture (``/img/...``); besides the pages, a
   Prometheus scrapes ``/metrics`` every 5 s.
   The clients run in a separate process at the lowest priority (a plant's browsers are on
@@ -18,8 +20,9 @@ line (200 fragments/s, 1 m/s), with the same seed:
 Throughput is ``fragments_per_s`` of the run's summary (objects over the sorter's
 processing seconds), the figure the line is judged by; the wall-clock rate is printed
 too.  Prints the median of each, the ratio pages / none of the medians (goal: >= 0.95) and
-the median of the paired ratios, and the web thread's share of the process's CPU time
-(independent of the machine's load).  Timings on a shared machine are noisy: the runs
+the median of the paired ratios, the CPU time of the line's process with and without pages
+and the server's CPU time (its child process, or its thread) (independent of the machine's
+load).  Timings on a shared machine are noisy: the runs
 alternate (in alternating order) so that both kinds see the same load.
 """
 
@@ -74,11 +77,10 @@ ts = [threading.Thread(target=client) for _ in range(n)] + [threading.Thread(tar
 """
 
 
-def _thread_cpu(tid: int) -> float:
-    """CPU seconds (user + system) used so far by this process's thread ``tid`` (native id; Linux /proc)."""
-    import os
-
-    with open(f"/proc/self/task/{tid}/stat") as f:
+def _cpu(live) -> float:
+    """CPU seconds (user + system) used so far by the server: its child process, or its thread (Linux /proc)."""
+    path = f"/proc/{live.pid}/stat" if hasattr(live, "pid") else f"/proc/self/task/{live._thread.native_id}/stat"
+    with open(path) as f:
         fields = f.read().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
@@ -113,27 +115,37 @@ def main(argv=None) -> int:
     ap.add_argument("--pages", type=int, default=3, help="connected pages")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--browser", action="store_true", help="headless chromium pages instead of stream clients")
+    ap.add_argument("--thread", action="store_true",
+                    help="the server in a thread of the line's process (LiveServer, before) instead of the child "
+                         "process of walnut sort --serve")
     a = ap.parse_args(argv)
 
     import tempfile
 
     from foodvision.sorter.training import train_default_model
+    from foodvision.web.process import LivePage
     from foodvision.web.server import LiveServer
+
+    def page():
+        return LiveServer() if a.thread else LivePage(preload=("foodvision.sorter.decision",))
 
     model = train_default_model(n_fragments=120, seed=0)
     _run(model, 0.5, a.seed)                      # warm caches and compiled kernels
     rates: dict[str, list[float]] = {"none": [], "pages": []}
     walls: dict[str, list[float]] = {"none": [], "pages": []}
-    dropped, web_cpu, proc_cpu = [], [], []
+    dropped, web_cpu, proc_cpu, none_cpu = [], [], [], []
+
     def plain():
+        p0 = time.process_time()
         s = _run(model, a.seconds, a.seed)
+        none_cpu.append(time.process_time() - p0)
         rates["none"].append(s["fragments_per_s"])
         walls["none"].append(s["fragments"] / s["wall_seconds"])
 
     for k in range(a.repeats):
         if k % 2 == 0:              # alternate the order: none, pages / pages, none / ...
             plain()
-        with LiveServer() as live, tempfile.TemporaryDirectory() as tmp:
+        with page() as live, tempfile.TemporaryDirectory() as tmp:
             procs, drivers = [], []
             if a.browser:
                 drivers = _browsers(live.url, a.pages, tmp)
@@ -145,11 +157,11 @@ def main(argv=None) -> int:
             while live.clients < a.pages and time.monotonic() < t_end:
                 time.sleep(0.05)
             clients = live.clients
-            c0, p0 = _thread_cpu(live._thread.native_id), time.process_time()
+            c0, p0 = _cpu(live), time.process_time()
             s = _run(model, a.seconds, a.seed, observers=[live.observer])
-            live.wait_finished(10)
-            web_cpu.append(_thread_cpu(live._thread.native_id) - c0)
             proc_cpu.append(time.process_time() - p0)
+            live.wait_finished(10)
+            web_cpu.append(_cpu(live) - c0)
             for p in procs:
                 try:
                     p.wait(60)
@@ -159,7 +171,7 @@ def main(argv=None) -> int:
             for d in drivers:
                 d.quit()
             m = urllib.request.urlopen(live.url + "state.json", timeout=10).read()
-            dropped.append(json.loads(m)["channel"]["dropped"])
+            dropped.append(json.loads(m)["channel"]["dropped"] + getattr(live.observer, "dropped", 0))
         rates["pages"].append(s["fragments_per_s"])
         walls["pages"].append(s["fragments"] / s["wall_seconds"])
         if k % 2 == 1:
@@ -174,10 +186,12 @@ def main(argv=None) -> int:
     print(f"wall-clock rate (fragments / wall s, includes the simulator's rendering): none {medw['none']:.1f}, "
           f"{a.pages} pages {medw['pages']:.1f}")
     print(f"events the live view skipped per run: {dropped}")
-    print("CPU seconds of the web server's thread per run: " + ", ".join(f"{w:.2f}" for w in web_cpu) +
-          "; of the whole process: " + ", ".join(f"{p:.2f}" for p in proc_cpu) +
-          f" (web share, median {statistics.median(w / p for w, p in zip(web_cpu, proc_cpu)):.3f}: the load-"
-          "independent cost of the pages)")
+    where = "thread" if a.thread else "child process"
+    print(f"CPU seconds of the web server's {where} per run: " + ", ".join(f"{w:.2f}" for w in web_cpu) +
+          "; of the line's process with pages: " + ", ".join(f"{p:.2f}" for p in proc_cpu) +
+          ", without: " + ", ".join(f"{p:.2f}" for p in none_cpu) +
+          f" (line process with / without, medians: {statistics.median(proc_cpu) / statistics.median(none_cpu):.3f}:"
+          " the load-independent cost of the pages)")
     paired = statistics.median(p / n for p, n in zip(rates["pages"], rates["none"]))
     print(f"median of the paired ratios (each pages run over its neighbouring none run) = {paired:.3f}")
     print(f"ratio pages / none (of the medians) = {ratio:.3f} (goal >= 0.95)")

@@ -1,6 +1,7 @@
 """The live server for real on 127.0.0.x: access token, read-only, per-server registries, /metrics during a run."""
 
 import logging
+import os
 import threading
 
 import pytest
@@ -82,13 +83,20 @@ def _summary_metrics(summary):
     return exp
 
 
-def test_metrics_scraped_during_a_walnut_run_match_its_summary(model, tmp_path, caplog):
+def _page_in_child(**kw):
+    from foodvision.web.process import LivePage
+
+    return LivePage(preload=("foodvision.sorter.decision",), **kw)
+
+
+@pytest.mark.parametrize("serve", [LiveServer, _page_in_child], ids=["thread", "child-process"])
+def test_metrics_scraped_during_a_walnut_run_match_its_summary(model, tmp_path, caplog, serve):
     from foodvision.io.audit import AuditLog
     from foodvision.sorter.simulate import simulate_sort
 
     scrapes, stop = [], threading.Event()
     caplog.set_level(logging.INFO, logger="foodvision.web")
-    with LiveServer(run_id="run-metrics") as live:
+    with serve(run_id="run-metrics") as live:
         def scrape():
             while not stop.is_set() and len(scrapes) < 500:
                 scrapes.append(prometheus(live.url))
@@ -104,6 +112,11 @@ def test_metrics_scraped_during_a_walnut_run_match_its_summary(model, tmp_path, 
             stop.set()
             t.join(30)
         final = prometheus(live.url)
+        figures = state(live.url)["figures"]
+    assert figures["fragments"] == summary["fragments"] and figures["rejected"] == summary["rejected"]
+    if serve is not LiveServer:
+        assert live.observer.dropped == 0 and live.observer.lost == 0 and live.observer.exitcode == 0
+        assert not os.path.exists(f"/proc/{live.pid}"), "the serving process was reaped"
     key = ("foodvision_walnut_fragments_total", (("line", "walnut"),))
     seen = [s[key] for s in scrapes if key in s]
     assert len(seen) >= 2 and seen == sorted(seen), "counters scraped during the run only grow"

@@ -103,6 +103,15 @@ class SidecarError(RuntimeError):
     """The child process could not be started or did not answer."""
 
 
+def _levels() -> dict[str, int]:
+    """Levels of the parent's ``foodvision`` loggers (the package's effective one, and those set explicitly)."""
+    out = {"foodvision": logging.getLogger("foodvision").getEffectiveLevel()}
+    for name, lg in list(logging.root.manager.loggerDict.items()):
+        if name.startswith("foodvision.") and isinstance(lg, logging.Logger) and lg.level:
+            out[name] = lg.level
+    return out
+
+
 def _frame(obj: Any) -> bytes:
     """One message in the format of :class:`multiprocessing.connection.Connection` (big-endian length + pickle)."""
     body = pickle.dumps(obj, protocol=5)
@@ -165,8 +174,7 @@ class ProcessObserver(LineObserver):
             raise ValueError(f"max_errors must be >= 1, got {max_errors!r}")
         self._spec = (factory, tuple(args), dict(kwargs or {}))
         try:
-            self._spec_frame = _frame((*self._spec, list(preload), int(max_errors),
-                                       logging.getLogger("foodvision").getEffectiveLevel(), str(name)))
+            self._spec_frame = _frame((*self._spec, list(preload), int(max_errors), _levels(), str(name)))
         except Exception as exc:
             raise TypeError(f"the factory and its arguments must be picklable to go to the child process: {exc}; "
                             "pass a class or module-level function and plain values") from None
@@ -436,8 +444,8 @@ class ProcessObserver(LineObserver):
     def _handle(self, msg: tuple) -> None:
         kind = msg[0]
         if kind == "log":
-            _, name, level, text = msg
-            logging.getLogger(name).log(level, "[%s process] %s", self.name, text)
+            _, name, level, text, extra = msg
+            logging.getLogger(name).log(level, "[%s process] %s", self.name, text, extra=extra)
         elif kind == "error":
             self.errors += 1
             logger.error("the %s process: its observer failed on %s:\n%s", self.name, msg[1], msg[2])
@@ -494,12 +502,23 @@ class _BackHandler(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
+            from foodvision._log import _STANDARD
+
             text = record.getMessage()
             if record.exc_info:
                 text += "\n" + logging.Formatter().formatException(record.exc_info)
-            self._send(("log", record.name, record.levelno, text))
+            extra = {k: v for k, v in vars(record).items() if k not in _STANDARD and _picklable(v)}
+            self._send(("log", record.name, record.levelno, text, extra))
         except Exception:  # noqa: BLE001 - the parent is gone: nothing to tell
             pass
+
+
+def _picklable(v: Any) -> bool:
+    try:
+        pickle.dumps(v)
+        return True
+    except Exception:  # noqa: BLE001
+        return False
 
 
 def _overridden(obj: Any) -> list[str]:
@@ -543,12 +562,12 @@ def _child_main(fd_in: int, fd_out: int) -> None:
 
     threading.Thread(target=_watch_parent, args=(os.getppid(),), name="sidecar-watchdog", daemon=True).start()
     try:
-        factory, args, kwargs, preload, max_errors, level, name = cin.recv()
+        factory, args, kwargs, preload, max_errors, levels, name = cin.recv()
     except EOFError:
         return
-    root = logging.getLogger()
-    root.addHandler(_BackHandler(send))
-    logging.getLogger("foodvision").setLevel(level)
+    logging.getLogger().addHandler(_BackHandler(send))
+    for lname, level in levels.items():
+        logging.getLogger(lname).setLevel(level)
     try:
         for mod in preload:
             importlib.import_module(mod)
@@ -583,7 +602,7 @@ def _child_main(fd_in: int, fd_out: int) -> None:
                     send(("error", ev, traceback.format_exc()))
                     if errors >= max_errors:
                         send(("log", __name__, logging.ERROR,
-                              f"{name}: observer dropped after {errors} failures"))
+                              f"{name}: observer dropped after {errors} failures", {}))
                 finally:
                     _EVENT_T = None
             elif kind == "call":
