@@ -12,40 +12,13 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
+from procs import children as _children  # noqa: E402
+from procs import running as _running  # noqa: E402
+from procs import wait_gone as _wait_gone  # noqa: E402
 from sidecar_observers import Broken, Collector  # noqa: E402
 
 from foodvision.io.observers import ObserverSet  # noqa: E402
 from foodvision.io.sidecar import ProcessObserver, SidecarError  # noqa: E402
-
-
-def _running(pid: int) -> bool:
-    """True while ``pid`` exists and is not a zombie (Linux /proc)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
-        return False
-
-
-def _wait_gone(pid: int, timeout: float) -> bool:
-    t_end = time.monotonic() + timeout
-    while _running(pid) and time.monotonic() < t_end:
-        time.sleep(0.05)
-    return not _running(pid)
-
-
-def _children() -> list[int]:
-    me = os.getpid()
-    out = []
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                with open(f"/proc/{d}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == me:
-                        out.append(int(d))
-            except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
-                pass
-    return out
 
 
 def test_events_arrive_in_order_in_a_child_process_and_close_returns_its_result():

@@ -4,6 +4,7 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from procs import children
 from threadpoolctl import threadpool_limits
 
 from foodvision.cli import main
@@ -23,6 +24,7 @@ def sorted_lot(model_path, tmp_path_factory):
     r = _run(["walnut", "sort", "--simulate", "--seconds", 0.5, "--model", model_path, "--out", d / "o",
               "--db", db, "--lot", "LOT-1", "--line-id", "W1", "--product-code", "HALVES", "--json"])
     summary = json.loads(r.output.strip().splitlines()[-1])
+    assert not children(), "the records process ended and was reaped"
     return db, summary, d
 
 

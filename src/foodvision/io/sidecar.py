@@ -33,8 +33,8 @@ Delivery
     Nothing is lost while the child runs.  A database or network that is slow or down
     does not fill the pipe: the child keeps reading it (the records writer spools).
 Errors
-    An exception in one of the child's observer calls is logged in the child, sent back
-    and logged again in the parent (logger ``foodvision.io.sidecar``); after
+    An exception in one of the child's observer calls is sent back with its traceback and
+    logged by the parent (logger ``foodvision.io.sidecar``); after
     ``max_errors`` of them the child stops calling the observer.  Log records of the
     child (level of the parent's ``foodvision`` logger and above) are re-emitted by the
     parent's loggers of the same names, read at most every 0.5 s on the line's thread and
@@ -55,7 +55,7 @@ message, e.g. the port a server bound), ``close()`` (its return value is the res
 :meth:`~ProcessObserver.close`) and any method :meth:`~ProcessObserver.call` may call.
 Inside the child, :func:`event_time` is the line's :func:`time.perf_counter` when the
 event being handled was sent (``CLOCK_MONOTONIC``: one clock for all processes of the
-machine).
+machine), and :func:`dropped_before` the events the parent had dropped until then.
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ from typing import Any
 
 from foodvision.io.observers import LineObserver
 
-__all__ = ["ProcessObserver", "SidecarError", "event_time"]
+__all__ = ["ProcessObserver", "SidecarError", "event_time", "dropped_before"]
 
 logger = logging.getLogger(__name__)
 
@@ -90,13 +90,19 @@ _POLL_S = 0.5
 _BOOT = ("import sys, json; sys.path[:0] = json.loads(sys.argv[1]); "
          "from foodvision.io.sidecar import _child_main; _child_main(int(sys.argv[2]), int(sys.argv[3]))")
 
-#: line-side time of the event being handled (child side)
+#: line-side time of the event being handled, and the events the parent had dropped before it (child side)
 _EVENT_T: float | None = None
+_DROPPED = 0
 
 
 def event_time() -> float:
     """The line's :func:`time.perf_counter` when the event being handled was sent (in a child), else now."""
     return _EVENT_T if _EVENT_T is not None else time.perf_counter()
+
+
+def dropped_before() -> int:
+    """In a child: events the parent dropped (``lossy``, pipe full) before the one being handled; else 0."""
+    return _DROPPED
 
 
 class SidecarError(RuntimeError):
@@ -358,7 +364,7 @@ class ProcessObserver(LineObserver):
         if kind == "lossy" and not empty:
             self.dropped += 1
             return
-        msg = ("event", name, time.perf_counter(), args, kwargs or {})
+        msg = ("event", name, time.perf_counter(), self.dropped, args, kwargs or {})
         if kind == "latest" and not empty:
             self._latest[name] = msg
             return
@@ -542,7 +548,7 @@ def _watch_parent(ppid: int) -> None:
 
 def _child_main(fd_in: int, fd_out: int) -> None:
     """Entry point of the child process (see the module docstring)."""
-    global _EVENT_T
+    global _EVENT_T, _DROPPED
     import importlib
     import traceback
     from multiprocessing.connection import Connection
@@ -593,7 +599,7 @@ def _child_main(fd_in: int, fd_out: int) -> None:
             if kind == "event":
                 if errors >= max_errors:
                     continue
-                _, ev, t, a, kw = msg
+                _, ev, t, _DROPPED, a, kw = msg
                 _EVENT_T = t
                 try:
                     getattr(target, ev)(*a, **kw)

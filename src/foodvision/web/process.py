@@ -16,7 +16,7 @@ import logging
 from typing import Any
 
 from foodvision.io.observers import LineObserver
-from foodvision.io.sidecar import ProcessObserver, event_time
+from foodvision.io.sidecar import ProcessObserver, dropped_before, event_time
 
 __all__ = ["LivePage"]
 
@@ -42,24 +42,38 @@ class _PageInChild(LineObserver):
                                channel_size=channel_size, pump_hz=pump_hz)
         self.obs = self.live.observer
         self.obs.clock = event_time            # the line's time of each event, not when it came through the pipe
+        self._upstream = 0
         self.live.start()
+
+    def _count_upstream(self) -> None:
+        """Pictures the line's process dropped (pipe full) count as offered to and dropped by the channel."""
+        n = dropped_before() - self._upstream
+        if n > 0:
+            self._upstream += n
+            self.live.channel.offered += n
+            self.live.channel.dropped += n
 
     def ready_info(self) -> dict[str, Any]:
         return {"port": self.live.port, "url": self.live.url}
 
     def run_start(self, meta: dict[str, Any]) -> None:  # noqa: D102
+        self._count_upstream()
         self.obs.run_start(meta)
 
     def decisions(self, records) -> None:  # noqa: D102
+        self._count_upstream()
         self.obs.decisions(records)
 
     def reject_image(self, event: dict[str, Any]) -> None:  # noqa: D102
+        self._count_upstream()
         self.obs.reject_image(event)
 
     def status(self, state: dict[str, Any]) -> None:  # noqa: D102
+        self._count_upstream()
         self.obs.status(state)
 
     def run_end(self, summary: dict[str, Any]) -> None:  # noqa: D102
+        self._count_upstream()
         self.obs.run_end(summary)
 
     def wait_finished(self, timeout: float) -> bool:

@@ -1,0 +1,35 @@
+"""Helpers of the tests that start processes: which children of this process run (Linux /proc)."""
+
+import os
+import time
+
+
+def running(pid: int) -> bool:
+    """True while ``pid`` exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def wait_gone(pid: int, timeout: float) -> bool:
+    """Poll until ``pid`` ended (or ``timeout`` s pass); True if it did."""
+    t_end = time.monotonic() + timeout
+    while running(pid) and time.monotonic() < t_end:
+        time.sleep(0.05)
+    return not running(pid)
+
+
+def children() -> list[int]:
+    """Process ids whose parent is this process (zombies included: a child not reaped is one)."""
+    me, out = os.getpid(), []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == me:
+                        out.append(int(d))
+            except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
+                pass
+    return out
