@@ -39,6 +39,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _observer_cpu import LineCpu
+
 
 def _child_cpu(pid: int | None) -> float:
     """CPU seconds (user + system) used so far by process ``pid`` (Linux /proc; 0 for None)."""
@@ -70,7 +72,8 @@ def _one(model, seconds: float, seed: int, db: str | None, tmp: Path, k: int, th
                 obs.audit = audit
         pid = getattr(obs, "pid", None)
         c0, cpu0 = _child_cpu(pid), time.process_time()
-        s = simulate_sort(seconds, seed, model, audit=audit, observers=[obs] if obs else None)
+        timed = LineCpu(obs) if obs is not None else None
+        s = simulate_sort(seconds, seed, model, audit=audit, observers=[timed] if obs else None)
         cpu = time.process_time() - cpu0
         child = _child_cpu(pid) - c0
     out = {"fragments": s["fragments"], "sorter_fps": s["fragments_per_s"], "cpu_s": cpu,
@@ -79,7 +82,7 @@ def _one(model, seconds: float, seed: int, db: str | None, tmp: Path, k: int, th
         t0 = time.perf_counter()
         st = obs.close()
         out.update(close_s=time.perf_counter() - t0, written=st["written"], spooled=st["spooled"],
-                   child_cpu_s=child,
+                   child_cpu_s=child, line_obs_cpu=timed.cpu_s / max(s["processing_seconds"], 1e-9),
                    writer_cpu_share=st["writer_cpu_s"] / max(cpu + child, 1e-9),
                    writer_vs_sorter=st["writer_cpu_s"] / max(s["processing_seconds"], 1e-9))
     return out
@@ -132,6 +135,8 @@ def main() -> int:
     print(f"CPU s of the line's process per run: without {med['without']['cpu_s']:.3f}, with "
           f"{med['with']['cpu_s']:.3f} (ratio {med['with']['cpu_s'] / med['without']['cpu_s']:.3f}); "
           f"child process {med['with']['child_cpu_s']:.3f}")
+    print(f"line thread's CPU time in the observer's calls: {100 * med['with']['line_obs_cpu']:.2f} % of the "
+          "sorter's processing time (load-independent)")
     print(f"writer thread's CPU time: {100 * med['with']['writer_cpu_share']:.2f} % of the processes', "
           f"{100 * med['with']['writer_vs_sorter']:.2f} % of the sorter's processing time "
           "(load-independent: a bound on what it can take from the line)")

@@ -37,6 +37,8 @@ import sys
 import time
 import urllib.request
 
+from _observer_cpu import LineCpu
+
 _CLIENT = r"""
 import json, sys, threading, time, urllib.request
 base, n, t_end = sys.argv[1], int(sys.argv[2]), time.monotonic() + float(sys.argv[3])
@@ -133,7 +135,7 @@ def main(argv=None) -> int:
     _run(model, 0.5, a.seed)                      # warm caches and compiled kernels
     rates: dict[str, list[float]] = {"none": [], "pages": []}
     walls: dict[str, list[float]] = {"none": [], "pages": []}
-    dropped, web_cpu, proc_cpu, none_cpu = [], [], [], []
+    dropped, web_cpu, proc_cpu, none_cpu, obs_cpu = [], [], [], [], []
 
     def plain():
         p0 = time.process_time()
@@ -158,8 +160,10 @@ def main(argv=None) -> int:
                 time.sleep(0.05)
             clients = live.clients
             c0, p0 = _cpu(live), time.process_time()
-            s = _run(model, a.seconds, a.seed, observers=[live.observer])
+            timed = LineCpu(live.observer)
+            s = _run(model, a.seconds, a.seed, observers=[timed])
             proc_cpu.append(time.process_time() - p0)
+            obs_cpu.append(timed.cpu_s / s["processing_seconds"])
             live.wait_finished(10)
             web_cpu.append(_cpu(live) - c0)
             for p in procs:
@@ -192,6 +196,8 @@ def main(argv=None) -> int:
           ", without: " + ", ".join(f"{p:.2f}" for p in none_cpu) +
           f" (line process with / without, medians: {statistics.median(proc_cpu) / statistics.median(none_cpu):.3f}:"
           " the load-independent cost of the pages)")
+    print(f"line thread's CPU time in the observer's calls, median: {100 * statistics.median(obs_cpu):.2f} % of the "
+          "sorter's processing time (load-independent)")
     paired = statistics.median(p / n for p, n in zip(rates["pages"], rates["none"]))
     print(f"median of the paired ratios (each pages run over its neighbouring none run) = {paired:.3f}")
     print(f"ratio pages / none (of the medians) = {ratio:.3f} (goal >= 0.95)")

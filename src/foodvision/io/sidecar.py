@@ -138,7 +138,7 @@ class ProcessObserver(LineObserver):
         A live view: when the pipe is full, drop ``reject_image`` events and keep only the
         newest ``status`` (see the module docstring); False: keep every event.
     name : str
-        Name of the child in the logs (and its ``argv[0]``-independent title).
+        Name of the child in the logs.
     preload : sequence of str
         Modules the child imports before it reports ready (the classes of the events it
         will unpickle, e.g. ``foodvision.sorter.decision``), so that it does not import them
@@ -229,10 +229,13 @@ class ProcessObserver(LineObserver):
         except OSError:        # pipe-max-size lower: keep the default 64 KiB
             pass
         try:
+            out = sys.__stderr__.fileno() if sys.__stderr__ is not None else subprocess.DEVNULL
+        except (OSError, ValueError):      # no usable standard error (a service)
+            out = subprocess.DEVNULL
+        try:
             self._proc = subprocess.Popen(
                 [sys.executable, "-c", _BOOT, json.dumps(sys.path), str(r_ev), str(w_back)],
-                pass_fds=(r_ev, w_back), stdin=subprocess.DEVNULL, stdout=sys.__stderr__.fileno()
-                if sys.__stderr__ is not None else subprocess.DEVNULL, close_fds=True)
+                pass_fds=(r_ev, w_back), stdin=subprocess.DEVNULL, stdout=out, close_fds=True)
         finally:
             os.close(r_ev)
             os.close(w_back)
