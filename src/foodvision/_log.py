@@ -38,7 +38,8 @@ import logging
 import sys
 from pathlib import Path
 
-__all__ = ["LOGGER_NAME", "JsonFormatter", "configure", "reset", "level_for_verbosity", "quiet_library"]
+__all__ = ["LOGGER_NAME", "JsonFormatter", "configure", "reset", "level_for_verbosity", "quiet_library",
+           "package_levels", "forward_records", "emit_forwarded"]
 
 #: Name of the root of the package's logger hierarchy.
 LOGGER_NAME = "foodvision"
@@ -163,3 +164,54 @@ def quiet_library(name: str, level: int = logging.WARNING) -> None:
     if lib.level == logging.NOTSET or lib.level < level:
         lib.setLevel(level)
 
+
+# ---------------------------------------------------------------------- records of a child process
+def package_levels() -> dict[str, int]:
+    """Levels of this process's ``foodvision`` loggers: the package's effective one, and those set explicitly.
+
+    A child process (:mod:`foodvision.io.sidecar`) applies them with :func:`forward_records`.
+    """
+    out = {LOGGER_NAME: logging.getLogger(LOGGER_NAME).getEffectiveLevel()}
+    for name, lg in list(logging.root.manager.loggerDict.items()):
+        if name.startswith(LOGGER_NAME + ".") and isinstance(lg, logging.Logger) and lg.level:
+            out[name] = lg.level
+    return out
+
+
+class _ForwardHandler(logging.Handler):
+    """Hands each record to ``send`` as ``("log", logger name, level, message with traceback, extra fields)``."""
+
+    def __init__(self, send) -> None:
+        super().__init__()
+        self._send = send
+
+    def emit(self, record: logging.LogRecord) -> None:
+        import pickle
+
+        try:
+            text = record.getMessage()
+            if record.exc_info:
+                text += "\n" + logging.Formatter().formatException(record.exc_info)
+            extra = {}
+            for k, v in vars(record).items():
+                if k not in _STANDARD:
+                    try:
+                        pickle.dumps(v)
+                    except Exception:  # noqa: BLE001 - not picklable: left out
+                        continue
+                    extra[k] = v
+            self._send(("log", record.name, record.levelno, text, extra))
+        except Exception:  # noqa: BLE001 - the receiver is gone: nothing to tell
+            pass
+
+
+def forward_records(send, levels: dict[str, int]) -> None:
+    """In a child process: set the parent's ``levels`` (:func:`package_levels`) and hand every record to ``send``."""
+    logging.getLogger().addHandler(_ForwardHandler(send))
+    for name, level in levels.items():
+        logging.getLogger(name).setLevel(level)
+
+
+def emit_forwarded(name: str, level: int, text: str, extra: dict, prefix: str = "") -> None:
+    """Log a record forwarded by a child process through this process's logger ``name`` (with its ``extra``)."""
+    logging.getLogger(name).log(level, "%s%s", prefix, text, extra=extra)

@@ -77,6 +77,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from foodvision import _log
 from foodvision.io.observers import LineObserver
 
 __all__ = ["ProcessObserver", "SidecarError", "event_time", "dropped_before"]
@@ -107,15 +108,6 @@ def dropped_before() -> int:
 
 class SidecarError(RuntimeError):
     """The child process could not be started or did not answer."""
-
-
-def _levels() -> dict[str, int]:
-    """Levels of the parent's ``foodvision`` loggers (the package's effective one, and those set explicitly)."""
-    out = {"foodvision": logging.getLogger("foodvision").getEffectiveLevel()}
-    for name, lg in list(logging.root.manager.loggerDict.items()):
-        if name.startswith("foodvision.") and isinstance(lg, logging.Logger) and lg.level:
-            out[name] = lg.level
-    return out
 
 
 def _frame(obj: Any) -> bytes:
@@ -180,7 +172,7 @@ class ProcessObserver(LineObserver):
             raise ValueError(f"max_errors must be >= 1, got {max_errors!r}")
         self._spec = (factory, tuple(args), dict(kwargs or {}))
         try:
-            self._spec_frame = _frame((*self._spec, list(preload), int(max_errors), _levels(), str(name)))
+            self._spec_frame = _frame((*self._spec, list(preload), int(max_errors), _log.package_levels(), str(name)))
         except Exception as exc:
             raise TypeError(f"the factory and its arguments must be picklable to go to the child process: {exc}; "
                             "pass a class or module-level function and plain values") from None
@@ -454,7 +446,7 @@ class ProcessObserver(LineObserver):
         kind = msg[0]
         if kind == "log":
             _, name, level, text, extra = msg
-            logging.getLogger(name).log(level, "[%s process] %s", self.name, text, extra=extra)
+            _log.emit_forwarded(name, level, text, extra, prefix=f"[{self.name} process] ")
         elif kind == "error":
             self.errors += 1
             logger.error("the %s process: its observer failed on %s:\n%s", self.name, msg[1], msg[2])
@@ -502,34 +494,6 @@ class ProcessObserver(LineObserver):
 
 
 # ---------------------------------------------------------------------- child side
-class _BackHandler(logging.Handler):
-    """Forward the child's log records to the parent (formatted, with traceback)."""
-
-    def __init__(self, send: Callable[[tuple], None]) -> None:
-        super().__init__()
-        self._send = send
-
-    def emit(self, record: logging.LogRecord) -> None:
-        try:
-            from foodvision._log import _STANDARD
-
-            text = record.getMessage()
-            if record.exc_info:
-                text += "\n" + logging.Formatter().formatException(record.exc_info)
-            extra = {k: v for k, v in vars(record).items() if k not in _STANDARD and _picklable(v)}
-            self._send(("log", record.name, record.levelno, text, extra))
-        except Exception:  # noqa: BLE001 - the parent is gone: nothing to tell
-            pass
-
-
-def _picklable(v: Any) -> bool:
-    try:
-        pickle.dumps(v)
-        return True
-    except Exception:  # noqa: BLE001
-        return False
-
-
 def _overridden(obj: Any) -> list[str]:
     """The events ``obj`` handles: methods that are not :class:`LineObserver`'s no-ops."""
     out = []
@@ -574,9 +538,7 @@ def _child_main(fd_in: int, fd_out: int) -> None:
         factory, args, kwargs, preload, max_errors, levels, name = cin.recv()
     except EOFError:
         return
-    logging.getLogger().addHandler(_BackHandler(send))
-    for lname, level in levels.items():
-        logging.getLogger(lname).setLevel(level)
+    _log.forward_records(send, levels)
     try:
         for mod in preload:
             importlib.import_module(mod)
