@@ -601,3 +601,12 @@ def _child_main(fd_in: int, fd_out: int) -> None:
             cout.close()
         except OSError:
             pass
+    if closed:
+        # the observer is closed and its result sent: skip the interpreter's teardown (unloading numba,
+        # SQLAlchemy, uvicorn takes a second or more), so that the line's command ends without waiting for it
+        for f in (sys.stdout, sys.stderr):
+            try:
+                f.flush()
+            except Exception:  # noqa: BLE001
+                pass
+        os._exit(0)
