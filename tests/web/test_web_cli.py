@@ -4,7 +4,7 @@ import json
 import threading
 
 from click.testing import CliRunner
-from procs import children, running
+from procs import children
 from webtools import get, state
 
 from foodvision.cli import main
@@ -20,7 +20,7 @@ def test_walnut_sort_serves_the_page_and_keeps_its_json(model_path, tmp_path):
     assert "live page: http://127.0.0.1:" in res.output
     assert s["fragments"] > 0 and (tmp_path / "runs" / "run-001" / "summary.json").is_file()
     assert not [t for t in threading.enumerate() if t.name == "foodvision-web"], "the server stopped"
-    assert not [p for p in children() if running(p)] and not children(), "the serving process ended and was reaped"
+    assert not children(), "the serving process ended and was reaped"
 
 
 def test_serving_beyond_loopback_needs_the_flag_and_a_token(model_path, tmp_path, monkeypatch):

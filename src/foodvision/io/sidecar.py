@@ -144,6 +144,11 @@ class ProcessObserver(LineObserver):
     start : bool
         Start the child now (default); else call :meth:`start`.
 
+    Notes
+    -----
+    Call it from one thread (the line's): events, :meth:`call` and :meth:`close` share the
+    pipe without a lock.
+
     Attributes
     ----------
     pid : int or None
@@ -406,7 +411,11 @@ class ProcessObserver(LineObserver):
         self._pending.clear()
         self._latest.clear()
         self._poll()
-        code = self._proc.wait(5) if self._proc is not None else None
+        try:
+            code = self._proc.wait(5) if self._proc is not None else None
+        except subprocess.TimeoutExpired:       # its pipe is closed but it runs on: end it
+            self._kill()
+            code = self._proc.returncode
         self.exitcode = code
         logger.error("the %s process died (exit code %s): its events are no longer delivered; the line goes on",
                      self.name, code)
