@@ -12,6 +12,7 @@ database    : URLs, engines with timeouts, :func:`upgrade`
 writer      : the background writer with its local spool (never on the line's critical path)
 spool       : the spool file
 observer    : :class:`RecordsObserver`, the line observer that feeds the writer
+process     : :class:`RecordsProcess`, the observer and its writer in a child process (``--db``)
 query       : counts by decision, reason, hour, lot and line
 report      : the shift / lot report page
 verify      : the database against an audit log
@@ -21,11 +22,12 @@ The database stack (SQLAlchemy, Alembic, psycopg) is the ``records`` extra; it i
 only when a database is used.
 """
 
-__all__ = ["RecordsObserver", "RecordsWriter", "create_engine", "upgrade", "query_records", "write_lot_report",
-           "verify_records"]
+__all__ = ["RecordsObserver", "RecordsProcess", "RecordsWriter", "create_engine", "upgrade", "query_records",
+           "write_lot_report", "verify_records"]
 
-_WHERE = {"RecordsObserver": "observer", "RecordsWriter": "writer", "create_engine": "database",
-          "upgrade": "database", "query_records": "query", "write_lot_report": "report", "verify_records": "verify"}
+_WHERE = {"RecordsObserver": "observer", "RecordsProcess": "process", "RecordsWriter": "writer",
+          "create_engine": "database", "upgrade": "database", "query_records": "query", "write_lot_report": "report",
+          "verify_records": "verify"}
 
 
 def __getattr__(name: str):

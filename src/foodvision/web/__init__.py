@@ -6,7 +6,9 @@ snapshots to a bounded, lossy :class:`~foodvision.web.channel.LossyChannel`; a
 :class:`~foodvision.web.server.LiveServer` (Starlette served by uvicorn in a
 background thread) reads the channel, encodes the images, and pushes the page's
 state to every connected browser over Server-Sent Events.  ``/metrics`` exposes the
-same figures to Prometheus.  See ``docs/web.md``.
+same figures to Prometheus.  A :class:`~foodvision.web.process.LivePage` (what
+``--serve`` runs) does all of it in a child process, fed through a pipe by
+:class:`~foodvision.io.sidecar.ProcessObserver`.  See ``docs/web.md``.
 
 The server needs the ``web`` extra (``pip install 'foodvision[web]'``); this package
 imports it only when a server is built.
@@ -17,7 +19,7 @@ import logging
 from foodvision.web.channel import LossyChannel
 from foodvision.web.observer import WebObserver
 
-__all__ = ["LossyChannel", "WebObserver", "LiveServer", "parse_bind", "check_bind"]
+__all__ = ["LossyChannel", "WebObserver", "LiveServer", "LivePage", "parse_bind", "check_bind"]
 
 # a library logs, the application decides where to (no stderr fallback for unconfigured logging)
 logging.getLogger(__name__).addHandler(logging.NullHandler())
@@ -28,4 +30,8 @@ def __getattr__(name: str):
         from foodvision.web import server
 
         return getattr(server, name)
+    if name == "LivePage":
+        from foodvision.web.process import LivePage
+
+        return LivePage
     raise AttributeError(f"module 'foodvision.web' has no attribute {name!r}")
