@@ -84,7 +84,7 @@ def test_an_observer_error_in_the_child_is_reported_and_logged_and_the_events_go
 
 def test_a_child_that_dies_is_reported_and_the_line_goes_on(caplog):
     caplog.set_level(logging.ERROR, logger="foodvision.io.sidecar")
-    obs = ProcessObserver(Collector, kwargs={"crash_on": "decisions"}, name="crashing")
+    obs = ProcessObserver(Collector, kwargs={"crash_on": "decisions"}, name="crashing", flush_interval_s=0)
     obs.run_start({})
     obs.decisions([1])                        # the child exits with code 3 on this one
     assert _wait_gone(obs.pid, 10)

@@ -20,7 +20,10 @@ Child process
     Its standard output goes to the parent's standard error (a ``--json`` summary on
     stdout stays clean); ``SIGINT`` is ignored (the parent decides when it ends).
 Delivery
-    Events arrive in the order they were sent.  The pipe holds up to 1 MiB (Linux
+    Events arrive in the order they were sent (a lossy observer's ``status``: the newest of
+    a batch, after the batch's other events).  They are written in batches, at most every
+    ``flush_interval_s`` (0.2 s; at once for ``run_start`` and ``run_end``), so that the
+    child wakes a few times a second, not at every block.  The pipe holds up to 1 MiB (Linux
     ``F_SETPIPE_SZ``, within ``/proc/sys/fs/pipe-max-size``).  When it is full (the child
     is starved of CPU):
 
@@ -88,6 +91,7 @@ _EVENTS = ("run_start", "decisions", "commands", "reject_image", "status", "run_
 _PIPE_BYTES = 1 << 20
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)
 _POLL_S = 0.5
+_BATCH_BYTES = 256 * 1024
 _BOOT = ("import sys, json; sys.path[:0] = json.loads(sys.argv[1]); "
          "from foodvision.io.sidecar import _child_main; _child_main(int(sys.argv[2]), int(sys.argv[3]))")
 
@@ -135,6 +139,10 @@ class ProcessObserver(LineObserver):
         Modules the child imports before it reports ready (the classes of the events it
         will unpickle, e.g. ``foodvision.sorter.decision``), so that it does not import them
         during the run.
+    flush_interval_s : float
+        Events are written to the pipe in batches, at most this often (and at once for
+        ``run_start``, ``run_end`` and when 256 kB wait), s: the child wakes up a few times a
+        second instead of at every block.  0: write every event at once.
     start_timeout_s : float
         Longest wait for the child to be ready, s.
     close_timeout_s : float
@@ -166,10 +174,12 @@ class ProcessObserver(LineObserver):
 
     def __init__(self, factory: Callable[..., Any], args: Sequence[Any] = (), kwargs: dict[str, Any] | None = None,
                  *, lossy: bool = False, name: str = "observer", preload: Sequence[str] = (),
-                 start_timeout_s: float = 60.0, close_timeout_s: float = 30.0, max_errors: int = 10,
-                 start: bool = True) -> None:
+                 flush_interval_s: float = 0.2, start_timeout_s: float = 60.0, close_timeout_s: float = 30.0,
+                 max_errors: int = 10, start: bool = True) -> None:
         if not callable(factory):
             raise TypeError(f"factory must be a callable (a class or a module-level function), got {factory!r}")
+        if not float(flush_interval_s) >= 0:
+            raise ValueError(f"flush_interval_s must be >= 0 seconds, got {flush_interval_s!r}")
         for pname, v in (("start_timeout_s", start_timeout_s), ("close_timeout_s", close_timeout_s)):
             if not float(v) > 0:
                 raise ValueError(f"{pname} must be > 0 seconds, got {v!r}")
@@ -200,6 +210,10 @@ class ProcessObserver(LineObserver):
         self._dead = False
         self._closed = False
         self._next_poll = 0.0
+        self._next_flush = 0.0
+        self._pending_bytes = 0
+        self._full = False
+        self.flush_interval_s = float(flush_interval_s)
         self._calls = 0
         self._replies: dict[int, tuple[bool, Any]] = {}
         if start:
@@ -350,32 +364,34 @@ class ProcessObserver(LineObserver):
         self._event("run_end", (summary,))
 
     def _event(self, name: str, args: tuple, kwargs: dict[str, Any] | None = None, kind: str = "keep") -> None:
-        """Send one event; never blocks, never raises for the child's sake."""
+        """Queue one event and write the batch when it is due; never blocks, never raises for the child's sake."""
         if name not in self.events:
             return
         if self._dead or self._closed:
             self.lost += 1
             return
-        now = time.monotonic()
-        if now >= self._next_poll:
-            self._next_poll = now + _POLL_S
-            self._poll()
-        empty = self._flush()
-        if kind == "lossy" and not empty:
+        if kind == "lossy" and self._full:
             self.dropped += 1
             return
         msg = ("event", name, time.perf_counter(), self.dropped, args, kwargs or {})
-        if kind == "latest" and not empty:
+        if kind == "latest":
             self._latest[name] = msg
-            return
-        self._flush_latest()
-        self._queue(_frame(msg))
+        else:
+            self._queue(_frame(msg))
+        now = time.monotonic()
+        if now >= self._next_flush or self._pending_bytes >= _BATCH_BYTES or name in ("run_start", "run_end"):
+            self._next_flush = now + self.flush_interval_s
+            self._flush_latest()
+            self._full = not self._flush()
+            if now >= self._next_poll:
+                self._next_poll = now + _POLL_S
+                self._poll()
 
     # ------------------------------------------------------------------ pipe (parent)
     def _queue(self, frame: bytes) -> None:
         self._pending.append(memoryview(frame))
+        self._pending_bytes += len(frame)
         self.sent += 1
-        self._flush()
         if len(self._pending) > self.backlog_max:
             self.backlog_max = len(self._pending)
 
@@ -402,6 +418,7 @@ class ProcessObserver(LineObserver):
             self._off += n
             if self._off >= len(buf):
                 self._pending.popleft()
+                self._pending_bytes -= len(buf)
                 self._off = 0
         return not self._pending
 
@@ -409,6 +426,7 @@ class ProcessObserver(LineObserver):
         self._dead = True
         self.lost += len(self._pending) + len(self._latest)
         self._pending.clear()
+        self._pending_bytes = 0
         self._latest.clear()
         self._poll()
         try:
