@@ -129,7 +129,7 @@ def main(argv=None) -> int:
     from foodvision.web.server import LiveServer
 
     def page():
-        return LiveServer() if a.thread else LivePage(preload=("foodvision.sorter.decision",))
+        return LiveServer() if a.thread else LivePage()
 
     model = train_default_model(n_fragments=120, seed=0)
     _run(model, 0.5, a.seed)                      # warm caches and compiled kernels

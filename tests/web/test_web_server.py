@@ -86,7 +86,7 @@ def _summary_metrics(summary):
 def _page_in_child(**kw):
     from foodvision.web.process import LivePage
 
-    return LivePage(preload=("foodvision.sorter.decision",), **kw)
+    return LivePage(**kw)
 
 
 @pytest.mark.parametrize("serve", [LiveServer, _page_in_child], ids=["thread", "child-process"])

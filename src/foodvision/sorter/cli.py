@@ -284,4 +284,4 @@ def _start_page(web: dict, run_dir: Path, model, model_file, err):
     mf = Path(model_file) if model_file else None
     report = mf.with_name(mf.stem + "_report") / "index.html" if mf else None
     assets = {"model": describe_asset(mf, kind="model", sha256=model.sha256, report=report)}
-    return start_live(web, run_id=run_dir.name, assets=assets, preload=("foodvision.sorter.decision",))
+    return start_live(web, run_id=run_dir.name, assets=assets)

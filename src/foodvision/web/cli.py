@@ -41,14 +41,12 @@ def serve_options(f):
 
 
 def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[str, Any] | None = None,
-               echo=None, preload: tuple[str, ...] = ()):
+               echo=None):
     """Start the live page asked for by the ``--serve`` options (None without ``--serve``).
 
     The page is served by a child process (:class:`~foodvision.web.process.LivePage`): the
-    line's process only pickles its events onto a pipe.  ``preload``: modules of the event
-    objects the child will receive (imported before the run starts, e.g.
-    ``foodvision.sorter.decision``).  Its address is printed with ``echo`` (default: to
-    stderr, so that ``--json`` keeps stdout).
+    line's process only pickles its events onto a pipe.  Its address is printed with ``echo``
+    (default: to stderr, so that ``--json`` keeps stdout).
 
     Raises
     ------
@@ -65,7 +63,7 @@ def start_live(web: dict[str, Any], *, run_id: str | None = None, assets: dict[s
     try:
         host, port = parse_bind(spec)
         live = LivePage(host, port, public=bool(web.get("serve_public")), token=web.get("serve_token"),
-                        assets=assets, run_id=run_id, preload=preload)
+                        assets=assets, run_id=run_id)
         live.start()
     except (ValueError, ImportError, OSError, SidecarError) as exc:
         raise click.UsageError(f"--serve: {exc}") from None

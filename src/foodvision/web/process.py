@@ -31,6 +31,27 @@ def _check_web_available() -> None:
                               "pip install 'foodvision[web]'")
 
 
+class _Latency:
+    """A walnut decision as the page sees it: only its latency (the child need not import the sorter)."""
+
+    __slots__ = ("latency_ms",)
+
+    def __init__(self, latency_ms: float) -> None:
+        self.latency_ms = latency_ms
+
+
+class _PageSender(ProcessObserver):
+    """Line side of the page: a walnut block's decisions go as their latencies (ms), all the page reads of them."""
+
+    def decisions(self, records) -> None:  # noqa: D102
+        if records and not isinstance(records[0], dict):
+            ms = [getattr(d, "latency_ms", None) for d in records]
+            records = [float(m) for m in ms if m is not None and m == m]
+            if not records:
+                return
+        super().decisions(records)
+
+
 class _PageInChild(LineObserver):
     """Child side: a started :class:`~foodvision.web.server.LiveServer`, fed by its own observer."""
 
@@ -62,6 +83,8 @@ class _PageInChild(LineObserver):
 
     def decisions(self, records) -> None:  # noqa: D102
         self._count_upstream()
+        if records and isinstance(records[0], float):      # walnut: the latencies _PageSender sent
+            records = [_Latency(ms) for ms in records]
         self.obs.decisions(records)
 
     def reject_image(self, event: dict[str, Any]) -> None:  # noqa: D102
@@ -106,8 +129,8 @@ class LivePage:
     channel_size : int
     pump_hz : float
     preload : tuple of str
-        Modules of the event objects the child will unpickle (``foodvision.sorter.decision``
-        for the walnut line), imported before it reports ready.
+        Modules of event objects the child will unpickle, imported before it reports ready
+        (walnut decisions go as their latencies: the child needs no sorter module).
     start_timeout_s : float
         Longest wait for the child to serve, s.
 
@@ -132,7 +155,7 @@ class LivePage:
         self.host, self.port, self.token = host, int(port), token
         self.run_id = run_id
         self.result: dict[str, Any] | None = None
-        self.observer = ProcessObserver(
+        self.observer = _PageSender(
             _PageInChild, (host, int(port), bool(public), token, assets, run_id, channel_size, float(pump_hz)),
             lossy=True, name="foodvision-web", start=False, start_timeout_s=start_timeout_s, close_timeout_s=15.0,
             preload=tuple(preload))
