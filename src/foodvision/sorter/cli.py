@@ -174,10 +174,11 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     # the inputs are checked: now the outputs (an --audit log is locked, and moved aside under --force)
     audit = _open_audit(Path(audit_path), force, key_path, run_info) if audit_path is not None else None
     run_dir = new_run_dir(Path(out_base))
-    camera_line = page = scada = None
+    camera_line = page = scada = rec = None
     try:
         ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
-        rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
+        rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap,
+                               preload=("foodvision.sorter.decision",))
         if camera_uri is not None and simulate:
             from foodvision.acquire.settings import CameraConfigError
             from foodvision.sim.camera_feed import CameraFedLine
@@ -194,6 +195,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     except BaseException:
         if audit is not None:
             audit.close("error: the run did not start")
+        if rec is not None:
+            rec.close()
         if camera_line is not None:
             camera_line.close()
         if page is not None:
