@@ -1,0 +1,90 @@
+"""The sorter's decisions on a fixed seed against a stored reference.
+
+``data/decisions-seed8.json`` holds every decision (box, centroid, area, parts,
+score, verdict, reason) of the sorter with the stored model
+``data/sorter-reference-model.skops`` on 1.5 s of the default simulated line,
+seed 8, 3 % bad blocks, and its region rejects.  A change of the simulator's
+rendering, the segmentation, the texture features or the decision function
+that changes a decision fails this test.  Regenerate the reference only for an
+intended change of behaviour: ``PYTHONPATH=src:tests python tests/sorter/test_sorter_reference.py``.
+
+Wall-time dependent fields (latency, late decisions and their reasons) are not
+compared: whether a decision is late depends on the machine's load.
+"""
+
+import json
+import math
+import sys
+from pathlib import Path
+
+from tolerances import TOL
+
+from foodvision.sim.walnut_line import LineConfig, SimulatedLine
+from foodvision.sorter.pipeline import WalnutSorter
+from foodvision.walnut.model import WalnutModel
+
+DATA = Path(__file__).parent / "data"
+SEED, SECONDS, BAD = 8, 1.5, 0.03
+
+
+def decisions(blocks=None) -> dict:
+    """Decisions and region rejects of the reference run (``blocks``: the line's blocks, default rendered here)."""
+    model = WalnutModel.load(DATA / "sorter-reference-model.skops")
+    cfg = LineConfig(bad_block_rate=BAD)
+    if blocks is None:
+        blocks = SimulatedLine(cfg, seed=SEED).blocks(SECONDS)
+    s = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px)
+    rows, regions = [], []
+
+    def take(cmds):
+        for d in s.last_decisions:
+            rows.append({"fragment_id": d.fragment_id, "box": [d.tick0, d.tick1, d.col0, d.col1],
+                         "area_px": d.area_px, "centroid": [float(v) for v in d.centroid], "parts": d.parts,
+                         "score": d.score, "part_scores": d.part_scores, "decision": d.decision,
+                         "reason": d.reason, "late": bool(d.late), "flags": list(d.flags)})
+        regions.extend([c.open_tick, c.close_tick, c.nozzle0, c.nozzle1] for c in cmds if c.fragment_id < 0)
+
+    for b in blocks:
+        take(s.process(b))
+    take(s.finish())
+    return {"seed": SEED, "seconds": SECONDS, "bad_block_rate": BAD, "decisions": rows, "regions": regions}
+
+
+def _close(a, b) -> bool:
+    if a is None or b is None:
+        return a is b
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and not math.isfinite(a):
+        return isinstance(b, float) and not math.isfinite(b)
+    return abs(a - b) <= TOL["sorter.reference_rel"] * max(1.0, abs(b))
+
+
+def test_decisions_match_the_stored_reference():
+    ref = json.loads((DATA / "decisions-seed8.json").read_text())
+    got = decisions()
+    assert len(got["decisions"]) == len(ref["decisions"]) > 200
+    n_compared = 0
+    for g, r in zip(got["decisions"], ref["decisions"]):
+        where = f"fragment {r['fragment_id']}"
+        for k in ("fragment_id", "box", "area_px", "parts", "flags"):
+            assert g[k] == r[k], f"{where}: {k} {g[k]} != reference {r[k]}"
+        for k in ("centroid", "score", "part_scores"):
+            assert _close(g[k], r[k]), f"{where}: {k} {g[k]} != reference {r[k]}"
+        if not g["late"] and not r["late"]:
+            assert (g["decision"], g["reason"]) == (r["decision"], r["reason"]), where
+            n_compared += 1
+    assert n_compared > 100
+    assert got["regions"] == ref["regions"]
+    # the reference covers the fail-safe paths, not only the classifier's verdicts
+    reasons = {r["reason"] for r in ref["decisions"]}
+    assert {"shell", "meat", "truncated"} <= reasons and ref["regions"]
+
+
+if __name__ == "__main__":
+    out = DATA / "decisions-seed8.json"
+    if out.exists() and "--force" not in sys.argv:
+        sys.exit(f"{out} exists: pass --force to replace the reference")
+    from foodvision.io.atomic import atomic_write_text
+
+    atomic_write_text(out, json.dumps(decisions(), indent=0) + "\n")
