@@ -3,13 +3,14 @@
 ``data/decisions-seed8.json`` holds every decision (box, centroid, area, parts,
 score, verdict, reason) of the sorter with the stored model
 ``data/sorter-reference-model.skops`` on 1.5 s of the default simulated line,
-seed 8, 3 % bad blocks, and its region rejects.  A change of the simulator's
+seed 8, 3 % bad blocks, and its region rejects (ticks and reason).  A change of the simulator's
 rendering, the segmentation, the texture features or the decision function
 that changes a decision fails this test.  Regenerate the reference only for an
 intended change of behaviour: ``PYTHONPATH=src:tests python tests/sorter/test_sorter_reference.py``.
 
-Wall-time dependent fields (latency, late decisions and their reasons) are not
-compared: whether a decision is late depends on the machine's load.
+The blocks' timestamps are stretched 1000 times, so that no decision is late
+on a loaded machine (lateness depends on wall time; only the objects still open at
+the end of the stream are decided late); latencies are not compared.
 """
 
 import json
@@ -19,35 +20,43 @@ from pathlib import Path
 
 from tolerances import TOL
 
+from foodvision.io.audit import AuditLog
 from foodvision.sim.walnut_line import LineConfig, SimulatedLine
 from foodvision.sorter.pipeline import WalnutSorter
+from foodvision.sorter.stream import LineBlock
 from foodvision.walnut.model import WalnutModel
 
 DATA = Path(__file__).parent / "data"
 SEED, SECONDS, BAD = 8, 1.5, 0.03
 
 
-def decisions(blocks=None) -> dict:
-    """Decisions and region rejects of the reference run (``blocks``: the line's blocks, default rendered here)."""
+def decisions(audit_path: Path) -> dict:
+    """Decisions and region rejects (from the run's audit log at ``audit_path``) of the reference run."""
     model = WalnutModel.load(DATA / "sorter-reference-model.skops")
     cfg = LineConfig(bad_block_rate=BAD)
-    if blocks is None:
-        blocks = SimulatedLine(cfg, seed=SEED).blocks(SECONDS)
-    s = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px)
-    rows, regions = [], []
-
-    def take(cmds):
-        for d in s.last_decisions:
-            rows.append({"fragment_id": d.fragment_id, "box": [d.tick0, d.tick1, d.col0, d.col1],
-                         "area_px": d.area_px, "centroid": [float(v) for v in d.centroid], "parts": d.parts,
-                         "score": d.score, "part_scores": d.part_scores, "decision": d.decision,
-                         "reason": d.reason, "late": bool(d.late), "flags": list(d.flags)})
-        regions.extend([c.open_tick, c.close_tick, c.nozzle0, c.nozzle1] for c in cmds if c.fragment_id < 0)
-
-    for b in blocks:
-        take(s.process(b))
-    take(s.finish())
+    # timestamps stretched 1000 times (a belt at 1 mm/s): no decision is late however loaded the machine
+    blocks = (LineBlock(b.tick0, b.image, 1000.0 * b.t_end_s, b.index)
+              for b in SimulatedLine(cfg, seed=SEED).blocks(SECONDS))
+    rows = []
+    with AuditLog(audit_path, fsync=False) as audit:
+        s = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
+                         audit=audit)
+        for b in blocks:
+            s.process(b)
+            take(s, rows)
+        s.finish()
+        take(s, rows)
+    regions = [[r["tick0"], r["tick1"], r["reason"]] for r in map(json.loads, audit_path.read_text().splitlines())
+               if r["type"] == "region_reject"]
     return {"seed": SEED, "seconds": SECONDS, "bad_block_rate": BAD, "decisions": rows, "regions": regions}
+
+
+def take(s: WalnutSorter, rows: list) -> None:
+    for d in s.last_decisions:
+        rows.append({"fragment_id": d.fragment_id, "box": [d.tick0, d.tick1, d.col0, d.col1],
+                     "area_px": d.area_px, "centroid": [float(v) for v in d.centroid], "parts": d.parts,
+                     "score": d.score, "part_scores": d.part_scores, "decision": d.decision,
+                     "reason": d.reason, "late": bool(d.late), "flags": list(d.flags)})
 
 
 def _close(a, b) -> bool:
@@ -60,21 +69,18 @@ def _close(a, b) -> bool:
     return abs(a - b) <= TOL["sorter.reference_rel"] * max(1.0, abs(b))
 
 
-def test_decisions_match_the_stored_reference():
+def test_decisions_match_the_stored_reference(tmp_path):
     ref = json.loads((DATA / "decisions-seed8.json").read_text())
-    got = decisions()
+    got = decisions(tmp_path / "audit.jsonl")
     assert len(got["decisions"]) == len(ref["decisions"]) > 200
-    n_compared = 0
     for g, r in zip(got["decisions"], ref["decisions"]):
         where = f"fragment {r['fragment_id']}"
         for k in ("fragment_id", "box", "area_px", "parts", "flags"):
             assert g[k] == r[k], f"{where}: {k} {g[k]} != reference {r[k]}"
         for k in ("centroid", "score", "part_scores"):
             assert _close(g[k], r[k]), f"{where}: {k} {g[k]} != reference {r[k]}"
-        if not g["late"] and not r["late"]:
-            assert (g["decision"], g["reason"]) == (r["decision"], r["reason"]), where
-            n_compared += 1
-    assert n_compared > 100
+        # late only at the end of the stream (the objects still open, decided after their open tick)
+        assert (g["decision"], g["reason"], g["late"]) == (r["decision"], r["reason"], r["late"]), where
     assert got["regions"] == ref["regions"]
     # the reference covers the fail-safe paths, not only the classifier's verdicts
     reasons = {r["reason"] for r in ref["decisions"]}
@@ -85,6 +91,10 @@ if __name__ == "__main__":
     out = DATA / "decisions-seed8.json"
     if out.exists() and "--force" not in sys.argv:
         sys.exit(f"{out} exists: pass --force to replace the reference")
+    import tempfile
+
     from foodvision.io.atomic import atomic_write_text
 
-    atomic_write_text(out, json.dumps(decisions(), indent=0) + "\n")
+    with tempfile.TemporaryDirectory() as td:
+        ref = decisions(Path(td) / "audit.jsonl")
+    atomic_write_text(out, json.dumps(ref, indent=0) + "\n", overwrite=True)
