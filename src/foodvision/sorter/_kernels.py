@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "boundary_pairs"]
+__all__ = ["threshold_block", "flat_field_crop", "rbf_decision", "component_stats", "component_stats_runs",
+           "boundary_pairs", "fill_holes_solidity"]
 
 
 @njit(cache=True, nogil=True)
@@ -18,26 +19,30 @@ def threshold_block(img, thr_col, fg, bg_sum, bg_cnt):  # pragma: no cover - com
 
     ``fg[r, c] = img[r, c] < thr_col[c]``; for the other pixels ``bg_sum[c]``
     and ``bg_cnt[c]`` accumulate the value and the count.  Returns
-    ``(n_foreground, n_saturated)``.
+    ``(n_foreground, n_saturated)``.  Branch-free inner loop (integer
+    accumulators, vectorised by LLVM): the sums are exact, as with a float64
+    accumulator.
     """
     n, w = img.shape
-    for c in range(w):
-        bg_sum[c] = 0.0
-        bg_cnt[c] = 0
+    acc = np.zeros(w, np.int64)
+    cnt = np.zeros(w, np.int64)
     n_fg = 0
     n_sat = 0
     for r in range(n):
+        row = img[r]
+        fr = fg[r]
         for c in range(w):
-            v = img[r, c]
-            if v == 255:
-                n_sat += 1
-            if v < thr_col[c]:
-                fg[r, c] = 1
-                n_fg += 1
-            else:
-                fg[r, c] = 0
-                bg_sum[c] += v
-                bg_cnt[c] += 1
+            v = np.int32(row[c])
+            f = np.int32(v < thr_col[c])
+            fr[c] = np.uint8(f)
+            n_fg += f
+            n_sat += np.int32(v == 255)
+            b = 1 - f
+            acc[c] += v * b
+            cnt[c] += b
+    for c in range(w):
+        bg_sum[c] = acc[c]
+        bg_cnt[c] = cnt[c]
     return n_fg, n_sat
 
 
@@ -111,6 +116,161 @@ def component_stats(labels, n):  # pragma: no cover - compiled
                 st[q, 5] += r
                 st[q, 6] += c
     return st
+
+
+@njit(cache=True, nogil=True)
+def component_stats_runs(labels, words, n):  # pragma: no cover - compiled
+    """:func:`component_stats` by runs: ``words`` is ``labels`` viewed as uint64 (several labels per word),
+    so that background is skipped a word at a time and each run of one label is added at once.
+
+    Same result as :func:`component_stats` (integer sums, exact).
+    """
+    h, w = labels.shape
+    k = w // words.shape[1]
+    area = np.zeros(n, np.int64)
+    top = np.full(n, h, np.int64)
+    bot = np.full(n, -1, np.int64)
+    left = np.full(n, w, np.int64)
+    right = np.full(n, -1, np.int64)
+    sr = np.zeros(n, np.int64)
+    sc = np.zeros(n, np.int64)
+    for r in range(h):
+        row = labels[r]
+        wr = words[r]
+        c = 0
+        while c < w:
+            if c % k == 0 and wr[c // k] == 0:
+                c += k
+                continue
+            q = row[c]
+            if q == 0:
+                c += 1
+                continue
+            c0 = c
+            while c < w and row[c] == q:
+                c += 1
+            ln = c - c0
+            area[q] += ln
+            if top[q] > r:
+                top[q] = r
+            bot[q] = r
+            if c0 < left[q]:
+                left[q] = c0
+            if c - 1 > right[q]:
+                right[q] = c - 1
+            sr[q] += r * ln
+            sc[q] += (c0 + c - 1) * ln // 2
+    st = np.empty((n, 7), np.float64)
+    for q in range(n):
+        st[q, 0] = area[q]
+        st[q, 1] = top[q]
+        st[q, 2] = bot[q]
+        st[q, 3] = left[q]
+        st[q, 4] = right[q]
+        st[q, 5] = sr[q]
+        st[q, 6] = sc[q]
+    return st
+
+
+@njit(cache=True, nogil=True)
+def fill_holes_solidity(mask, filled):  # pragma: no cover - compiled
+    """Fill the holes of a mask and measure the filled mask's area and convex-hull area.
+
+    ``mask`` (H, W) uint8 0/1; ``filled`` (H, W) bool receives the mask with
+    every background pixel not 4-connected to the border set (the result of
+    a 4-connected flood fill of the background from outside the crop).
+    Returns ``(area, hull_area)``: the filled pixel count and the area of
+    the convex hull of the filled pixels' centres (the hull of each row's
+    first and last pixel, Andrew's monotone chain, shoelace area: exact for
+    integer coordinates).
+    """
+    h, w = mask.shape
+    # background outside a row's first..last foreground pixel reaches the border along the row;
+    # only the background between them (the candidates) can be a hole: flood those 4-connected
+    # to a known outside pixel (or to the top or bottom border)
+    px = np.empty(2 * h, np.int64)
+    py = np.empty(2 * h, np.int64)
+    first = np.full(h, w, np.int64)
+    last = np.full(h, -1, np.int64)
+    m = 0
+    for r in range(h):
+        f0 = -1
+        f1 = -1
+        for c in range(w):
+            if mask[r, c]:
+                if f0 < 0:
+                    f0 = c
+                f1 = c
+        for c in range(w):
+            filled[r, c] = f0 >= 0 and f0 <= c <= f1
+        if f0 >= 0:
+            first[r] = f0
+            last[r] = f1
+            py[m] = r
+            px[m] = f0
+            m += 1
+            if f1 != f0:
+                py[m] = r
+                px[m] = f1
+                m += 1
+    stack = np.empty(h * w + 1, np.int64)
+    for r in range(h):
+        for c in range(first[r] + 1, last[r]):
+            if mask[r, c] or not filled[r, c]:
+                continue
+            if r == 0 or r == h - 1 or not filled[r - 1, c] or not filled[r + 1, c]:
+                filled[r, c] = False
+                top = 1
+                stack[0] = r * w + c
+                while top > 0:
+                    top -= 1
+                    p = stack[top]
+                    y = p // w
+                    x = p - y * w
+                    if y > 0 and not mask[y - 1, x] and filled[y - 1, x]:
+                        filled[y - 1, x] = False
+                        stack[top] = p - w
+                        top += 1
+                    if y < h - 1 and not mask[y + 1, x] and filled[y + 1, x]:
+                        filled[y + 1, x] = False
+                        stack[top] = p + w
+                        top += 1
+                    if not mask[y, x - 1] and filled[y, x - 1]:
+                        filled[y, x - 1] = False
+                        stack[top] = p - 1
+                        top += 1
+                    if not mask[y, x + 1] and filled[y, x + 1]:
+                        filled[y, x + 1] = False
+                        stack[top] = p + 1
+                        top += 1
+    area = 0
+    for r in range(h):
+        for c in range(first[r], last[r] + 1):
+            area += filled[r, c]
+    if m < 3:
+        return area, 0.0
+    hy = np.empty(2 * m, np.int64)
+    hx = np.empty(2 * m, np.int64)
+    k = 0
+    for i in range(m):                        # lower chain
+        while k >= 2 and ((hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2]) -
+                          (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2])) <= 0:
+            k -= 1
+        hy[k] = py[i]
+        hx[k] = px[i]
+        k += 1
+    lo = k + 1
+    for i in range(m - 2, -1, -1):            # upper chain
+        while k >= lo and ((hy[k - 1] - hy[k - 2]) * (px[i] - hx[k - 2]) -
+                           (hx[k - 1] - hx[k - 2]) * (py[i] - hy[k - 2])) <= 0:
+            k -= 1
+        hy[k] = py[i]
+        hx[k] = px[i]
+        k += 1
+    a2 = 0
+    for i in range(k - 1):
+        a2 += hy[i] * hx[i + 1] - hx[i] * hy[i + 1]
+    return area, 0.5 * abs(a2)
 
 
 @njit(cache=True, nogil=True)

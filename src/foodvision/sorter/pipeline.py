@@ -90,7 +90,7 @@ from foodvision.sorter.ejector import (
     TickClock,
 )
 from foodvision.sorter.latency import LatencyHistogram
-from foodvision.sorter.morphology import fill_holes, solidity, split_touching
+from foodvision.sorter.morphology import fill_holes, fill_holes_solidity, split_touching
 from foodvision.sorter.scoring import CompiledRBF, compile_rbf
 from foodvision.sorter.stream import BadRegion, LineBlock, Segment, StreamSegmenter
 from foodvision.texture import extract_batch
@@ -243,8 +243,9 @@ class WalnutSorter:
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
         for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
-            lab = np.zeros((2, 2), dt)
+            lab = np.zeros((2, 4), dt)
             _kernels.component_stats(lab, 1)
+            _kernels.component_stats_runs(lab, lab.view(np.uint64), 1)
             _kernels.boundary_pairs(lab[0], np.full(2, -1, np.int64), np.zeros((6, 2), np.int64))
         if freeze_gc:
             gc.collect()
@@ -311,10 +312,10 @@ class WalnutSorter:
     def _parts(self, seg: Segment) -> tuple[list[np.ndarray], bool]:
         """Masks (in the crop frame) of the parts of an object to classify, and whether it is a
         cluster of touching fragments that could not be separated."""
-        mask = fill_holes(seg.mask)
+        mask, sol = fill_holes_solidity(seg.mask)
         seg.mask = mask
         c = self.config
-        if mask.sum() >= 2 * self.min_area_px and solidity(mask) < c.solidity_split:
+        if mask.sum() >= 2 * self.min_area_px and sol < c.solidity_split:
             if not c.split_touching:
                 return [mask], True
             lab = split_touching(mask, min_distance_px=0.5 * math.sqrt(self.min_area_px * 4 / math.pi) + 2)

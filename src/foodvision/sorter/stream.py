@@ -333,10 +333,15 @@ class StreamSegmenter:
         ``cv2.connectedComponents`` without its stats plus one compiled pass
         for them is about 3 times faster than ``connectedComponentsWithStats``;
         16-bit labels (when fewer than 65535 foreground pixels guarantee they
-        fit) are faster again.
+        fit) are faster again, and so is the pass by runs
+        (:func:`~foodvision.sorter._kernels.component_stats_runs`, when a line
+        is a whole number of 8-byte words: any width divisible by 4).
         """
         small = n_fg is not None and n_fg < 65535
         n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U if small else cv2.CV_32S)
+        if labels.strides[0] % 8 == 0 and labels.strides[1] == labels.itemsize:
+            # background skipped 8 bytes at a time, runs added at once (2x faster, same stats)
+            return n, labels, _kernels.component_stats_runs(labels, labels.view(np.uint64), n)
         return n, labels, _kernels.component_stats(labels, n)
 
     def _drain_open(self, flag: str) -> list[Segment]:
