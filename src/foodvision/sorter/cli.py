@@ -57,6 +57,12 @@ __all__ = ["sort"]
               help="Replay a shift store (foodvision record), complete or not: decisions and audit, no truth.")
 @click.option("--lines-per-frame", type=click.IntRange(min=1), default=128, show_default=True,
               help="Camera lines per frame (one sorter block) with --camera.")
+@click.option("--render", "render", type=click.Choice(["process", "prerender", "inline"]), default="process",
+              show_default=True,
+              help="With --simulate: render the simulated belt in a producer process running ahead of the sorter "
+                   "(bounded shared-memory ring), all of it before the loop (memory grows with --seconds), or "
+                   "inline in the loop. Decisions are the same; the summary's loop_fragments_per_s and "
+                   "render_wait_seconds show the difference.")
 @click.option("--trigger-source", default="Line1", show_default=True,
               help="Frame-start trigger of a live camera (the encoder input); 'Software' for an emulated device.")
 @db_options
@@ -68,7 +74,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
          arrival_rate: float, speed: float, valve_latency_ms: float, nozzle_distance_mm: float,
          bad_block_rate: float, late_policy: str, live: bool, n_jobs: int, camera_uri: str | None,
          line_config_path: str | None, recording: str | None, lines_per_frame: int, trigger_source: str,
-         db: str | None = None, line_id: str | None = None, lot: str | None = None,
+         render: str = "process", db: str | None = None, line_id: str | None = None, lot: str | None = None,
          product_code: str | None = None, plc_uri: str | None = None, scada_at: tuple[str, int] | None = None,
          **web) -> None:
     """Run the real-time walnut sorter and account for every fragment.
@@ -142,6 +148,22 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     ap = Path(audit_path) if audit_path is not None else run_dir / "audit.jsonl"
     rec = records_observer(db, run_dir, line_id=line_id, lot=lot, product_code=product_code, audit_log=ap)
 
+    geometry = {}
+    if line_file is not None:
+        cam_entry = line_file.camera("main" if "main" in line_file.cameras else None)
+        geometry = {"mm_per_px": line_file.encoder.mm_per_count,
+                    "belt_width_mm": cam_entry.width * line_file.encoder.mm_per_count,
+                    "block_lines": cam_entry.lines_per_frame}
+        if line_file.nozzles is not None:
+            geometry["n_nozzles"] = line_file.nozzles.count
+    line_cfg = LineConfig(arrival_rate_hz=arrival_rate, belt_speed_m_s=speed, valve_latency_s=valve_latency_ms / 1e3,
+                          nozzle_distance_mm=nozzle_distance_mm, bad_block_rate=bad_block_rate, **geometry)
+    produced = None
+    if simulate and camera_uri is None and render != "inline":
+        # the belt's renderer starts now (its own process: it is ahead when the loop starts; or all of it now)
+        from foodvision.sorter.simulate import _new_line
+
+        produced = _new_line(line_cfg, int(seed), seconds, render, 32)
     mpath = None
     if model_path is not None:
         try:
@@ -159,16 +181,6 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                                          log=lambda m: err.print(m))
         err.print(f"default model {mpath} ({model.sha256[:12]}...): features {', '.join(model.feature_names)}")
 
-    geometry = {}
-    if line_file is not None:
-        cam_entry = line_file.camera("main" if "main" in line_file.cameras else None)
-        geometry = {"mm_per_px": line_file.encoder.mm_per_count,
-                    "belt_width_mm": cam_entry.width * line_file.encoder.mm_per_count,
-                    "block_lines": cam_entry.lines_per_frame}
-        if line_file.nozzles is not None:
-            geometry["n_nozzles"] = line_file.nozzles.count
-    line_cfg = LineConfig(arrival_rate_hz=arrival_rate, belt_speed_m_s=speed, valve_latency_s=valve_latency_ms / 1e3,
-                          nozzle_distance_mm=nozzle_distance_mm, bad_block_rate=bad_block_rate, **geometry)
     sorter_cfg = SorterConfig(target_shell_recall=target_shell_recall, threshold=threshold, late_policy=late_policy,
                               n_jobs=n_jobs)
     n_blocks = int(-(-seconds * line_cfg.line_rate_hz // line_cfg.block_lines))
@@ -217,8 +229,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
             elif live and not as_json:
                 with Dashboard(err) as dash:
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                            audit=audit, on_block=dash, line=camera_line, observers=observers,
-                                            actuator=actuator)
+                                            audit=audit, on_block=dash, line=camera_line or produced,
+                                            observers=observers, actuator=actuator)
             else:
                 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -227,7 +239,7 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
                               console=err, transient=True, disable=as_json) as prog:
                     task = prog.add_task("sorting (blocks)", total=n_blocks)
                     summary = simulate_sort(seconds, seed, model, line_config=line_cfg, sorter_config=sorter_cfg,
-                                            audit=audit, line=camera_line, observers=observers,
+                                            audit=audit, line=camera_line or produced, observers=observers,
                                             actuator=actuator,
                                             progress=lambda done, total: prog.update(task, completed=done,
                                                                                      total=total))
@@ -236,6 +248,8 @@ def sort(simulate: bool, seconds: float, seed: int, model_path: str | None, as_j
     finally:
         if camera_line is not None:
             camera_line.close()
+        if produced is not None:
+            produced.close()
         scada_state = stop_scada(scada)
     if scada_state is not None:
         summary["scada"] = scada_state

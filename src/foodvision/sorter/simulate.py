@@ -273,7 +273,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
                   on_block: Callable[[WalnutSorter, dict], None] | None = None,
                   bank_overrides: dict | None = None, progress: Progress | None = None,
                   observers: Any = None, line: Any = None,
-                  actuator: Callable[[SimulatedLine], Any] | None = None) -> dict[str, Any]:
+                  actuator: Callable[[SimulatedLine], Any] | None = None, render: str = "inline",
+                  render_slots: int = 32) -> dict[str, Any]:
     """Run ``seconds`` of belt through the sorter and account for every fragment.
 
     Parameters
@@ -315,6 +316,16 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         returns the jets actuated so far, ``finish()`` the rest,
         ``extra_carry_ticks`` how much later the accounting may settle, and
         ``summary()`` the summary's ``plc`` block.
+    render : {"inline", "process", "prerender"}
+        Without ``line``: render the simulated belt in the loop (the default), in a
+        producer process at most ``render_slots`` blocks ahead
+        (:class:`foodvision.sim.line_process.ProducedLine`), or every block before the
+        loop (:class:`~foodvision.sim.line_process.PrerenderedLine`).  The blocks and the
+        decisions are the same; only where the rendering time goes differs
+        (``render_wait_seconds``: the loop's wait for blocks; ``loop_fragments_per_s``:
+        fragments over the loop's wall time).
+    render_slots : int
+        Blocks the producer process may render ahead (``render="process"``).
 
     Returns
     -------
@@ -323,8 +334,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     """
     if not float(seconds) > 0:
         raise ValueError(f"seconds must be > 0, got {seconds!r}")
+    own_line = None
     if line is None:
-        line = SimulatedLine(line_config or LineConfig(), seed=int(seed))
+        line = own_line = _new_line(line_config or LineConfig(), int(seed), seconds, render, render_slots)
     cfg = line.config
     bank = cfg.nozzle_bank(**(bank_overrides or {}))
     sorter = WalnutSorter(model, bank, nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
@@ -386,6 +398,8 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     acc.add_truth(line.take_truth())
     acc.finish()
     wall = time.perf_counter() - wall0
+    if hasattr(own_line, "close"):
+        own_line.close()              # the producer process, if any
     belt_s = line.imaged_ticks / cfg.line_rate_hz
     c = acc.counts
     proc = max(sorter.processing_seconds, 1e-12)
@@ -412,6 +426,9 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "warmup_seconds": warmup_s,
         "stage_seconds": dict(sorter.stage_seconds),
         "wall_seconds": wall,
+        "loop_fragments_per_s": objects / max(wall, 1e-12),
+        "render": getattr(line, "render_mode", "inline"),
+        "render_wait_seconds": getattr(line, "wait_seconds", line.render_seconds),
         "latency_ms_p50": sorter.latency.quantile(0.5),
         "latency_ms_max": sorter.latency.max_seen,
         "rejected": sorter.stats["rejected"],
@@ -456,6 +473,19 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     summary = _json_clean(summary)     # e.g. no latency measured: JSON has no NaN
     obs.run_end(summary)
     return summary
+
+
+def _new_line(config: LineConfig, seed: int, seconds: float, render: str, slots: int) -> Any:
+    """The simulated line of a run, rendered ``render`` (see :func:`simulate_sort`)."""
+    from foodvision.sim.line_process import RENDER_MODES, PrerenderedLine, ProducedLine, n_blocks_of
+
+    if render not in RENDER_MODES:
+        raise ValueError(f"render must be one of {', '.join(RENDER_MODES)}, got {render!r}")
+    if render == "inline":
+        return SimulatedLine(config, seed=seed)
+    cls = ProducedLine if render == "process" else PrerenderedLine
+    kw = {"slots": int(slots)} if render == "process" else {}
+    return cls(config, seed, n_blocks_of(config, seconds), **kw)
 
 
 def _reject_images(obs: ObserverSet, sorter: WalnutSorter, blocks: deque) -> None:

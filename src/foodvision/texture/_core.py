@@ -90,8 +90,7 @@ def _n_workers(n_jobs: int | None, n_items: int) -> int:
         n_jobs = 1
     if not isinstance(n_jobs, (int, np.integer)) or n_jobs == 0:
         raise ValueError(f"n_jobs must be a non-zero integer (-1 = all cores) or None, got {n_jobs!r}")
-    cores = os.cpu_count() or 1
-    n = cores + 1 + n_jobs if n_jobs < 0 else n_jobs
+    n = (os.cpu_count() or 1) + 1 + n_jobs if n_jobs < 0 else n_jobs    # (cpu_count only when needed: a syscall)
     return max(1, min(int(n), max(n_items, 1)))
 
 
