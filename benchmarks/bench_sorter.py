@@ -16,6 +16,14 @@ Measures, in the same run, on the default simulated line (200 fragments/s, 1 m/s
 3. the segmentation stage alone against ``skimage.measure.label`` +
    ``regionprops`` on the same blocks.
 
+4. the CLI's own loop (:func:`foodvision.sorter.simulate.simulate_sort`, what
+   ``foodvision walnut sort --simulate`` runs: sorter, valves, accounting,
+   audit log) over ``--loop-seconds`` of belt, in both ways of keeping the
+   rendering off the critical path: pre-rendered blocks (``render="prerender"``)
+   and a producer process (``render="process"``); fragments over the loop's
+   wall time, and its ratio to the plain composition timed right after it
+   (goal: >= 2,500 fragments/s, about 33x).
+
 Prints fragments/s of each, the ratio (goal: >= 25), and the realtime factor
 (goal: >= 2).  Wall times on a shared machine are noisy; the ratio is what counts.
 """
@@ -116,6 +124,9 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-plain", type=int, default=150, help="fragments for the plain composition")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved sorter/plain rounds for the ratio")
+    ap.add_argument("--loop-seconds", type=float, default=10.0,
+                    help="belt seconds of the CLI loop measurement (simulate_sort; 0: skip it)")
+    ap.add_argument("--loop-seed", type=int, default=8)
     args = ap.parse_args()
 
     from foodvision.io.audit import AuditLog
@@ -249,8 +260,34 @@ def main() -> int:
           f"(CPU realtime factor {belt_s / max(c_sorter, 1e-9):.2f})")
     print(f"latency p99: {s.latency.quantile(0.99):.1f} ms   late: {s.stats['late']}   "
           f"unejectable: {s.stats['unejectable']}")
+    if args.loop_seconds > 0:
+        _cli_loop(model, args, sub)
     print(f"cores: {os.cpu_count()}  load average: {os.getloadavg()[0]:.1f}")
     return 0
+
+
+def _cli_loop(model, args, sub) -> None:
+    """The loop ``walnut sort --simulate`` runs, both rendering modes, each against the plain composition
+    timed right after it."""
+    from foodvision.io.audit import AuditLog
+    from foodvision.sorter.simulate import simulate_sort
+
+    print()
+    print(f"CLI loop (simulate_sort, audit log, accounting), {args.loop_seconds:g} s of belt, seed {args.loop_seed}:")
+    n_p = max(20, len(sub) // 3)
+    for mode in ("prerender", "process"):
+        with tempfile.TemporaryDirectory() as td:
+            with AuditLog(Path(td) / "audit.jsonl", fsync="background") as log:
+                s = simulate_sort(args.loop_seconds, args.loop_seed, model, audit=log, render=mode)
+        t0 = time.perf_counter()
+        for img, m in sub[:n_p]:
+            _plain_features(img, m)
+        r_p = n_p / (time.perf_counter() - t0)
+        r = s["loop_fragments_per_s"]
+        print(f"    render={mode:9s} {s['fragments']} fragments in {s['wall_seconds']:.3f} s: {r:7.0f} fr/s "
+              f"(sorter alone {s['fragments_per_s']:.0f}/s; waited {s['render_wait_seconds']:.3f} s for blocks, "
+              f"rendering took {s['render_seconds']:.2f} s)   plain {r_p:.0f} fr/s   ratio {r / r_p:.1f}x "
+              "(goal >= 2500 fr/s, ~33x)")
 
 
 if __name__ == "__main__":

@@ -41,6 +41,7 @@ def decisions(audit_path: Path) -> dict:
     with AuditLog(audit_path, fsync=False) as audit:
         s = WalnutSorter(model, cfg.nozzle_bank(), nominal_ticks_per_s=cfg.line_rate_hz, mm_per_px=cfg.mm_per_px,
                          audit=audit)
+        s.warmup(freeze_gc=False)             # compiled before the first block (a cold cache compiles for minutes)
         for b in blocks:
             s.process(b)
             take(s, rows)

@@ -22,9 +22,9 @@ def _extract_resolved(image: Any, mask: Any, request: FeatureRequest) -> np.ndar
     frag = prepare(image, mask)
     img, m, use_mask = frag.image, frag.mask, frag.use_mask
     full = np.zeros(56)
-    # one compiled call for the LBP/VAR, wavelet, CS-GLCM and histogram families (it also gives
-    # the foreground size and mean the Gabor family needs)
-    n, mean = _kernels.core_features(img, m, use_mask, *request.core_flags, full)
+    # one compiled call per family asked for among LBP/VAR, wavelet, CS-GLCM and histogram (only those are
+    # compiled on a cold start); also the foreground size and mean the Gabor family needs
+    n, mean = _kernels.core_features_by_family(img, m, use_mask, *request.core_flags, full)
     if request.gabor is not None:
         moments_into(img, m, use_mask, mean, n, request.gabor, full, _kernels.O_GABOR)
     return full if request.order is None else full[request.order]

@@ -37,10 +37,11 @@ class Fragment:
 
         Entries of the 56-vector that were not asked for stay 0.  This is the
         path of the per-family public functions; :func:`foodvision.texture.extract`
-        calls ``_kernels.core_features`` once for all families instead.
+        calls ``_kernels.core_features_by_family`` once for all the families asked for.
         """
         out = np.zeros(56)
-        _kernels.core_features(self.image, self.mask, self.use_mask, lbp, var, wavelet, glcm_r1, glcm_r2, False, out)
+        _kernels.core_features_by_family(self.image, self.mask, self.use_mask, lbp, var, wavelet, glcm_r1, glcm_r2,
+                                         False, out)
         return out[start:start + length]
 
     @property
@@ -58,7 +59,8 @@ class Fragment:
 
     @property
     def grey_mean(self) -> float:
-        """Mean grey value (0..255) of the foreground (the same arithmetic as ``_kernels.core_features``)."""
+        """Mean grey value (0..255) of the foreground (the same arithmetic as ``_kernels.core_features``
+        and ``core_features_by_family``)."""
         if self._mean is None:
             self._n, self._mean = _kernels.hist_mean(self.hist256)
         return float(self._mean)

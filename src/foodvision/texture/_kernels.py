@@ -24,7 +24,7 @@ from numba import njit
 
 __all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
            "lbp_var_pass", "glcm_counts", "glcm_counts_hist", "glcm_props", "level16_moments", "hist_stats",
-           "haar_band_energies", "core_features", "fill_centered32", "spectrum_product", "abs_moments"]
+           "haar_band_energies", "core_features", "core_features_by_family", "fill_centered32", "spectrum_product", "abs_moments"]
 
 #: Offsets of the families in the 56-vector (FEATURE_NAMES order).
 O_LBP, O_VAR, O_GABOR, O_WAVELET, O_GLCM, O_HIST = 0, 10, 21, 29, 33, 43
@@ -583,6 +583,44 @@ def core_features(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_
         st = hist_stats(hist, BIN_OF_GREY, BIN_VALUES)
         for k in range(13):
             out[O_HIST + k] = st[k]
+    return n, mean
+
+
+def core_features_by_family(img, mask, use_mask, do_lbp, do_var, do_wav, do_g1, do_g2, do_hist, out):
+    """:func:`core_features` composed in Python: the same kernels and the same arithmetic, one compiled
+    call per family asked for.
+
+    Only the families asked for are ever compiled: with an empty numba cache,
+    a model using the co-occurrence and wavelet families compiles those kernels
+    (and the histogram's) and not the LBP/VAR pass or the histogram statistics,
+    which halves the first run's compile time; it costs one Python-to-compiled
+    dispatch per family per fragment (a few microseconds).  Same results as
+    :func:`core_features` (the tests compare them).
+    """
+    do_glcm = do_g1 or do_g2
+    if do_glcm:
+        c1, c2, hist = glcm_counts_hist(img, mask, use_mask, do_g1, do_g2)
+    else:
+        hist = fg_histogram(img, mask, use_mask)
+    n, mean = hist_mean(hist)
+    if do_lbp or do_var:
+        counts, cent, n_in = lbp_var_pass(img, mask, use_mask, RIU2_TABLE, do_lbp, do_var)
+        if do_lbp:
+            out[O_LBP:O_LBP + 10] = counts[:10] / n_in
+        if do_var:
+            out[O_VAR:O_VAR + 11] = cent[:11] / 64.0
+    if do_wav:
+        e = haar_band_energies(img, mask, use_mask, mean, 3)
+        total = e[0] + e[1] + e[2] + e[3]
+        out[O_WAVELET:O_WAVELET + 4] = e[:4] / total if total > 0.0 else 0.0
+    if do_glcm:
+        mu, sigma = level16_moments(hist)
+        if do_g1:
+            out[O_GLCM:O_GLCM + 5] = glcm_props(c1, mu, sigma)[:5]
+        if do_g2:
+            out[O_GLCM + 5:O_GLCM + 10] = glcm_props(c2, mu, sigma)[:5]
+    if do_hist:
+        out[O_HIST:O_HIST + 13] = hist_stats(hist, BIN_OF_GREY, BIN_VALUES)[:13]
     return n, mean
 
 
