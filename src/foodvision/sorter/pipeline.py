@@ -242,11 +242,9 @@ class WalnutSorter:
         for k in range(2):
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
-        for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
-            lab = np.zeros((2, 4), dt)
-            _kernels.component_stats(lab, 1)
-            _kernels.component_stats_runs(lab, lab.view(np.uint64), 1)
-            _kernels.boundary_pairs(lab[0], np.full(2, -1, np.int64), np.zeros((6, 2), np.int64))
+        for dt in (np.uint16, np.int32):      # both label widths the segmenter may use, and only the stats
+            lab = np.zeros((2, W), dt)        # kernel it uses at this width (each one compiled is seconds)
+            self.segmenter._label_stats(lab, 1)
         if freeze_gc:
             gc.collect()
             gc.freeze()

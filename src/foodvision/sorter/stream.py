@@ -339,10 +339,14 @@ class StreamSegmenter:
         """
         small = n_fg is not None and n_fg < 65535
         n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U if small else cv2.CV_32S)
+        return n, labels, StreamSegmenter._label_stats(labels, n)
+
+    @staticmethod
+    def _label_stats(labels: np.ndarray, n: int) -> np.ndarray:
         if labels.strides[0] % 8 == 0 and labels.strides[1] == labels.itemsize:
             # background skipped 8 bytes at a time, runs added at once (2x faster, same stats)
-            return n, labels, _kernels.component_stats_runs(labels, labels.view(np.uint64), n)
-        return n, labels, _kernels.component_stats(labels, n)
+            return _kernels.component_stats_runs(labels, labels.view(np.uint64), n)
+        return _kernels.component_stats(labels, n)
 
     def _drain_open(self, flag: str) -> list[Segment]:
         """Emit the open objects (they can no longer continue) flagged ``flag``."""
@@ -425,7 +429,8 @@ class StreamSegmenter:
 
         if open_ids and self._last_ids is not None:
             index = {oid: n + j for j, oid in enumerate(open_ids)}
-            m = _kernels.boundary_pairs(labels[0], self._last_ids, self._pairs)
+            # int32 whatever the label width: one compiled specialisation
+            m = _kernels.boundary_pairs(labels[0].astype(np.int32), self._last_ids, self._pairs)
             for lab, oid in set(map(tuple, self._pairs[:m].tolist())):
                 ra, rb = find(int(lab)), find(index[int(oid)])
                 if ra != rb:
