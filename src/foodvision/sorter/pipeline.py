@@ -80,7 +80,6 @@ import cv2
 import numpy as np
 
 from foodvision.io.audit import AuditLog
-from foodvision.sorter import _kernels
 from foodvision.sorter.config import SorterConfig
 from foodvision.sorter.decision import Decision
 from foodvision.sorter.ejector import (

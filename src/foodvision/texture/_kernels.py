@@ -24,7 +24,8 @@ from numba import njit
 
 __all__ = ["RIU2_TABLE", "BIN_OF_GREY", "BIN_VALUES", "has_interior", "mask_bbox", "fg_histogram", "hist_mean",
            "lbp_var_pass", "glcm_counts", "glcm_counts_hist", "glcm_props", "level16_moments", "hist_stats",
-           "haar_band_energies", "core_features", "core_features_by_family", "fill_centered32", "spectrum_product", "abs_moments"]
+           "haar_band_energies", "core_features", "core_features_by_family", "fill_centered32", "spectrum_product",
+           "abs_moments"]
 
 #: Offsets of the families in the 56-vector (FEATURE_NAMES order).
 O_LBP, O_VAR, O_GABOR, O_WAVELET, O_GLCM, O_HIST = 0, 10, 21, 29, 33, 43
