@@ -230,6 +230,11 @@ class WalnutSorter:
         all and stalls one block by ~80 ms, long enough to make decisions late.
         """
         t0 = time.perf_counter()
+        from foodvision.texture._precompile import precompile_in_background
+
+        # a cold numba cache: the texture kernels compile in a child process while this one compiles the
+        # segmentation's (two cores); with a warm cache nothing is started
+        child = precompile_in_background(self.feature_names)
         tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
                            config=self.config, audit=None)
         tmp._quiet = tmp._events.quiet = True
@@ -238,6 +243,18 @@ class WalnutSorter:
         img = np.clip(self.reference_level + rng.normal(0, 2, (256, W)), 0, 255).astype(np.uint8)
         cv2.circle(img, (W // 2, 100), 40, int(0.4 * self.reference_level), -1)      # crosses a block boundary
         cv2.circle(img, (W // 2 + 79, 100), 40, int(0.5 * self.reference_level), -1)  # touching: the split path
+        if child is not None:
+            seg = StreamSegmenter(W, reference_level=self.reference_level, threshold=self.config.fg_threshold,
+                                  min_area=self.config.speck_area_px,
+                                  max_object_lines=self.segmenter.max_object_lines)
+            for k in range(2):              # segmentation, stitching, crops, parts: no features yet
+                for sg in seg.push(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate,
+                                             k))[0] + (seg.flush() if k else []):
+                    tmp._parts(sg)
+            try:
+                child.wait(timeout=600)
+            except Exception:  # noqa: BLE001 - the features then compile here
+                child.kill()
         for k in range(2):
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
