@@ -284,7 +284,8 @@ def _cli_loop(model, args, sub) -> None:
             _plain_features(img, m)
         r_p = n_p / (time.perf_counter() - t0)
         r = s["loop_fragments_per_s"]
-        print(f"    render={mode:9s} {s['fragments']} fragments in {s['wall_seconds']:.3f} s: {r:7.0f} fr/s "
+        print(f"    render={mode:9s} {s['fragments']} fragments in {s['wall_seconds']:.3f} s: {r:7.0f} fr/s, "
+              f"{s['fragments'] / max(s['loop_cpu_seconds'], 1e-9):.0f} per CPU second of the loop "
               f"(sorter alone {s['fragments_per_s']:.0f}/s; waited {s['render_wait_seconds']:.3f} s for blocks, "
               f"rendering took {s['render_seconds']:.2f} s)   plain {r_p:.0f} fr/s   ratio {r / r_p:.1f}x "
               "(goal >= 2500 fr/s, ~33x)")

@@ -354,7 +354,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
     obs.run_start({"line": "walnut", "seed": int(seed), "model_sha256": sorter.model_sha256,
                    "threshold": sorter.threshold_, "line_rate_hz": cfg.line_rate_hz})
     recent = deque(maxlen=sorter.segmenter.max_object_lines // cfg.block_lines + 3)   # blocks for reject crops
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     last_block = None
     i = 0
     while True:
@@ -397,7 +397,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         acc.add_jets(act.finish())
     acc.add_truth(line.take_truth())
     acc.finish()
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     if hasattr(own_line, "close"):
         own_line.close()              # the producer process, if any
     belt_s = line.imaged_ticks / cfg.line_rate_hz
@@ -427,6 +427,7 @@ def simulate_sort(seconds: float, seed: int, model: Any, *, line_config: LineCon
         "stage_seconds": dict(sorter.stage_seconds),
         "wall_seconds": wall,
         "loop_fragments_per_s": objects / max(wall, 1e-12),
+        "loop_cpu_seconds": cpu,          # this process's CPU time in the loop (all its threads)
         "render": getattr(line, "render_mode", "inline"),
         "render_wait_seconds": getattr(line, "wait_seconds", line.render_seconds),
         "latency_ms_p50": sorter.latency.quantile(0.5),
