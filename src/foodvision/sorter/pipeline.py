@@ -228,6 +228,11 @@ class WalnutSorter:
         hundred thousand) are moved out of the cyclic garbage collector's
         reach (:func:`gc.freeze`): otherwise a full collection traverses them
         all and stalls one block by ~80 ms, long enough to make decisions late.
+
+        With an empty numba cache the model's texture kernels are compiled in
+        a child process (:mod:`foodvision.texture._precompile`) while this
+        process compiles the segmentation's, and are then loaded from the
+        shared cache; with a warm cache no process is started.
         """
         t0 = time.perf_counter()
         from foodvision.texture._precompile import precompile_in_background
@@ -255,6 +260,7 @@ class WalnutSorter:
                 child.wait(timeout=600)
             except Exception:  # noqa: BLE001 - the features then compile here
                 child.kill()
+                child.wait()
         for k in range(2):
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
