@@ -80,7 +80,6 @@ import cv2
 import numpy as np
 
 from foodvision.io.audit import AuditLog
-from foodvision.sorter import _kernels
 from foodvision.sorter.config import SorterConfig
 from foodvision.sorter.decision import Decision
 from foodvision.sorter.ejector import (
@@ -90,7 +89,7 @@ from foodvision.sorter.ejector import (
     TickClock,
 )
 from foodvision.sorter.latency import LatencyHistogram
-from foodvision.sorter.morphology import fill_holes, solidity, split_touching
+from foodvision.sorter.morphology import fill_holes, fill_holes_solidity, split_touching
 from foodvision.sorter.scoring import CompiledRBF, compile_rbf
 from foodvision.sorter.stream import BadRegion, LineBlock, Segment, StreamSegmenter
 from foodvision.texture import extract_batch
@@ -229,8 +228,18 @@ class WalnutSorter:
         hundred thousand) are moved out of the cyclic garbage collector's
         reach (:func:`gc.freeze`): otherwise a full collection traverses them
         all and stalls one block by ~80 ms, long enough to make decisions late.
+
+        With an empty numba cache the model's texture kernels are compiled in
+        a child process (:mod:`foodvision.texture._precompile`) while this
+        process compiles the segmentation's, and are then loaded from the
+        shared cache; with a warm cache no process is started.
         """
         t0 = time.perf_counter()
+        from foodvision.texture._precompile import precompile_in_background
+
+        # a cold numba cache: the texture kernels compile in a child process while this one compiles the
+        # segmentation's (two cores); with a warm cache nothing is started
+        child = precompile_in_background(self.feature_names)
         tmp = WalnutSorter(self.model, self.bank, nominal_ticks_per_s=self.clock.rate, mm_per_px=self.mm_per_px,
                            config=self.config, audit=None)
         tmp._quiet = tmp._events.quiet = True
@@ -239,13 +248,25 @@ class WalnutSorter:
         img = np.clip(self.reference_level + rng.normal(0, 2, (256, W)), 0, 255).astype(np.uint8)
         cv2.circle(img, (W // 2, 100), 40, int(0.4 * self.reference_level), -1)      # crosses a block boundary
         cv2.circle(img, (W // 2 + 79, 100), 40, int(0.5 * self.reference_level), -1)  # touching: the split path
+        if child is not None:
+            seg = StreamSegmenter(W, reference_level=self.reference_level, threshold=self.config.fg_threshold,
+                                  min_area=self.config.speck_area_px,
+                                  max_object_lines=self.segmenter.max_object_lines)
+            for k in range(2):              # segmentation, stitching, crops, parts: no features yet
+                for sg in seg.push(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate,
+                                             k))[0] + (seg.flush() if k else []):
+                    tmp._parts(sg)
+            try:
+                child.wait(timeout=600)
+            except Exception:  # noqa: BLE001 - the features then compile here
+                child.kill()
+                child.wait()
         for k in range(2):
             tmp.process(LineBlock(128 * k, img[128 * k:128 * (k + 1)], (128 * k + 127) / self.clock.rate, k))
         tmp.finish()
-        for dt in (np.uint16, np.int32):      # both label widths the segmenter may use
-            lab = np.zeros((2, 2), dt)
-            _kernels.component_stats(lab, 1)
-            _kernels.boundary_pairs(lab[0], np.full(2, -1, np.int64), np.zeros((6, 2), np.int64))
+        for dt in (np.uint16, np.int32):      # both label widths the segmenter may use, and only the stats
+            lab = np.zeros((2, W), dt)        # kernel it uses at this width (each one compiled is seconds)
+            self.segmenter._label_stats(lab, 1)
         if freeze_gc:
             gc.collect()
             gc.freeze()
@@ -311,10 +332,10 @@ class WalnutSorter:
     def _parts(self, seg: Segment) -> tuple[list[np.ndarray], bool]:
         """Masks (in the crop frame) of the parts of an object to classify, and whether it is a
         cluster of touching fragments that could not be separated."""
-        mask = fill_holes(seg.mask)
+        mask, sol = fill_holes_solidity(seg.mask)
         seg.mask = mask
         c = self.config
-        if mask.sum() >= 2 * self.min_area_px and solidity(mask) < c.solidity_split:
+        if mask.sum() >= 2 * self.min_area_px and sol < c.solidity_split:
             if not c.split_touching:
                 return [mask], True
             lab = split_touching(mask, min_distance_px=0.5 * math.sqrt(self.min_area_px * 4 / math.pi) + 2)

@@ -333,11 +333,20 @@ class StreamSegmenter:
         ``cv2.connectedComponents`` without its stats plus one compiled pass
         for them is about 3 times faster than ``connectedComponentsWithStats``;
         16-bit labels (when fewer than 65535 foreground pixels guarantee they
-        fit) are faster again.
+        fit) are faster again, and so is the pass by runs
+        (:func:`~foodvision.sorter._kernels.component_stats_runs`, when a line
+        is a whole number of 8-byte words: any width divisible by 4).
         """
         small = n_fg is not None and n_fg < 65535
         n, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_16U if small else cv2.CV_32S)
-        return n, labels, _kernels.component_stats(labels, n)
+        return n, labels, StreamSegmenter._label_stats(labels, n)
+
+    @staticmethod
+    def _label_stats(labels: np.ndarray, n: int) -> np.ndarray:
+        if labels.strides[0] % 8 == 0 and labels.strides[1] == labels.itemsize:
+            # background skipped 8 bytes at a time, runs added at once (2x faster, same stats)
+            return _kernels.component_stats_runs(labels, labels.view(np.uint64), n)
+        return _kernels.component_stats(labels, n)
 
     def _drain_open(self, flag: str) -> list[Segment]:
         """Emit the open objects (they can no longer continue) flagged ``flag``."""
@@ -420,7 +429,8 @@ class StreamSegmenter:
 
         if open_ids and self._last_ids is not None:
             index = {oid: n + j for j, oid in enumerate(open_ids)}
-            m = _kernels.boundary_pairs(labels[0], self._last_ids, self._pairs)
+            # int32 whatever the label width: one compiled specialisation
+            m = _kernels.boundary_pairs(labels[0].astype(np.int32), self._last_ids, self._pairs)
             for lab, oid in set(map(tuple, self._pairs[:m].tolist())):
                 ra, rb = find(int(lab)), find(index[int(oid)])
                 if ra != rb:

@@ -22,9 +22,9 @@ def _extract_resolved(image: Any, mask: Any, request: FeatureRequest) -> np.ndar
     frag = prepare(image, mask)
     img, m, use_mask = frag.image, frag.mask, frag.use_mask
     full = np.zeros(56)
-    # one compiled call for the LBP/VAR, wavelet, CS-GLCM and histogram families (it also gives
-    # the foreground size and mean the Gabor family needs)
-    n, mean = _kernels.core_features(img, m, use_mask, *request.core_flags, full)
+    # one compiled call per family asked for among LBP/VAR, wavelet, CS-GLCM and histogram (only those are
+    # compiled on a cold start); also the foreground size and mean the Gabor family needs
+    n, mean = _kernels.core_features_by_family(img, m, use_mask, *request.core_flags, full)
     if request.gabor is not None:
         moments_into(img, m, use_mask, mean, n, request.gabor, full, _kernels.O_GABOR)
     return full if request.order is None else full[request.order]
@@ -90,8 +90,7 @@ def _n_workers(n_jobs: int | None, n_items: int) -> int:
         n_jobs = 1
     if not isinstance(n_jobs, (int, np.integer)) or n_jobs == 0:
         raise ValueError(f"n_jobs must be a non-zero integer (-1 = all cores) or None, got {n_jobs!r}")
-    cores = os.cpu_count() or 1
-    n = cores + 1 + n_jobs if n_jobs < 0 else n_jobs
+    n = (os.cpu_count() or 1) + 1 + n_jobs if n_jobs < 0 else n_jobs    # (cpu_count only when needed: a syscall)
     return max(1, min(int(n), max(n_items, 1)))
 
 
