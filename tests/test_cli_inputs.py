@@ -117,4 +117,4 @@ def test_binary_audit_file_is_a_message(tmp_path):
     p = tmp_path / "audit.jsonl"
     p.write_bytes(bytes(range(256)) * 4)
     r = CliRunner().invoke(main, ["audit", "verify", str(p)])
-    assert r.exit_code == 1 and "is not an audit log" in r.output and "UTF-8" in r.output
+    assert r.exit_code == 1 and "not an audit log" in r.output and "line 1" in r.output

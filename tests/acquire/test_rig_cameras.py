@@ -19,6 +19,8 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from foodvision.io.audit import MARKER
+
 FILLETS, SEED = 2, 0
 
 
@@ -54,11 +56,11 @@ def _inspect(args):
 
 
 def _decisions(out):
-    """Every product's decision (with reasons, detections, bad ticks) and the audit log, without wall-clock fields."""
+    """Every product's decision (with reasons, detections, bad ticks) and the audit log's data records."""
     prods = json.loads((out / "products.json").read_text())
-    audit = [json.loads(x) for x in (out / "audit.jsonl").read_text().splitlines()]
-    for r in audit:
-        for k in ("hash", "prev"):
+    audit = [r for r in map(json.loads, (out / "audit.jsonl").read_text().splitlines()) if MARKER not in r]
+    for r in audit:  # the chain and its signatures differ by run (run markers: pid, host, times)
+        for k in ("hash", "prev", "sig"):
             r.pop(k, None)
     return prods, audit
 

@@ -567,8 +567,12 @@ def verify_audit_log(path: str | os.PathLike, *, public_keys: list[str] | None =
                 return fail(lineno, "last line is incomplete (torn write)")
             try:
                 body = json.loads(raw.decode("utf-8"))
-            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-                return fail(lineno, f"not valid JSON ({getattr(exc, 'msg', None) or exc.reason})")
+            except UnicodeDecodeError as exc:  # a binary or foreign file
+                return fail(lineno, f"byte {exc.start} of the line is not UTF-8 text ({exc.reason}): this is not "
+                                    "an audit log (JSON lines written by foodvision)")
+            except json.JSONDecodeError as exc:
+                first = "; this is not an audit log (JSON lines written by foodvision)" if lineno == 1 else ""
+                return fail(lineno, f"not valid JSON ({exc.msg}){first}")
             if not isinstance(body, dict) or "hash" not in body or "prev" not in body:
                 return fail(lineno, "record lacks 'hash' or 'prev'")
             if body["prev"] != prev:
