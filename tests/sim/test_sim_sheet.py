@@ -18,7 +18,7 @@ SHEET = {"offset_mm": 1.5, "tilt_x": 3e-3, "tilt_y": -2e-3}
 @pytest.fixture(scope="module")
 def layout():
     rig = default_rig()
-    return make_layout(np.random.default_rng(4), 1, belt_x_range=tuple(rig.belt_x_range))
+    return make_layout(np.random.default_rng(4), 1, belt_x_range=tuple(rig.belt_x_range), product_mix="simple")
 
 
 def _height_error(lay, rig, rows_by_cam, k0, plane, every=10):

@@ -27,7 +27,8 @@ def small_pass(rig):
 
     with threadpool_limits(1):
         rng = np.random.default_rng(11)
-        lay = make_layout(rng, 3, belt_x_range=tuple(rig.belt_x_range), contaminated_fraction=0.0)
+        lay = make_layout(rng, 3, belt_x_range=tuple(rig.belt_x_range), contaminated_fraction=0.0,
+                          product_mix="simple")
         f = lay.fillets[1]
         for cat, size in (("bone", 3.0), ("metal", 2.0)):
             for _ in range(50):

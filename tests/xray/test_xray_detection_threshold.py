@@ -105,7 +105,7 @@ def test_bank_parameters_are_validated():
 
 
 def test_compensated_noise_is_white_photon_noise(small_pass, mapper, rig, tmp_path):
-    """The residual A - f_XL(D) of a clean fillet: variance = photon noise 1 / (N0 T), no spatial correlation.
+    """The residual A - f_XL(D) of a clean fillet: variance = photon noise of the energy-integrated signal, white.
 
     (This is why neither a smoothed range image nor prewhitening by a noise covariance can raise the
     detector's SNR: the range-noise share and the correlation are a few per cent, docs/inspection.md.)
@@ -126,8 +126,11 @@ def test_compensated_noise_is_white_photon_noise(small_pass, mapper, rig, tmp_pa
     A, D, r = crop["A"].astype(float), crop["D"].astype(float), crop["residual"].astype(float)
     inner = (crop["flag"] == 0) & (D > 5.0) & np.isfinite(A)
     inner = ndi.binary_erosion(inner, iterations=6)
-    T = np.exp(-(A - r))  # pseudo transmission
-    ratio = np.var(r[inner]) / np.mean(1.0 / (rig.xray.i0_photons * T[inner]))
+    # photon noise of -ln S for the energy-integrated signal behind the meat: sum w^2 n / (sum w n)^2
+    ph = rig.xray.physics()
+    lam = ph.absorbed({"meat": D[inner]})
+    expected = (lam @ ph.energies ** 2) / (lam @ ph.energies) ** 2
+    ratio = np.var(r[inner]) / np.mean(expected)
     assert abs(ratio - 1) < TOL["xray_residual_photon_var_rel"]
     rr = np.where(inner, r - np.mean(r[inner]), 0.0)
     for a, b, m in ((rr[1:], rr[:-1], inner[1:] & inner[:-1]), (rr[:, 1:], rr[:, :-1], inner[:, 1:] & inner[:, :-1])):

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 from tolerances import TOL
 
 from foodvision.sim.materials import MATERIALS, Spectrum, effective_mu, mu_linear, transmission
-from foodvision.sim.poultry import CATEGORIES, SIZE_RANGES_MM, make_fillet, make_layout
+from foodvision.sim.poultry import CATEGORIES, KIND_SIZE_RANGES_MM, SIZE_RANGES_MM, make_fillet, make_layout
 
 
 def test_mu_table_ordering_at_40kev():
@@ -64,7 +64,7 @@ def test_layout_contaminants_inside_meat_and_truth_json():
         for c in f.contaminants:
             n += 1
             assert c.category in CATEGORIES
-            lo, hi = SIZE_RANGES_MM[c.category]
+            lo, hi = KIND_SIZE_RANGES_MM.get(c.kind, SIZE_RANGES_MM[c.category])
             assert lo <= c.size_mm <= hi
             h = f.height(c.center[0], c.center[2])
             assert 0 < -c.center[1] < h  # centre below the surface, above the belt

@@ -159,7 +159,7 @@ def passes(rig):
     mis = dataclasses.replace(rig, laser=LaserSpec(**SHEET))
     with threadpool_limits(1):
         lay = make_layout(np.random.default_rng(11), 3, belt_x_range=tuple(rig.belt_x_range),
-                          contaminated_fraction=0.0)
+                          contaminated_fraction=0.0, product_mix="simple")
         aligned = list(iter_fillet_pass(lay, rig, seed=7, block=256))
         misaligned = list(iter_fillet_pass(lay, mis, seed=7, block=256))
     return lay, aligned, misaligned, mis

@@ -22,7 +22,7 @@ def test_gaussian_estimator_exact_on_gaussian_profile(r_true, sigma, amp):
 
 
 def test_stripe_windows_against_rendered_truth(rig):
-    lay = make_layout(np.random.default_rng(2), 1, belt_x_range=tuple(rig.belt_x_range))
+    lay = make_layout(np.random.default_rng(2), 1, belt_x_range=tuple(rig.belt_x_range), product_mix="simple")
     k0, k1 = lay.tick_range(lay.fillets[0])
     mid = (k0 + k1) // 2
     st_ = render_stripe_windows(lay, rig, mid - 20, mid + 20, seed=5)
@@ -59,7 +59,7 @@ def test_detect_stripe_full_frame_and_bad_input():
 
 
 def test_range_line_against_true_surface(rig, mapper):
-    lay = make_layout(np.random.default_rng(4), 1, belt_x_range=tuple(rig.belt_x_range))
+    lay = make_layout(np.random.default_rng(4), 1, belt_x_range=tuple(rig.belt_x_range), product_mix="simple")
     k0, k1 = lay.tick_range(lay.fillets[0])
     ticks = np.arange(k0 + 30, k1 - 30, 7)
     errs = []
@@ -95,7 +95,7 @@ def test_live_twin_full_frames_range_line(rig, mapper):
     from foodvision.xray.pipeline import Inspector
     from foodvision.xray.source import blocks_from_ticks
 
-    lay = make_layout(np.random.default_rng(8), 1, belt_x_range=tuple(rig.belt_x_range))
+    lay = make_layout(np.random.default_rng(8), 1, belt_x_range=tuple(rig.belt_x_range), product_mix="simple")
     k0, k1 = lay.tick_range(lay.fillets[0])
     mid = (k0 + k1) // 2
     ticks = range(mid, mid + 4)

@@ -180,6 +180,7 @@ MATERIALS: dict[str, Material] = {m.name: m for m in [
     from_formula("pet", "C10H8O4", 1.38, "polyethylene terephthalate"),
     from_formula("pvc", "C2H3Cl", 1.38, "polyvinyl chloride"),
     from_formula("pom", "CH2O", 1.41, "polyoxymethylene"),
+    from_formula("pmma", "C5H8O2", 1.19, "polymethyl methacrylate (acrylic), PNNL-15870 Rev. 1"),
     from_formula("belt_pu", "C27H36N2O10", 1.20, "PNNL-15870 Rev. 1, Polyurethane"),
     from_formula("aluminium", "Al", 2.699),
     from_formula("gos", "Gd2O2S", 7.34, "gadolinium oxysulfide scintillator"),

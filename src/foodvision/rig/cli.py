@@ -105,6 +105,11 @@ def simulate(out: str, seed: int, fillets: int, rig_path: str | None, write_rig:
         click.echo(f"recording {summary['recording']}: {summary['n_ticks']} ticks, faces at ticks "
                    f"{summary['face_ticks']['back']:.2f} / {summary['face_ticks']['front']:.2f}, "
                    f"{summary['seconds']:.1f} s; truth in {summary['truth']}")
+        ph = summary["xray_photons"]
+        click.echo(f"x-ray: {ph['kvp']:g} kV, {ph['tube_current_ma']:g} mA, {ph['line_time_ms']:g} ms per line, "
+                   f"{ph['tdi_stages']} TDI stage(s), {ph['source_detector_mm']:g} mm source-detector, "
+                   f"{ph['pixel_mm']:g} mm pixels: {ph['absorbed_through_belt']:.0f} photons absorbed per pixel "
+                   f"and line through the belt ({ph['equivalent_quanta_through_belt']:.0f} equivalent quanta)")
 
 
 @click.command("calibrate")

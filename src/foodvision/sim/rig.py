@@ -43,6 +43,7 @@ from foodvision.camera.linescan import LineScanCamera
 from foodvision.camera.tsai import SensorConstants, TsaiCamera
 from foodvision.io.atomic import atomic_write_json
 from foodvision.io.jsonfile import read_json
+from foodvision.sim.xray_physics import twin_physics
 
 __all__ = ["CCDSpec", "XraySpec", "LaserSpec", "CalibrationModelSpec", "RigDescription", "default_rig",
            "load_rig_description", "CCD_NAMES", "RIG_FORMAT_VERSION"]
@@ -134,7 +135,19 @@ class XraySpec:
     face exactly in the beam plane covers exactly half the slice),
     ``n_reference_lines`` dark and bright lines averaged into the references.
     ``mu_per_mm`` maps material names to linear attenuation (1/mm) at the
-    tube's effective energy for the built-in Beer-Lambert model.
+    tube's effective energy for the legacy monochromatic Beer-Lambert model
+    (:func:`foodvision.sim.xray_render.beer_lambert`; the default rendering uses the physics below).
+
+    Physics (:mod:`foodvision.sim.xray_physics`, sources in ``docs/physics.md``): a tungsten tube
+    (``target``, ``anode_angle_deg``) at ``kvp`` kV and ``tube_current_ma`` mA behind ``window_be_mm``
+    of beryllium and ``filter_al_mm`` of aluminium (SpekPy spectrum in ``energy_bin_kev`` bins), a
+    ``scintillator`` screen (``"gos"`` or ``"csi"``) of ``scintillator_mm`` at ``scintillator_fill`` of
+    its bulk density, ``tdi_stages`` rows integrated per line of ``line_time_ms``, a polyurethane belt
+    of ``belt_mm`` in every ray, the source-detector distance ``f * pixel_mm`` of the geometry; Poisson
+    statistics per energy bin (``photon_noise="poisson"``; ``"gaussian"`` draws the energy-integrated
+    signal from a normal of the same mean and variance).  ``i0_photons`` None (the default): the photons
+    per pixel and line follow from these; a number scales the spectrum so that the open beam absorbs that
+    many photons per pixel and line (rig files of the hand-set twin keep their photon count).
     """
 
     f: float
@@ -144,7 +157,7 @@ class XraySpec:
     ty: float
     pixel_mm: float = 0.4
     n_pixels: int = 1280
-    i0_photons: float = 5000.0
+    i0_photons: float | None = None
     gain_adu: float = 8.0
     dark_adu: float = 600.0
     gain_spread: float = 0.03
@@ -160,6 +173,28 @@ class XraySpec:
         # PMMA mu/rho ~0.26 cm^2/g * 1.19 g/cm^3; Fe ~2.1 cm^2/g * 7.87 g/cm^3.
         "acrylic": 0.031, "steel": 1.65,
     })
+    kvp: float = 80.0
+    tube_current_ma: float = 8.0
+    line_time_ms: float = 0.952
+    anode_angle_deg: float = 20.0
+    target: str = "W"
+    window_be_mm: float = 1.0
+    filter_al_mm: float = 1.0
+    energy_bin_kev: float = 4.0
+    scintillator: str = "gos"
+    scintillator_mm: float = 0.8
+    scintillator_fill: float = 1.0
+    tdi_stages: int = 1
+    belt_mm: float = 2.0
+    photon_noise: str = "poisson"
+
+    def physics(self):
+        """The twin's :class:`~foodvision.sim.xray_physics.TwinPhysics` of these parameters (cached)."""
+        return twin_physics(self)
+
+    def photons_per_pixel_line(self) -> dict:
+        """The photon budget per pixel and line (``rig simulate`` reports it; ``docs/physics.md``)."""
+        return self.physics().photons()
 
     def camera(self) -> LineScanCamera:
         """The true :class:`foodvision.camera.LineScanCamera`."""

@@ -184,7 +184,9 @@ def simulate_recording(out: str | os.PathLike, *, seed: int = 0, rig: RigDescrip
     Returns
     -------
     dict
-        Summary: ``recording``, ``n_ticks``, ``face_ticks``, ``seed``, ``fillets``, ``segments``.
+        Summary: ``recording``, ``n_ticks``, ``face_ticks``, ``seed``, ``fillets``, ``segments``,
+        ``xray_photons`` (the X-ray line's photon budget per pixel and line,
+        :meth:`foodvision.sim.rig.XraySpec.photons_per_pixel_line`).
     """
     if int(fillets) < 0:
         raise ValueError(f"fillets must be >= 0, got {fillets}")
@@ -213,4 +215,5 @@ def simulate_recording(out: str | os.PathLike, *, seed: int = 0, rig: RigDescrip
         writer.abort()
         raise
     return {"recording": str(Path(path)), "n_ticks": n, "face_ticks": twin.rig.face_ticks(), "seed": seed,
-            "fillets": int(fillets), "segments": [s["name"] for s in writer.manifest["segments"]]}
+            "fillets": int(fillets), "segments": [s["name"] for s in writer.manifest["segments"]],
+            "xray_photons": twin.rig.xray.photons_per_pixel_line()}

@@ -2,12 +2,15 @@
 
 Each detector pixel integrates ``supersample`` rays across its width and
 ``n_slices`` slices of the beam along Z_w (``slice_mm``: belt travel during
-one line and the detector aperture).  Transmission ``exp(-sum_m mu_m L_m)``
-(Beer-Lambert with the rig's ``mu_per_mm``, or any callable given, e.g. a
-polychromatic beam-hardening model) is averaged, blurred (scintillator,
-Gaussian ``blur_sigma_px``), converted to Poisson photon counts
-(``i0_photons``) and to 16-bit ADU with a per-pixel gain and dark fixed pattern
-that the flat-field references remove.
+one line and the detector aperture).  By default the rays are rendered with the
+rig's physics (:mod:`foodvision.sim.xray_physics`: SpekPy spectrum, xraydb
+attenuation of every material on the ray, GOS screen absorption, Poisson
+statistics per energy bin of the energy-integrated signal); a transmission
+callable given instead (e.g. :func:`beer_lambert` with the rig's
+``mu_per_mm``) is scaled by the open beam's photon count.  The mean signal is
+blurred (scintillator, Gaussian ``blur_sigma_px``) before the noise and converted
+to 16-bit ADU with a per-pixel gain and dark fixed pattern that the flat-field
+references remove.
 
 Reference: *Machine Vision Technology for Food Quality and Safety Inspections* (dissertation), sections 4.3
 and 4.5.1 (I = I0 exp(-int mu)).
@@ -18,7 +21,6 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from foodvision.sim.rig import XraySpec
 
@@ -69,16 +71,21 @@ class XrayDetector:
         self._slices = ((np.arange(nsl) + 0.5) / nsl - 0.5) * spec.slice_mm
         self._bl = beer_lambert(spec.mu_per_mm)
 
+    def _paths(self, scene, tick: int, pitch: float):
+        z = -tick * pitch + self._slices
+        return z, scene.xray_path_lengths(z, self._src, self._dirs)
+
     def transmission(self, scene, tick: int, pitch: float, transmission: Transmission | None = None) -> np.ndarray:
         """Noise-free transmitted fraction (n_pixels,) at ``tick`` (before blur)."""
-        z = -tick * pitch + self._slices
-        paths = scene.xray_path_lengths(z, self._src, self._dirs)
-        model = transmission or self._bl
-        T = model(paths) if paths else None
+        z, paths = self._paths(scene, tick, pitch)
         n = self.spec.n_pixels
-        if T is None:
+        if not paths:
             return np.ones(n)
-        T = np.asarray(T, dtype=np.float64).reshape(len(z), n, self._ss)
+        if transmission is None:
+            ph = self.spec.physics()
+            lam = ph.absorbed(paths).reshape(len(z), n, self._ss, -1).mean(axis=(0, 2))
+            return ph.transmission(lam)
+        T = np.asarray(transmission(paths), dtype=np.float64).reshape(len(z), n, self._ss)
         return T.mean(axis=(0, 2))
 
     def _to_adu(self, photons: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -88,17 +95,22 @@ class XrayDetector:
     def line(self, scene, tick: int, pitch: float, rng: np.random.Generator,
              transmission: Transmission | None = None) -> np.ndarray:
         """One 16-bit line (n_pixels,) uint16 of ``scene`` at ``tick``."""
-        T = self.transmission(scene, tick, pitch, transmission)
-        if self.spec.blur_sigma_px > 0:
-            T = gaussian_filter1d(T, self.spec.blur_sigma_px, mode="nearest")
-        photons = rng.poisson(self.spec.i0_photons * T).astype(np.float64)
-        return self._to_adu(photons, rng)
+        ph = self.spec.physics()
+        n = self.spec.n_pixels
+        if transmission is None:
+            z, paths = self._paths(scene, tick, pitch)
+            lam = (ph.absorbed(paths).reshape(len(z), n, self._ss, -1).mean(axis=(0, 2)) if paths
+                   else np.broadcast_to(ph.flat, (n, ph.flat.size)).copy())
+        else:
+            T = self.transmission(scene, tick, pitch, transmission)
+            lam = T[:, None] * ph.flat[None, :]
+        return self._to_adu(ph.blurred_signal(lam[None], float(self.spec.blur_sigma_px), rng)[0], rng)
 
     def references(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Dark and bright reference lines (uint16 (n_pixels,)), each the mean of ``n_reference_lines``."""
         k = max(1, int(self.spec.n_reference_lines))
         n = self.spec.n_pixels
         dark = np.mean([self._to_adu(np.zeros(n), rng) for _ in range(k)], axis=0)
-        bright = np.mean([self._to_adu(rng.poisson(self.spec.i0_photons, n).astype(float), rng) for _ in range(k)],
-                         axis=0)
+        flat = self.spec.physics().flat_lines(k, n, rng)
+        bright = np.mean([self._to_adu(flat[i], rng) for i in range(k)], axis=0)
         return np.rint(dark).astype(np.uint16), np.rint(bright).astype(np.uint16)

@@ -28,14 +28,19 @@ recordings (:data:`ROW_SCALE`, :data:`ROW_MISSING`, :func:`encode_rows`) is
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, encode_rows
 from foodvision.sim.poultry.fillet_pass import iter_fillet_pass, simulate_fillets
 from foodvision.sim.poultry.phantom import (
+    BONE_KINDS_REALISTIC,
     CATEGORIES,
     FILLET_FORMAT_VERSION,
+    KIND_SIZE_RANGES_MM,
+    PRODUCT_MIXES,
     SIZE_RANGES_MM,
+    THICKNESS_RANGE_MM,
     Contaminant,
     Fillet,
     FilletLayout,
     make_fillet,
     make_layout,
+    make_product,
     place_contaminant,
 )
 from foodvision.sim.poultry.stripe import (
@@ -53,4 +58,5 @@ _random_contaminant = place_contaminant
 __all__ = ["CATEGORIES", "SIZE_RANGES_MM", "Contaminant", "Fillet", "FilletLayout", "make_fillet",
            "make_layout", "simulate_fillets", "render_xray_lines", "render_stripe_rows", "render_stripe_windows",
            "true_path_lengths", "FILLET_FORMAT_VERSION", "StripeOptics", "iter_fillet_pass", "StripeCamera",
-           "stripe_cameras", "place_contaminant", "ROW_SCALE", "ROW_MISSING", "encode_rows"]
+           "stripe_cameras", "place_contaminant", "ROW_SCALE", "ROW_MISSING", "encode_rows", "make_product",
+           "PRODUCT_MIXES", "BONE_KINDS_REALISTIC", "KIND_SIZE_RANGES_MM", "THICKNESS_RANGE_MM"]

@@ -45,3 +45,59 @@ def accumulate_meat_paths(meat: np.ndarray, f, zs: np.ndarray, src: np.ndarray, 
     meat[sel] = np.maximum(meat[sel], K.meat_paths(f.grid, f.params(), zz, *slice_extents(f, zz),
                                                    src[0], src[1], dirs))
     return True
+
+
+def layer_grids(f) -> dict:
+    """Height fields (mm above the belt) bounding the fillet's layers, from the top down.
+
+    ``top`` (the surface), ``skin`` (bottom of the skin), ``fat`` (bottom of the fat under it) and, for a
+    fold, ``gap_hi`` / ``gap_lo`` (the air gap between the folded flap and the base).  Absent layers are
+    left out.
+    """
+    out = {"top": f.grid}
+    below = f.grid
+    if getattr(f, "skin_mm", 0.0) > 0:
+        below = np.maximum(below - f.skin_mm, 0.0)
+        out["skin"] = np.ascontiguousarray(below)
+    if getattr(f, "fat", None) is not None:
+        below = np.maximum(below - f.fat, 0.0)
+        out["fat"] = np.ascontiguousarray(below)
+    if getattr(f, "gap_lo", None) is not None:
+        out["gap_hi"] = np.ascontiguousarray(f.gap_hi)
+        out["gap_lo"] = np.ascontiguousarray(f.gap_lo)
+    return out
+
+
+def fillet_layer_paths(f, zs: np.ndarray, src: np.ndarray, dirs: np.ndarray, pad_mm: float = 1.0):
+    """Path lengths (mm) of each ray through each layer of fillet ``f`` for the slices it spans.
+
+    Returns ``(sel, paths)``: ``sel`` the boolean mask of the slices ``zs`` spanned (None when none),
+    ``paths`` {``total`` (surface to belt), ``meat``, and ``skin``, ``fat``, ``air`` where present}, each
+    ``(sel.sum(), len(dirs))``.  A layer between two height fields ``a <= b`` has path ``P(b) - P(a)`` with
+    ``P(h)`` the path below ``h`` (exact for the near-vertical fan beam through stacked height fields).
+    """
+    _, _, z0, z1 = f.bbox_xz()
+    sel = (zs >= z0 - pad_mm) & (zs <= z1 + pad_mm)
+    if not sel.any():
+        return None, {}
+    zz = np.ascontiguousarray(zs[sel])
+    ext = slice_extents(f, zz)
+    prm = f.params()
+    grids = layer_grids(f)
+    P = {k: K.meat_paths(np.ascontiguousarray(g, dtype=np.float64), prm, zz, *ext, src[0], src[1], dirs)
+         for k, g in grids.items()}
+    total = P["top"]
+    out = {"total": total}
+    meat = total.copy()
+    if "skin" in P:
+        out["skin"] = np.clip(total - P["skin"], 0.0, None)
+        meat -= out["skin"]
+    if "fat" in P:
+        upper = P["skin"] if "skin" in P else total
+        out["fat"] = np.clip(upper - P["fat"], 0.0, None)
+        meat -= out["fat"]
+    if "gap_hi" in P:
+        out["air"] = np.clip(P["gap_hi"] - P["gap_lo"], 0.0, None)
+        meat -= out["air"]
+    out["meat"] = np.clip(meat, 0.0, None)
+    return sel, out

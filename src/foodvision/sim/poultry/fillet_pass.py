@@ -20,7 +20,6 @@ import tifffile
 
 from foodvision._progress import Progress, report
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, encode_rows
-from foodvision.sim.materials import Spectrum
 from foodvision.sim.poultry.phantom import CATEGORIES, FILLET_FORMAT_VERSION, FilletLayout, make_layout
 from foodvision.sim.poultry.stripe import StripeOptics, render_stripe_windows, stripe_cameras
 from foodvision.sim.poultry.xray_lines import render_xray_lines
@@ -40,15 +39,16 @@ def _references(xray_spec, gain, dark, rng) -> tuple[np.ndarray, np.ndarray]:
     """Dark and bright (no object) reference lines, uint16, each the mean of ``n_reference_lines`` noisy lines."""
     n = xray_spec.n_pixels
     m = max(1, int(xray_spec.n_reference_lines))
-    dark_lines = dark[None] + rng.normal(0, 2.0, (m, n))
-    ph = rng.poisson(float(xray_spec.i0_photons), (m, n)).astype(float)
-    bright = dark[None] + gain[None] * ph + rng.normal(0, 2.0, (m, n))
+    rn = float(xray_spec.read_noise_adu)
+    dark_lines = dark[None] + rng.normal(0, rn, (m, n))
+    ph = xray_spec.physics().flat_lines(m, n, rng)
+    bright = dark[None] + gain[None] * ph + rng.normal(0, rn, (m, n))
     return (np.clip(np.rint(dark_lines.mean(0)), 0, 65535).astype(np.uint16),
             np.clip(np.rint(bright.mean(0)), 0, 65535).astype(np.uint16))
 
 
 def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512, optics: StripeOptics | None = None,
-                     spectrum: Spectrum | None = None, windows: bool = False) -> Iterator[dict[str, Any]]:
+                     spectrum=None, windows: bool = False) -> Iterator[dict[str, Any]]:
     """Render the pass block by block (live simulator).
 
     Parameters
@@ -61,8 +61,8 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
     block : int
         Ticks per block (>= 1).
     optics : StripeOptics, optional
-    spectrum : foodvision.sim.materials.Spectrum, optional
-        Tube spectrum (default ``Spectrum()``).
+    spectrum : None
+        Ignored: the spectrum is the rig's (``rig.xray.kvp`` and the other physics parameters).
     windows : bool
         Also yield the raw column windows.
 
@@ -98,7 +98,7 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
 def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | None = None,
                      progress: Progress | None = None, *, segment: str = "fillets",
                      layout_kwargs: dict | None = None, optics: StripeOptics | None = None,
-                     spectrum: Spectrum | None = None, drop_lines: list | None = None,
+                     spectrum=None, drop_lines: list | None = None,
                      drop_frames: dict | None = None) -> dict[str, Any]:
     """Simulate ``n_fillets`` fillets crossing the rig into a ``"profiles"`` segment of a recording.
 

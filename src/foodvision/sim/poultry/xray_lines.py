@@ -1,13 +1,16 @@
-"""X-ray lines of fillets crossing the fan beam: path lengths, beam-hardened transmission, detector noise.
+"""X-ray lines of fillets crossing the fan beam: path lengths per material, polychromatic physics, detector noise.
 
 Each detector pixel's ray (the true line-scan camera of the rig description)
-is marched through the height field (the meat path from the surface to the
-belt, eq. 4.33-4.34 for a single-valued surface) and intersected analytically
-with every contaminant ellipsoid (3 sub-rays per pixel and 3 sub-slices per
-line for the small objects); the transmission is polychromatic
-(:func:`foodvision.sim.materials.transmission`, beam hardening), then Poisson
-photon noise at ``xray.i0_photons``, scintillator blur, per-pixel gain and
-dark fixed pattern, 16-bit ADU, exactly as the rig description's
+is marched through the product's stacked height fields (surface, skin, fat,
+the air gap of a fold; eq. 4.33-4.34 for a single-valued surface) and
+intersected analytically with every contaminant ellipsoid (3 sub-rays per pixel
+and 3 sub-slices per line for the small objects); a belt seam adds belt
+material.  The mean photons absorbed per energy bin follow from the rig's
+physics (:mod:`foodvision.sim.xray_physics`: SpekPy spectrum of the rig's tube,
+xraydb attenuation of muscle, adipose, skin, bone, steel, glass, stone, PET and
+the PU belt, GOS screen absorption); then scintillator blur of the mean,
+Poisson statistics per energy bin of the energy-integrated signal, per-pixel
+gain and dark fixed pattern, read noise, 16-bit ADU, as the rig description's
 :class:`~foodvision.sim.rig.XraySpec` says.
 """
 
@@ -16,11 +19,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 import foodvision.sim.poultry._kernels as K
-from foodvision.sim.materials import Spectrum, mu_linear
-from foodvision.sim.poultry._paths import accumulate_meat_paths
+from foodvision.sim.poultry._paths import accumulate_meat_paths, fillet_layer_paths
 from foodvision.sim.poultry.phantom import FilletLayout
 
 __all__ = ["true_path_lengths", "render_xray_lines"]
@@ -58,33 +59,36 @@ def true_path_lengths(layout: FilletLayout, xray_spec, ticks) -> np.ndarray:
 
 
 def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np.random.Generator,
-                      spectrum: Spectrum | None = None, gain_adu_px=None, dark_px=None) -> dict[str, np.ndarray]:
+                      spectrum=None, gain_adu_px=None, dark_px=None, noise: bool = True) -> dict[str, np.ndarray]:
     """Render X-ray lines for ticks [k0, k1).
 
     Parameters
     ----------
     layout : FilletLayout
     xray_spec : XraySpec
-        True geometry and image formation of the rig's X-ray line.
+        True geometry and image formation of the rig's X-ray line; its physics parameters give the
+        spectrum, attenuation and detector (:meth:`XraySpec.physics`).
     k0, k1 : int
         Tick range.
     rng : numpy.random.Generator
-    spectrum : Spectrum, optional
-        Tube spectrum (beam hardening); default ``Spectrum()``.
+    spectrum : None
+        Ignored (the spectrum is the rig's, ``XraySpec.kvp`` etc.); kept for callers of the hand-set twin.
     gain_adu_px, dark_px : ndarray, shape (n_pixels,), optional
         Fixed-pattern per-pixel gain (ADU per photon) and dark level (ADU), as
         the twin's :class:`~foodvision.sim.xray_render.XrayDetector` holds
         them (default: the spec's nominal values).
+    noise : bool
+        False: the noise-free mean signal (ADU as float64, no read noise).
 
     Returns
     -------
     dict
-        ``adu`` uint16 (k1 - k0, n_pixels), ``transmission`` float (noise-free
-        I/I0 before blur), ``meat_path`` (mm, central rays).
+        ``adu`` uint16 (k1 - k0, n_pixels) (float64 without noise), ``transmission`` float (noise-free
+        energy-integrated I/I0 before blur), ``meat_path`` (mm, central rays, surface to belt).
     """
     if int(k1) < int(k0):
         raise ValueError(f"k1 must be >= k0 (ticks [k0, k1)), got k0={k0}, k1={k1}")
-    spectrum = spectrum or Spectrum()
+    ph = xray_spec.physics()
     n = xray_spec.n_pixels
     nt = k1 - k0
     ss = max(1, int(xray_spec.supersample))
@@ -95,15 +99,18 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
     dirs_sub = [np.ascontiguousarray(raydir(u + o)) for o in sub]
     ticks = np.arange(k0, k1)
     zs = -ticks * layout.pitch_mm
-    meat = np.zeros((nt, n))
-    E = spectrum.energies
-    w = spectrum.weights
-    mu_meat = mu_linear("meat", E)
-    # per-material extra attenuation: sum over sub-rays of exp
-    extra = []  # list of (chord_total (nt, ss*ss, n), mu (nE,)) replacing meat
+    total = np.zeros((nt, n))
+    layers = {m: np.zeros((nt, n)) for m in ("meat", "skin", "fat", "air")}
+    extra = []  # (chords (nt, ss*ss, n), mu (K,)) of contaminants, replacing meat
+    mu_meat = ph.mu("meat")
     for f in layout.fillets:
-        if not accumulate_meat_paths(meat, f, zs, src, dirs):
+        sel, paths = fillet_layer_paths(f, zs, src, dirs)
+        if sel is None:
             continue
+        total[sel] = np.maximum(total[sel], paths["total"])
+        for m in layers:
+            if m in paths:
+                layers[m][sel] += paths[m]
         for c in f.contaminants:
             ext = c.half_extent()
             csel = np.abs(zs - c.center[2]) <= ext[2] + layout.pitch_mm
@@ -117,40 +124,44 @@ def render_xray_lines(layout: FilletLayout, xray_spec, k0: int, k1: int, rng: np
                 for b, dsub in enumerate(dirs_sub):
                     ch[csel, a * ss + b] = K.ellipsoid_chords(M, cen, np.ascontiguousarray(zsel + oz), src[0],
                                                               src[1], dsub)
-            mu_c = c.fraction * mu_linear(c.material, E) + (1 - c.fraction) * mu_meat
+            mu_c = c.fraction * ph.mu(c.material) + (1 - c.fraction) * mu_meat
             extra.append((ch, mu_c))
-    # polychromatic transmission, averaged over sub-rays where contaminants are
-    T = np.ones((nt, n))
-    mi, mj = np.nonzero(meat > 0)
+    seam = layout.seam_paths(zs, dirs) if hasattr(layout, "seam_paths") else None
+    # polychromatic Beer-Lambert per energy bin through every material on the ray
+    lam = np.broadcast_to(ph.flat, (nt, n, ph.flat.size)).copy()
+    busy = total > 0
+    if seam is not None:
+        busy |= seam > 0
+    mi, mj = np.nonzero(busy)
     if len(mi):
-        mm = meat[mi, mj]
-        tm = np.zeros(mm.shape)
-        for k in range(len(E)):
-            tm += w[k] * np.exp(-mu_meat[k] * mm)
-        T[mi, mj] = tm
+        lengths = {m: a[mi, mj] for m, a in layers.items() if m != "air" and a.any()}
+        if seam is not None:
+            lengths["belt"] = seam[mi, mj]
+        lam[mi, mj] = ph.absorbed(lengths)
     if extra:
         hit = np.zeros((nt, n), bool)
         for ch, _ in extra:
             hit |= ch.max(axis=1) > 0
         ii, jj = np.nonzero(hit)
         if len(ii):
-            m = meat[ii, jj][:, None]  # (H, 1)
-            att = np.zeros((len(E), len(ii), ss * ss))
+            base = -np.log(np.maximum(lam[ii, jj] / ph.flat, 1e-300))  # (H, K) attenuation without contaminants
+            att = np.repeat(base[:, None, :], ss * ss, axis=1)  # (H, S, K)
             tot = np.zeros((len(ii), ss * ss))
             for ch, mu_c in extra:
                 cc = ch[ii, :, jj]
                 tot += cc
-                att += mu_c[:, None, None] * cc[None]
-            lm = np.maximum(m - tot, 0.0)
-            att += mu_meat[:, None, None] * lm[None]
-            T[ii, jj] = np.einsum("k,khs->h", w, np.exp(-att)) / (ss * ss)
+                att += cc[..., None] * mu_c
+            # the bodies replace meat (never more than the ray's meat path)
+            att -= np.minimum(tot, layers["meat"][ii, jj][:, None])[..., None] * mu_meat
+            lam[ii, jj] = (np.exp(-att) * ph.flat).mean(axis=1)
+    T = ph.transmission(lam)
     gain = np.full(n, float(xray_spec.gain_adu)) if gain_adu_px is None else np.asarray(gain_adu_px, float)
     dark_px = np.full(n, float(xray_spec.dark_adu)) if dark_px is None else np.asarray(dark_px, float)
-    # as the twin's detector: scintillator blur of the expected signal, then photon noise
-    Tb = gaussian_filter1d(T, float(xray_spec.blur_sigma_px), axis=1, mode="nearest") \
-        if xray_spec.blur_sigma_px > 0 else T
-    photons = rng.poisson(float(xray_spec.i0_photons) * Tb).astype(np.float64)
-    adu = dark_px[None, :] + gain[None, :] * photons + rng.normal(0, 2.0, (nt, n))
+    # as the twin's detector: scintillator blur of the expected signal, then photon noise per energy bin
+    signal = ph.blurred_signal(lam, float(xray_spec.blur_sigma_px), rng, noise=noise)
+    del lam
+    if not noise:
+        return {"adu": dark_px[None, :] + gain[None, :] * signal, "transmission": T, "meat_path": total}
+    adu = dark_px[None, :] + gain[None, :] * signal + rng.normal(0, float(xray_spec.read_noise_adu), (nt, n))
     adu = np.clip(np.rint(adu), 0, 65535).astype(np.uint16)
-    return {"adu": adu, "transmission": T, "meat_path": meat}
-
+    return {"adu": adu, "transmission": T, "meat_path": total}
