@@ -100,6 +100,7 @@ def main(ctx: click.Context, verbose: int, log_file: str | None, log_json: bool)
     "simulate": ("foodvision.rig.cli", "simulate", "Simulate the calibration pass (and K fillets) into a recording."),
     "calibrate": ("foodvision.rig.cli", "calibrate", "Calibrate the four CCDs and the X-ray camera from a recording."),
     "inspect": ("foodvision.xray.cli", "inspect", "Thickness-compensated contaminant detection on a recording."),
+    "design": ("foodvision.rig.cli", "design", "Dose budget: bone recall and false positives against photons."),
 })
 def rig() -> None:
     """The X-ray + laser poultry rig: simulate, calibrate, inspect."""

@@ -159,3 +159,58 @@ def calibrate(rec: str, out: str, report_dir: str | None, force: bool, as_json: 
     print_tables(Console(), cal.errors, cal.combined_by_camera)
     click.echo(f"rig: {path}\nreport: {page}")
 
+
+
+def _design_table(d: dict) -> list[str]:
+    def f(v):
+        return "  -  " if v is None else f"{v:.3f}"
+
+    lines = [f"dose budget: {d['kvp']:g} kV, {d['fillets']} products (seed {d['seed']}), bone >= 2 mm recall: "
+             "detector / ideal observer",
+             f"{'mA':>6} {'photons':>8} {'eq.quanta':>9} {'TDI eq.':>7} {'belt m/s':>8} | {'all':^13} | "
+             f"{'calcified':^13} | {'partial':^13} | {'elongated':^13} | {'FP':>5}"]
+    for lv in d["levels"]:
+        r, i = lv["recall_ge_2mm"], lv["ideal_recall_ge_2mm"]
+        cells = " | ".join(f"{f(r[k])} / {f(i[k])}" for k in ("all", "calcified", "partial", "elongated"))
+        fp = lv["false_positive_fillets"]
+        lines.append(f"{lv['tube_current_ma']:>6g} {lv['photons_per_pixel_line']:>8.0f} "
+                     f"{lv['equivalent_quanta']:>9.0f} {lv['tdi_stages_equivalent']:>7.2f} {lv['belt_speed_m_s_equivalent']:>8.3f} | {cells} | "
+                     f"{'  -' if fp is None else f'{fp:.3f}':>5}")
+    reach = d["reaches_0_99"]
+    lines.append("reaches 0.99 at <= 3 % false positives: " + (
+        f"{reach['tube_current_ma']:g} mA ({reach['photons_per_pixel_line']:.0f} photons per pixel and line)"
+        if reach else "no level tested"))
+    return lines
+
+
+@click.command("design")
+@click.option("--fillets", type=click.IntRange(min=1), default=6, show_default=True,
+              help="Products of the study pass (the default product mix, 70 % contaminated, bone-heavy).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the layout (noise: seed + 1 + level).")
+@click.option("--tube-currents", "currents", type=str, default=None, metavar="MA[,MA...]",
+              help="Tube currents of the dose levels (mA; default 0.25x, 0.5x, 1x, 2x, 4x the rig's).")
+@click.option("--rig-description", "rig_path", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="Rig description JSON (default: the built-in rig).")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object; no progress bar.")
+def design(fillets: int, seed: int, currents: str | None, rig_path: str | None, as_json: bool) -> None:
+    """Dose budget: bone >= 2 mm recall and false positives against photons per pixel and line."""
+    from foodvision.sim.poultry.study import dose_design
+    from foodvision.sim.rig import default_rig, load_rig_description
+
+    try:
+        rig = load_rig_description(rig_path) if rig_path else default_rig()
+        cur = None
+        if currents:
+            try:
+                cur = [float(v) for v in currents.split(",") if v.strip()]
+            except ValueError:
+                raise ValueError(f"--tube-currents must be numbers separated by commas (mA), got {currents!r}") \
+                    from None
+        with _Bar(not as_json, "dose levels") as bar:
+            d = dose_design(rig, n_fillets=fillets, seed=seed, currents_ma=cur, progress=bar)
+    except (ValueError, KeyError, TypeError, FileNotFoundError) as exc:
+        raise click.ClickException(str(exc)) from None
+    if as_json:
+        _emit(d)
+    else:
+        click.echo("\n".join(_design_table(d)))

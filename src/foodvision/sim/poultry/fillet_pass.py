@@ -48,7 +48,8 @@ def _references(xray_spec, gain, dark, rng) -> tuple[np.ndarray, np.ndarray]:
 
 
 def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512, optics: StripeOptics | None = None,
-                     spectrum=None, windows: bool = False) -> Iterator[dict[str, Any]]:
+                     spectrum=None, windows: bool = False,
+                     profiles_cache: dict | None = None) -> Iterator[dict[str, Any]]:
     """Render the pass block by block (live simulator).
 
     Parameters
@@ -65,6 +66,9 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
         Ignored: the spectrum is the rig's (``rig.xray.kvp`` and the other physics parameters).
     windows : bool
         Also yield the raw column windows.
+    profiles_cache : dict, optional
+        Stripe profiles by block start tick: filled on the first pass, reused by later passes of the same
+        layout (studies that vary only the X-ray line, e.g. the dose; the stripe noise is then shared).
 
     Yields
     ------
@@ -86,10 +90,16 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
     for k0 in range(0, layout.n_ticks, block):
         k1 = min(layout.n_ticks, k0 + block)
         xr = render_xray_lines(layout, rig.xray, k0, k1, rng, spectrum, gain, dark)
-        st = render_stripe_windows(layout, rig, k0, k1, seed=int(rng.integers(2 ** 31)), optics=optics, cams=cams,
-                                   want_windows=windows)
-        item = {"k0": k0, "k1": k1, "xray": xr["adu"],
-                "profiles": {n: (d["profile_row"], d["profile_amp"]) for n, d in st.items()}}
+        st_seed = int(rng.integers(2 ** 31))
+        if profiles_cache is not None and k0 in profiles_cache and not windows:
+            profiles = profiles_cache[k0]
+        else:
+            st = render_stripe_windows(layout, rig, k0, k1, seed=st_seed, optics=optics, cams=cams,
+                                       want_windows=windows)
+            profiles = {n: (d["profile_row"], d["profile_amp"]) for n, d in st.items()}
+            if profiles_cache is not None:
+                profiles_cache[k0] = profiles
+        item = {"k0": k0, "k1": k1, "xray": xr["adu"], "profiles": profiles}
         if windows:
             item["windows"] = {n: (d["window"], d["row0"]) for n, d in st.items()}
         yield item
