@@ -174,7 +174,8 @@ def _design_table(d: dict) -> list[str]:
         cells = " | ".join(f"{f(r[k])} / {f(i[k])}" for k in ("all", "calcified", "partial", "elongated"))
         fp = lv["false_positive_fillets"]
         lines.append(f"{lv['tube_current_ma']:>6g} {lv['photons_per_pixel_line']:>8.0f} "
-                     f"{lv['equivalent_quanta']:>9.0f} {lv['tdi_stages_equivalent']:>7.2f} {lv['belt_speed_m_s_equivalent']:>8.3f} | {cells} | "
+                     f"{lv['equivalent_quanta']:>9.0f} {lv['tdi_stages_equivalent']:>7.2f} "
+                     f"{lv['belt_speed_m_s_equivalent']:>8.3f} | {cells} | "
                      f"{'  -' if fp is None else f'{fp:.3f}':>5}")
     reach = d["reaches_0_99"]
     lines.append("reaches 0.99 at <= 3 % false positives: " + (
