@@ -157,6 +157,10 @@ TOL: dict[str, float] = {
     # variance of a clean fillet's compensated residual over the photon-noise prediction 1/(N0 T) (interior
     # pixels; the 32-line flat-field reference adds T/32 ~ 2 %, range noise < 1 %, sampling ~1 %)
     "xray_residual_photon_var_rel": 0.08,
+    # the twin's energy-integrated signal over 80 000 draws of Poisson per energy bin: its mean (sd ~1e-4
+    # relative) and variance (sd ~0.5 % relative) against sum w lam and sum w^2 lam
+    "twin_signal_mean_rel": 0.002,
+    "twin_signal_var_rel": 0.03,
     # lag-1 autocorrelation of that residual along ticks and across pixels (measured 0.018 and 0.003:
     # the twin blurs the expected signal before the photon noise, and the flat-field reference's noise is
     # shared by all ticks of a column)
