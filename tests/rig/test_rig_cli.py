@@ -17,6 +17,8 @@ def test_simulate_then_calibrate_json(tmp_path):
     assert r.exit_code == 0, r.output
     sim = json.loads(r.stdout)
     assert sim["n_ticks"] > 50 and (rec / "truth.json").exists() and (rec / "manifest.json").exists()
+    ph = sim["xray_photons"]  # the photon budget follows from the tube, timing, distance and pixel
+    assert ph["kvp"] == 80.0 and ph["tube_current_ma"] > 0 and 1000 < ph["absorbed_through_belt"] < ph["absorbed"]
     # never overwrite silently
     r = runner.invoke(main, ["rig", "simulate", "--out", str(rec), "--seed", "3", "--json"])
     assert r.exit_code != 0 and "--force" in r.output

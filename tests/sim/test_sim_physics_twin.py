@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from tolerances import TOL
 
 from foodvision.physics import RigPhysics, photons_per_pixel_line, transmission
 from foodvision.sim.poultry import (
@@ -18,7 +19,6 @@ from foodvision.sim.poultry import (
 )
 from foodvision.sim.rig import default_rig
 from foodvision.sim.xray_physics import rig_physics
-from tolerances import TOL
 
 
 @pytest.fixture(scope="module")
@@ -38,8 +38,9 @@ def test_photons_follow_from_current_line_time_distance_and_pixel(rig):
     # the belt absorbs a few per cent of the open beam
     assert 0.8 * d["absorbed"] < d["absorbed_through_belt"] < d["absorbed"]
     # linear in current, line time and TDI stages, inverse square in distance, proportional to pixel area
-    for change, factor in ((dict(tube_current_ma=2 * xs.tube_current_ma), 2.0), (dict(line_time_ms=0.5 * xs.line_time_ms), 0.5),
-                           (dict(tdi_stages=3), 3.0), (dict(f=2 * xs.f), 0.25)):
+    for change, factor in ((dict(tube_current_ma=2 * xs.tube_current_ma), 2.0),
+                           (dict(line_time_ms=0.5 * xs.line_time_ms), 0.5), (dict(tdi_stages=3), 3.0),
+                           (dict(f=2 * xs.f), 0.25)):
         d2 = dataclasses.replace(xs, **change).photons_per_pixel_line()
         assert d2["absorbed_through_belt"] == pytest.approx(factor * d["absorbed_through_belt"], rel=1e-9), change
     # an explicit photon count (rig files of the hand-set twin) scales the spectrum

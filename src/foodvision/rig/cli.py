@@ -192,12 +192,19 @@ def _design_table(d: dict) -> list[str]:
               help="Tube currents of the dose levels (mA; default 0.25x, 0.5x, 1x, 2x, 4x the rig's).")
 @click.option("--rig-description", "rig_path", type=click.Path(exists=True, dir_okay=False), default=None,
               help="Rig description JSON (default: the built-in rig).")
+@click.option("--out", "out", type=click.Path(file_okay=False), default=None,
+              help="Folder for the report: index.html (table and dose curve), dose.png, design.json.")
+@click.option("--force", is_flag=True, help="Replace an existing report in --out.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object; no progress bar.")
-def design(fillets: int, seed: int, currents: str | None, rig_path: str | None, as_json: bool) -> None:
+def design(fillets: int, seed: int, currents: str | None, rig_path: str | None, out: str | None, force: bool,
+           as_json: bool) -> None:
     """Dose budget: bone >= 2 mm recall and false positives against photons per pixel and line."""
-    from foodvision.sim.poultry.study import dose_design
+    from foodvision.sim.poultry.study import dose_design, write_design_report
     from foodvision.sim.rig import default_rig, load_rig_description
 
+    if out and (Path(out) / "index.html").exists() and not force:
+        raise click.ClickException(f"'{Path(out) / 'index.html'}' exists: pass --force to replace it, "
+                                   "or choose another --out")
     try:
         rig = load_rig_description(rig_path) if rig_path else default_rig()
         cur = None
@@ -211,7 +218,11 @@ def design(fillets: int, seed: int, currents: str | None, rig_path: str | None, 
             d = dose_design(rig, n_fillets=fillets, seed=seed, currents_ma=cur, progress=bar)
     except (ValueError, KeyError, TypeError, FileNotFoundError) as exc:
         raise click.ClickException(str(exc)) from None
+    if out:
+        d["report"] = str(write_design_report(d, out, _design_table(d), overwrite=force))
     if as_json:
         _emit(d)
     else:
         click.echo("\n".join(_design_table(d)))
+        if out:
+            click.echo(f"report: {d['report']}")

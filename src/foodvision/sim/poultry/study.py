@@ -349,3 +349,52 @@ def dose_design(rig, n_fillets: int = 6, seed: int = 0, currents_ma=None, config
             break
     return {"levels": levels, "reaches_0_99": reach, "fillets": int(n_fillets), "seed": int(seed),
             "default_tube_current_ma": base_i, "kvp": rig.xray.kvp}
+
+
+def design_figure(d: dict):
+    """The dose curve: bone >= 2 mm recall (detector and ideal observer, by kind) and false positives."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lv = d["levels"]
+    x = [v["photons_per_pixel_line"] for v in lv]
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    colours = {"all": "k", "calcified": "tab:blue", "partial": "tab:orange", "elongated": "tab:green"}
+    for k, c in colours.items():
+        det = [np.nan if v["recall_ge_2mm"][k] is None else v["recall_ge_2mm"][k] for v in lv]
+        ide = [np.nan if v["ideal_recall_ge_2mm"][k] is None else v["ideal_recall_ge_2mm"][k] for v in lv]
+        ax.plot(x, det, "o-", color=c, label=f"{k}: detector")
+        ax.plot(x, ide, "--", color=c, alpha=0.7, label=f"{k}: ideal observer")
+    ax.axhline(0.99, color="grey", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_xlabel("photons absorbed per pixel and line (through the belt)")
+    ax.set_ylabel("bone >= 2 mm recall")
+    ax.set_ylim(0, 1.02)
+    ax2 = ax.twinx()
+    ax2.bar(x, [v["false_positive_fillets"] or 0.0 for v in lv], width=[0.15 * v for v in x], color="tab:red",
+            alpha=0.25, label="clean products rejected")
+    ax2.axhline(0.03, color="tab:red", lw=0.8, ls=":")
+    ax2.set_ylim(0, 0.5)
+    ax2.set_ylabel("clean products rejected", color="tab:red")
+    ax.legend(fontsize=7, loc="lower right", ncol=2)
+    ax.set_title(f"dose budget, {d['kvp']:g} kV, {d['fillets']} products (seed {d['seed']})")
+    return fig
+
+
+def write_design_report(d: dict, folder, table_lines: list[str], *, overwrite: bool = False):
+    """``design.json``, ``dose.png`` and ``index.html`` (the table and the curve) in ``folder``."""
+    from foodvision.io.atomic import atomic_write_json
+    from foodvision.report.html import HtmlReport
+
+    folder = Path(folder)
+    if (folder / "index.html").exists() and not overwrite:
+        raise FileExistsError(f"'{folder / 'index.html'}' exists: pass --force to replace it, or choose another --out")
+    rep = HtmlReport(folder, "Dose budget of the X-ray line")
+    rep.paragraph("Bone >= 2 mm recall of the detector and of the ideal observer (which knows each bone's "
+                  "projected signal) against the photons per pixel and line; clean products rejected.")
+    rep.figure(design_figure(d), "dose", "recall and false positives against dose")
+    rep.raw("<pre>" + "\n".join(table_lines).replace("&", "&amp;").replace("<", "&lt;") + "</pre>")
+    atomic_write_json(folder / "design.json", d, overwrite=True)
+    return rep.write()
