@@ -16,6 +16,8 @@ contaminant group at the default threshold (z / t >= 1) and at matched false-pos
 rejects 0 % and 3 % of all clean products).
 
 Run: ``python benchmarks/bench_compensation.py [n_fillets] [seed] [--json OUT]`` (default 40 products, seed 11).
+``python benchmarks/bench_compensation.py --design [n_fillets] [seed]`` prints the dose table instead (what
+``foodvision rig design`` prints: detector and ideal observer at 0.25x-4x the default tube current).
 """
 
 from __future__ import annotations
@@ -70,8 +72,22 @@ def print_table(res: dict) -> None:
                       f"{row['auc']:.3f} | {op} | {r['cut']:.3f} | {'-' if fp is None else f'{fp:.3f}'} | {cells} |")
 
 
+def design(n_fillets: int = 10, seed: int = 0) -> None:
+    from foodvision.rig.cli import _design_table
+    from foodvision.sim.poultry.study import dose_design
+    from foodvision.sim.rig import default_rig
+
+    t0 = time.process_time()
+    d = dose_design(default_rig(), n_fillets=n_fillets, seed=seed)
+    print("\n".join(_design_table(d)))
+    print(f"CPU {time.process_time() - t0:.1f} s")
+
+
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    if "--design" in sys.argv:
+        design(int(args[0]) if args else 10, int(args[1]) if len(args) > 1 else 0)
+        sys.exit(0)
     out = sys.argv[sys.argv.index("--json") + 1] if "--json" in sys.argv else None
     if out:
         args = [a for a in args if a != out]

@@ -186,7 +186,7 @@ def _design_table(d: dict) -> list[str]:
 
 @click.command("design")
 @click.option("--fillets", type=click.IntRange(min=1), default=6, show_default=True,
-              help="Products of the study pass (the default product mix, 70 % contaminated, bone-heavy).")
+              help="Products of the study pass (the default product mix, half of them contaminated, bone-heavy).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the layout (noise: seed + 1 + level).")
 @click.option("--tube-currents", "currents", type=str, default=None, metavar="MA[,MA...]",
               help="Tube currents of the dose levels (mA; default 0.25x, 0.5x, 1x, 2x, 4x the rig's).")

@@ -9,7 +9,9 @@ Both drive the twin (the truth is known) and the real inspector (:class:`foodvis
   15-pixel median of the attenuation) and ``baseline_robust`` (the best X-ray-only background here,
   :func:`foodvision.xray.xonly.estimate_background`: a grey opening wider than any contaminant,
   de-biased, outliers replaced, a separable median that keeps steps; level-dependent noise), all with the
-  same matched filter and threshold (``InspectorConfig().detector``).  :func:`roc_table` turns them into
+  same matched filter and threshold (``InspectorConfig().detector``); and ``compensated_local``: the
+  compensated residual minus its own robust local background (the same estimator), which removes the
+  smooth offsets the range cannot see (fat, a fold's air gap, a belt seam).  :func:`roc_table` turns them into
   ROC figures and recall at matched false-positive rates.
 * :func:`dose_design` -- detector recall of bone >= 2 mm (by kind) and clean-product false positives at
   several tube currents, with the ideal-observer bound (:func:`ideal_snr`) on the same bones.
@@ -36,7 +38,7 @@ from foodvision.sim.poultry.xray_lines import render_xray_lines
 __all__ = ["METHODS", "inspect_pass", "score_pass", "roc_table", "ideal_snr", "dose_design", "HARD_FEATURES"]
 
 #: The three ways to get a residual image from the same product.
-METHODS = ("compensated", "baseline_median", "baseline_robust")
+METHODS = ("compensated", "compensated_local", "baseline_median", "baseline_robust")
 
 #: Product features that make the background hard (``features`` of the truth).
 HARD_FEATURES = ("fold", "overlap", "steep_edge")
@@ -76,6 +78,7 @@ def _fields(crop, cfg, pitch_mm: float, pixel_mm: float) -> dict[str, np.ndarray
     from foodvision.xray.detection import detect_contaminants
     from foodvision.xray.noise import fit_noise_model
     from foodvision.xray.product import eroded
+    from foodvision.xray.range import UNKNOWN
     from foodvision.xray.xonly import estimate_background, local_noise
 
     A = np.asarray(crop["A"], np.float64)
@@ -89,7 +92,7 @@ def _fields(crop, cfg, pitch_mm: float, pixel_mm: float) -> dict[str, np.ndarray
     vb = mask & eroded(mask, cfg.rim_px)
     geometry = dict(pitch_mm=pitch_mm, pixel_mm=pixel_mm, return_field=True)
     if vb.sum() < 200:
-        out["baseline_median"] = out["baseline_robust"] = np.zeros(A.shape)
+        out["baseline_median"] = out["baseline_robust"] = out["compensated_local"] = np.zeros(A.shape)
         return out
     rb = np.asarray(crop["baseline"], np.float64)
     sig_b, _ = fit_noise_model(rb, np.exp(-(Ab - rb)), vb)
@@ -100,6 +103,24 @@ def _fields(crop, cfg, pitch_mm: float, pixel_mm: float) -> dict[str, np.ndarray
     ok = vb & (sig > 0)
     _, info = detect_contaminants(Ab - bg, np.where(ok, sig, 1.0), ok, cfg.detector, **geometry)
     out["baseline_robust"] = np.where(ok, info["z"], 0.0) / info["threshold"]
+    # compensated, then the robust local background of the compensated residual (smooth offsets of fat, a
+    # fold's gap or a belt seam that the range cannot see; the steep structure is already compensated)
+    D = np.asarray(crop["D"], np.float64)
+    F = np.asarray(crop["flag"])
+    rc = np.nan_to_num(np.asarray(crop["residual"], np.float64))
+    inside = (np.nan_to_num(D) > cfg.object_mm) & mask
+    vc = (F != UNKNOWN) & np.isfinite(A) & np.isfinite(D) & (np.nan_to_num(D) > cfg.d_min_mm) & eroded(inside,
+                                                                                                    cfg.rim_px)
+    if vc.sum() < 200:
+        out["compensated_local"] = np.zeros(A.shape)
+        return out
+    # outside the searched pixels the background is the residual's median (no rim step)
+    rz = np.where(vc, rc, float(np.median(rc[vc])))
+    bgc, outc = estimate_background(rz, max_width_px=4.0 / pixel_mm)
+    pseudo = np.where(vc, A - rc, 0.0)
+    sig_c, _ = fit_noise_model(rz - bgc, np.exp(-pseudo), vc, pseudo, cfg.registration_px)
+    _, info = detect_contaminants(rz - bgc, sig_c, vc, cfg.detector, **geometry)
+    out["compensated_local"] = np.where(vc, info["z"], 0.0) / info["threshold"]
     return out
 
 
@@ -291,7 +312,7 @@ def dose_design(rig, n_fillets: int = 6, seed: int = 0, currents_ma=None, config
         raise ValueError(f"currents_ma must be tube currents > 0 mA, got {currents}")
     rng = np.random.default_rng(seed)
     layout = make_layout(rng, int(n_fillets), belt_x_range=tuple(rig.belt_x_range), pitch_mm=rig.pitch_mm,
-                         contaminated_fraction=0.7, category_weights={"bone": 0.7, "metal": 0.075,
+                         contaminated_fraction=0.5, category_weights={"bone": 0.7, "metal": 0.075,
                                                                       "glass": 0.075, "stone": 0.075,
                                                                       "plastic": 0.075})
     base_ph = rig.xray.photons_per_pixel_line()
