@@ -13,7 +13,7 @@ The same detector (the inspector's whitened matched filter and random-field thre
 Prints, per method and for all / hard (fold, overlap or steep edge) / plain products: the ROC area of
 product rejects (contaminated vs clean, by the strongest z / t), clean products rejected and recall by
 contaminant group at the default threshold (z / t >= 1) and at matched false-positive rates (the cut that
-rejects 0 % and 3 % of all clean products).
+rejects at most 0 %, 3 % and 5 % of all clean products).
 
 Run: ``python benchmarks/bench_compensation.py [n_fillets] [seed] [--json OUT]`` (default 40 products, seed 11).
 ``python benchmarks/bench_compensation.py --design [n_fillets] [seed]`` prints the dose table instead (what
@@ -48,7 +48,7 @@ def run(n_fillets: int = 40, seed: int = 11) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         products, truth = inspect_pass(lay, rig, seed + 1, tmp)
         scores = score_pass(products, truth, tmp, pitch_mm=rig.pitch_mm)
-    table = roc_table(scores)
+    table = roc_table(scores, fp_rates=(0.0, 0.03, 0.05))
     return {"n_fillets": n_fillets, "seed": seed, "cpu_seconds": round(time.process_time() - t0, 1),
             "photons": rig.xray.photons_per_pixel_line(), "table": table, "scores": scores}
 
@@ -64,7 +64,7 @@ def print_table(res: dict) -> None:
     print("|" + " --- |" * (head.count("|") - 1))
     for meth, by in t.items():
         for sub, row in by.items():
-            for op in ("default", "fp_0", "fp_0.03"):
+            for op in ("default", "fp_0", "fp_0.03", "fp_0.05"):
                 r = row[op]
                 fp = r["false_positive_products"]
                 cells = " | ".join(_cell(r["recall"].get(g)) for g in GROUPS)
