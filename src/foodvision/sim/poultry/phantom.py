@@ -5,10 +5,15 @@ tear-drop outline (length L 120-200 mm, width W 60-100 mm), a thickness profile
 peaking at about 40 % of its length (maximum H 20-35 mm), a ``(1 - r^2)^p``
 cross-section (p 0.75-1: the rim has a finite slope) that falls to zero at the rim, a curved mid-line and a few
 percent of smooth random variation (a sum of random plane waves of 25-80 mm
-wavelength).  Meat is homogeneous (:mod:`foodvision.sim.materials`, ICRU-44
-muscle).  Each fillet lies on the belt in a random pose (yaw in [0, 2 pi),
+wavelength).  Meat is ICRU-44 muscle.  Each fillet lies on the belt in a random pose (yaw in [0, 2 pi),
 mirrored or not, lateral offset within the belt region), one after the other
 along the belt with a random gap.
+
+The realistic product mix (:func:`make_product`, the default of :func:`make_layout`) adds what real lines
+see: two pieces touching or partly on top of each other, folds (the thin end doubled back on an air gap),
+straight cut faces and steep rims, skin and adipose layers (stacked height fields: the X-ray path through
+each layer is the difference of the paths below its bounding surfaces), thickness 2-40 mm, belt seams, and
+elongated bone slivers besides compact fragments; each product's ``features`` record which (truth only).
 
 Contaminants are ellipsoids at random orientation (uniform on SO(3)) and depth,
 fully inside the meat where the local thickness allows:
