@@ -20,7 +20,6 @@ import tifffile
 
 from foodvision._progress import Progress, report
 from foodvision.io.recording import ROW_MISSING, ROW_SCALE, encode_rows
-from foodvision.sim.materials import Spectrum
 from foodvision.sim.poultry.phantom import CATEGORIES, FILLET_FORMAT_VERSION, FilletLayout, make_layout
 from foodvision.sim.poultry.stripe import StripeOptics, render_stripe_windows, stripe_cameras
 from foodvision.sim.poultry.xray_lines import render_xray_lines
@@ -40,15 +39,17 @@ def _references(xray_spec, gain, dark, rng) -> tuple[np.ndarray, np.ndarray]:
     """Dark and bright (no object) reference lines, uint16, each the mean of ``n_reference_lines`` noisy lines."""
     n = xray_spec.n_pixels
     m = max(1, int(xray_spec.n_reference_lines))
-    dark_lines = dark[None] + rng.normal(0, 2.0, (m, n))
-    ph = rng.poisson(float(xray_spec.i0_photons), (m, n)).astype(float)
-    bright = dark[None] + gain[None] * ph + rng.normal(0, 2.0, (m, n))
+    rn = float(xray_spec.read_noise_adu)
+    dark_lines = dark[None] + rng.normal(0, rn, (m, n))
+    ph = xray_spec.physics().flat_lines(m, n, rng)
+    bright = dark[None] + gain[None] * ph + rng.normal(0, rn, (m, n))
     return (np.clip(np.rint(dark_lines.mean(0)), 0, 65535).astype(np.uint16),
             np.clip(np.rint(bright.mean(0)), 0, 65535).astype(np.uint16))
 
 
 def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512, optics: StripeOptics | None = None,
-                     spectrum: Spectrum | None = None, windows: bool = False) -> Iterator[dict[str, Any]]:
+                     spectrum=None, windows: bool = False,
+                     profiles_cache: dict | None = None) -> Iterator[dict[str, Any]]:
     """Render the pass block by block (live simulator).
 
     Parameters
@@ -61,10 +62,13 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
     block : int
         Ticks per block (>= 1).
     optics : StripeOptics, optional
-    spectrum : foodvision.sim.materials.Spectrum, optional
-        Tube spectrum (default ``Spectrum()``).
+    spectrum : None
+        Ignored: the spectrum is the rig's (``rig.xray.kvp`` and the other physics parameters).
     windows : bool
         Also yield the raw column windows.
+    profiles_cache : dict, optional
+        Stripe profiles by block start tick: filled on the first pass, reused by later passes of the same
+        layout (studies that vary only the X-ray line, e.g. the dose; the stripe noise is then shared).
 
     Yields
     ------
@@ -86,10 +90,16 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
     for k0 in range(0, layout.n_ticks, block):
         k1 = min(layout.n_ticks, k0 + block)
         xr = render_xray_lines(layout, rig.xray, k0, k1, rng, spectrum, gain, dark)
-        st = render_stripe_windows(layout, rig, k0, k1, seed=int(rng.integers(2 ** 31)), optics=optics, cams=cams,
-                                   want_windows=windows)
-        item = {"k0": k0, "k1": k1, "xray": xr["adu"],
-                "profiles": {n: (d["profile_row"], d["profile_amp"]) for n, d in st.items()}}
+        st_seed = int(rng.integers(2 ** 31))
+        if profiles_cache is not None and k0 in profiles_cache and not windows:
+            profiles = profiles_cache[k0]
+        else:
+            st = render_stripe_windows(layout, rig, k0, k1, seed=st_seed, optics=optics, cams=cams,
+                                       want_windows=windows)
+            profiles = {n: (d["profile_row"], d["profile_amp"]) for n, d in st.items()}
+            if profiles_cache is not None:
+                profiles_cache[k0] = profiles
+        item = {"k0": k0, "k1": k1, "xray": xr["adu"], "profiles": profiles}
         if windows:
             item["windows"] = {n: (d["window"], d["row0"]) for n, d in st.items()}
         yield item
@@ -98,7 +108,7 @@ def iter_fillet_pass(layout: FilletLayout, rig, seed: int = 0, block: int = 512,
 def simulate_fillets(writer, twin, n_fillets: int, rng: np.random.Generator | None = None,
                      progress: Progress | None = None, *, segment: str = "fillets",
                      layout_kwargs: dict | None = None, optics: StripeOptics | None = None,
-                     spectrum: Spectrum | None = None, drop_lines: list | None = None,
+                     spectrum=None, drop_lines: list | None = None,
                      drop_frames: dict | None = None) -> dict[str, Any]:
     """Simulate ``n_fillets`` fillets crossing the rig into a ``"profiles"`` segment of a recording.
 
