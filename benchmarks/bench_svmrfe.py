@@ -1,15 +1,20 @@
-"""Benchmark: foodvision.selection.SVMRFE vs a brute-force Gaussian SVM-RFE.
+"""Benchmark: foodvision.selection.SVMRFE vs a plain Gaussian SVM-RFE (eq. 5.20).
 
 Run:  python benchmarks/bench_svmrfe.py [--repeats 3] [--n-samples 568] [--n-features 56]
+      [--C 10] [--gamma 0.05|scale] [--eliminations K] [--no-all-samples]
 
-Both run the full elimination (down to one feature, step=1) on the same
-standardised data of the walnut training split's size (568 x 56).  The
-brute-force peer is what a user would write from eq. 5.20: refit the SVC at every
-stage and, for every surviving feature, recompute the reduced kernel K(-v) from
-scratch over all training samples.  A second, fairer peer restricts the sums to
-the support vectors but still recomputes every reduced kernel; its ratio is
-printed too.  The script checks that the elimination orders agree and prints the
-wall-time ratios (best of --repeats).
+Both run the backward elimination (step=1) on the same standardised synthetic
+data (default 568 x 56, the size of the walnut training split) at ONE thread
+(BLAS and OpenMP limited to 1), with ``SVC(C, gamma)``.  The plain peers are
+what a user would write from eq. 5.20: refit the RBF SVC at every stage and,
+for every surviving feature, recompute the reduced kernel K(-v) from scratch
+(``rbf_kernel`` on the other features), either over all training samples or
+over the support vectors only (the fairer peer; the goal ratio refers to it).
+``--eliminations K`` times the first K eliminations only (e.g. 10 at 2000 x
+56): the plain peers stop after K removals, SVMRFE stops at its (K+1)-th SVC fit
+(one fit more than the peers).  The script checks that the elimination orders
+agree and prints the CPU-time ratios (best of --repeats), plus the share of the
+SVC fits in SVMRFE's time.
 """
 
 from __future__ import annotations
@@ -22,18 +27,28 @@ from sklearn.datasets import make_classification
 from sklearn.metrics.pairwise import rbf_kernel
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
+from threadpoolctl import threadpool_limits
 
 from foodvision.selection import SVMRFE
+from foodvision.selection._svmrfe import _eliminate
 
 
-def brute_force_rfe(X, y, C=1.0, sv_only=False):
+def _gamma(gamma, Xs):
+    return 1.0 / (Xs.shape[1] * Xs.var()) if gamma == "scale" else float(gamma)
+
+
+def brute_force_rfe(X, y, C=1.0, gamma="scale", sv_only=False, n_elim=None, fit_times=None):
     """Eq. 5.20 literally: refit per stage, recompute every reduced kernel."""
     surviving = list(range(X.shape[1]))
     order = []
-    while len(surviving) > 1:
+    n_elim = X.shape[1] - 1 if n_elim is None else n_elim
+    while len(surviving) > 1 and len(order) < n_elim:
         Xs = X[:, surviving]
-        gamma = 1.0 / (Xs.shape[1] * Xs.var())
-        svc = SVC(C=C, kernel="rbf", gamma=gamma).fit(Xs, y)
+        g = _gamma(gamma, Xs)
+        t0 = time.process_time()
+        svc = SVC(C=C, kernel="rbf", gamma=g).fit(Xs, y)
+        if fit_times is not None:
+            fit_times.append(time.process_time() - t0)
         if sv_only:
             rows = svc.support_
             a = svc.dual_coef_[0]
@@ -42,23 +57,48 @@ def brute_force_rfe(X, y, C=1.0, sv_only=False):
             a = np.zeros(X.shape[0])
             a[svc.support_] = svc.dual_coef_[0]
         Xr = Xs[rows]
-        J = 0.5 * a @ rbf_kernel(Xr, gamma=gamma) @ a
+        J = 0.5 * a @ rbf_kernel(Xr, gamma=g) @ a
         dj = np.empty(len(surviving))
         for i in range(len(surviving)):
             Xm = np.delete(Xr, i, axis=1)
-            dj[i] = J - 0.5 * a @ rbf_kernel(Xm, gamma=gamma) @ a
+            dj[i] = J - 0.5 * a @ rbf_kernel(Xm, gamma=g) @ a
         worst = int(np.argsort(dj, kind="stable")[0])
         order.append(surviving.pop(worst))
-    order.append(surviving[0])
+    if len(surviving) == 1:
+        order.append(surviving[0])
     return np.asarray(order)
+
+
+class _Stop(Exception):
+    pass
+
+
+def svmrfe_order(X, y, C, gamma, n_elim=None):
+    """SVMRFE's elimination order (all of it, or the first ``n_elim`` removals)."""
+    est = SVMRFE(C=C, gamma=gamma, kernel="rbf", n_features_to_select=1, step=1)
+    if n_elim is None or n_elim >= X.shape[1] - 1:
+        return est.fit(X, y).elimination_order_
+    seen = []
+
+    def on_stage(features, svc):
+        seen.append(features)
+        if len(seen) > n_elim:
+            raise _Stop
+
+    try:
+        _eliminate(est, X, y, 1, 1, on_stage)
+    except _Stop:
+        pass
+    # the removed feature of stage s is the one missing from stage s + 1
+    return np.asarray([int(np.setdiff1d(a, b)[0]) for a, b in zip(seen[:-1], seen[1:])])
 
 
 def best_time(fn, repeats):
     best, out = np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best, out
 
 
@@ -67,36 +107,50 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--n-samples", type=int, default=568)
     ap.add_argument("--n-features", type=int, default=56)
-    ap.add_argument("--C", type=float, default=1.0)
+    ap.add_argument("--C", type=float, default=10.0)
+    ap.add_argument("--gamma", default="0.05", help="a float, or 'scale'")
+    ap.add_argument("--eliminations", type=int, default=None,
+                    help="time the first K eliminations only (default: all)")
+    ap.add_argument("--no-all-samples", action="store_true",
+                    help="skip the all-samples brute force (slow at 2000 samples)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    gamma = args.gamma if args.gamma == "scale" else float(args.gamma)
 
     X, y = make_classification(n_samples=args.n_samples, n_features=args.n_features,
                                n_informative=8, n_redundant=12, class_sep=1.0,
                                flip_y=0.02, random_state=args.seed)
     X = StandardScaler().fit_transform(X)
+    k = args.eliminations
 
-    # warm up numba (compiled once, then cached on disk)
-    SVMRFE(C=args.C).fit(X[:40, :5], y[:40])
+    with threadpool_limits(1):
+        # warm up numba (compiled once, then cached on disk)
+        SVMRFE(C=args.C, gamma=gamma).fit(X[:40, :5], y[:40])
+        t_ours, order = best_time(lambda: svmrfe_order(X, y, args.C, gamma, k), args.repeats)
+        fit_times = []
+        t_sv, order_sv = best_time(
+            lambda: brute_force_rfe(X, y, args.C, gamma, sv_only=True, n_elim=k,
+                                    fit_times=fit_times), args.repeats)
+        n_stages = len(fit_times) // args.repeats  # fits per run
+        t_fits = min(sum(fit_times[r * n_stages:(r + 1) * n_stages])
+                     for r in range(len(fit_times) // n_stages))
+        if not args.no_all_samples:
+            t_brute, order_brute = best_time(
+                lambda: brute_force_rfe(X, y, args.C, gamma, n_elim=k), args.repeats)
 
-    est = SVMRFE(C=args.C, gamma="scale", kernel="rbf", n_features_to_select=6, step=1)
-    t_ours, sel = best_time(lambda: est.fit(X, y), args.repeats)
-    t_brute, order_brute = best_time(lambda: brute_force_rfe(X, y, args.C), args.repeats)
-    t_sv, order_sv = best_time(lambda: brute_force_rfe(X, y, args.C, sv_only=True), args.repeats)
-
-    n_sv = sel.path_estimators_[0].n_support_.sum()
-    same = np.array_equal(sel.elimination_order_, order_brute)
-    same_sv = np.array_equal(sel.elimination_order_, order_sv)
-    agree = int(np.argmax(sel.elimination_order_ != order_brute)) if not same else len(order_brute)
-    print(f"data: {args.n_samples} x {args.n_features} standardised, C={args.C}, gamma='scale', "
-          f"{n_sv} support vectors at the first stage")
-    print(f"SVMRFE (multiplicative update, SVs only) : {t_ours:8.3f} s")
-    print(f"brute force eq. 5.20 (all samples)      : {t_brute:8.3f} s   "
-          f"ratio {t_brute / t_ours:6.1f}x   same order: {same}"
-          + ("" if same else f" (first {agree} removals agree)"))
-    print(f"brute force, support vectors only       : {t_sv:8.3f} s   "
-          f"ratio {t_sv / t_ours:6.1f}x   same order: {same_sv}")
-    print(f"top-6: {sorted(sel.elimination_order_[-6:].tolist())}")
+    n = len(order_sv)
+    what = "full elimination" if k is None else f"first {k} eliminations"
+    print(f"data: {args.n_samples} x {args.n_features} standardised, C={args.C}, gamma={gamma}, "
+          f"one thread, {what}; CPU seconds, best of {args.repeats}")
+    print(f"SVMRFE                                  : {t_ours:8.3f} s")
+    print(f"  of which the SVC fits (same fits as the plain peer): {t_fits:8.3f} s")
+    print(f"plain eq. 5.20, support vectors only    : {t_sv:8.3f} s   "
+          f"ratio {t_sv / t_ours:6.1f}x   same order: {np.array_equal(order[:n], order_sv)}")
+    if not args.no_all_samples:
+        print(f"plain eq. 5.20, all samples             : {t_brute:8.3f} s   "
+              f"ratio {t_brute / t_ours:6.1f}x   same order: "
+              f"{np.array_equal(order[:n], order_brute)}")
+    print(f"removed first: {order[:min(n, 10)].tolist()}")
 
 
 if __name__ == "__main__":

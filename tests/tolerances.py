@@ -182,6 +182,9 @@ TOL: dict[str, float] = {
     # compiled DJ kernel vs literal numpy K * exp(...) / from-scratch reduced kernels:
     # same sums in another order, ~1e-14 relative seen; 1e-9 leaves room for n_sv^2 terms
     "selection.dj_rel": 1e-9,
+    # DJ with expm1 as Taylor polynomial + doublings vs the libm expm1 kernel: a few ulp per
+    # term (measured <= 8e-14 relative on 1900 x 56), summed in another order.
+    "selection.dj_simd_rel": 1e-12,
     # stage SVM of the path vs an independent SVC refit on the same subset: libsvm is
     # deterministic, decision values agree to rounding
     "selection.decision_abs": 1e-8,

@@ -116,3 +116,19 @@ def test_multiclass_dj_is_sum_over_pairs(gamma):
     got = rbf_dj(Xs, D.T @ D, gamma)
     ref = sum(dj_from_scratch(Xs, row, gamma) for row in D)
     np.testing.assert_allclose(got, ref, rtol=0, atol=TOL["selection.dj_rel"] * np.abs(ref).max())
+
+
+@pytest.mark.parametrize(("n", "p", "gamma"), [(40, 6, 0.05), (40, 6, 0.5), (33, 3, 20.0), (2, 1, 1.0)])
+def test_rbf_dj_polynomial_expm1_matches_libm_kernel(n, p, gamma):
+    # rbf_dj evaluates expm1 by a Taylor polynomial of t / 2^k and k doublings (vectorised);
+    # gamma = 0.05 needs only the in-register doublings, 0.5 and 20 extra passes, all of
+    # them must agree with the libm expm1 of the pairwise kernel to a few ulp.
+    from foodvision.selection._kernels import _rbf_dj_kernel
+    rng = np.random.default_rng(7)
+    X = rng.standard_normal((n, p)) * 2.0
+    d = rng.standard_normal(n)
+    M = np.outer(d, d)
+    got = rbf_dj(X, M, gamma)
+    ref = _rbf_dj_kernel(X, M, gamma)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=TOL["selection.dj_simd_rel"] * np.abs(ref).max())
+    assert np.array_equal(np.argsort(got, kind="stable"), np.argsort(ref, kind="stable"))

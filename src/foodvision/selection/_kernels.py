@@ -96,6 +96,86 @@ def _rbf_dj_kernel(Xs, M, gamma):  # pragma: no cover - compiled
     return dj
 
 
+# expm1 by halving and doubling: s = t / 2^k <= _S_MAX, expm1(s) by its Taylor
+# polynomial (degree 11: truncation < 3e-17 relative at s = 1/8), then k times
+# expm1(2s) = expm1(s) (expm1(s) + 2), which has no cancellation for s >= 0.
+# Plain arithmetic, so the loops over the support vectors vectorise (SIMD),
+# where a libm expm1 call per (pair, feature) does not.  _K_REG doublings run in
+# registers (k >= _K_REG always: a smaller s only costs nothing); the rare
+# k > _K_REG (gamma (x_iv - x_jv)^2 > 4) adds passes over a buffer.
+_S_MAX = 0.125
+_K_REG = 5
+_TAYLOR = tuple(1.0 / math.factorial(n) for n in range(2, 12))  # 1/2!, ..., 1/11!
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"contract"})
+def _rbf_dj_simd_kernel(XT, M, gamma, k_doublings):  # pragma: no cover - compiled
+    # Row i against the pairs j > i; all inner loops run over slices from 0 so
+    # that LLVM sees non-negative indices and vectorises them.  "contract" lets
+    # LLVM fuse a * b + c into one FMA (one rounding instead of two).
+    p, n = XT.shape
+    # gamma * 2^-k is exact (power of two): s = gamma (x_iv - x_jv)^2 / 2^k
+    g_inv = gamma * 0.5 ** k_doublings
+    extra = k_doublings - _K_REG
+    c2, c3, c4, c5, c6, c7, c8, c9, c10, c11 = _TAYLOR
+    acc = np.zeros((p, n))
+    d2_buf = np.empty(n)
+    w_buf = np.empty(n)
+    e_buf = np.empty(n)
+    for i in range(n - 1):
+        j0 = i + 1
+        m = n - j0
+        d2 = d2_buf[:m]
+        w = w_buf[:m]
+        for j in range(m):
+            d2[j] = 0.0
+        for v in range(p):
+            a = XT[v, i]
+            row = XT[v, j0:]
+            for j in range(m):
+                t = row[j] - a
+                d2[j] += t * t
+        Mi = M[i, j0:]
+        for j in range(m):
+            w[j] = Mi[j] * math.exp(-gamma * d2[j])
+        for v in range(p):
+            a = XT[v, i]
+            row = XT[v, j0:]
+            accv = acc[v, j0:]
+            if extra <= 0:
+                for j in range(m):
+                    t = row[j] - a
+                    s = g_inv * (t * t)
+                    e = s * (1.0 + s * (c2 + s * (c3 + s * (c4 + s * (c5 + s * (c6 + s * (
+                        c7 + s * (c8 + s * (c9 + s * (c10 + s * c11))))))))))
+                    for _ in range(_K_REG):
+                        e = e * (e + 2.0)
+                    # K_ij - K(-v)_ij = -K_ij expm1(gamma (x_iv - x_jv)^2), summed per j
+                    accv[j] -= w[j] * e
+            else:
+                eb = e_buf[:m]
+                for j in range(m):
+                    t = row[j] - a
+                    s = g_inv * (t * t)
+                    e = s * (1.0 + s * (c2 + s * (c3 + s * (c4 + s * (c5 + s * (c6 + s * (
+                        c7 + s * (c8 + s * (c9 + s * (c10 + s * c11))))))))))
+                    for _ in range(_K_REG):
+                        e = e * (e + 2.0)
+                    eb[j] = e
+                for _ in range(extra):
+                    for j in range(m):
+                        eb[j] = eb[j] * (eb[j] + 2.0)
+                for j in range(m):
+                    accv[j] -= w[j] * eb[j]
+    dj = np.zeros(p)
+    for v in range(p):
+        s = 0.0
+        for j in range(n):
+            s += acc[v, j]
+        dj[v] = s
+    return dj
+
+
 def rbf_dj(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
     """DJ of eq. 5.20 for the Gaussian kernel, by the multiplicative update.
 
@@ -104,7 +184,12 @@ def rbf_dj(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
     kernels follows from it by one multiplication; no reduced kernel is ever
     recomputed from the remaining ``p - 1`` features.  ``K_ij - K(-v)_ij`` is
     evaluated as ``-K_ij expm1(gamma (x_iv - x_jv)^2)`` to keep the small DJ of
-    weak features accurate.
+    weak features accurate.  ``expm1`` is evaluated by a Taylor polynomial of
+    ``t / 2^k`` followed by ``k`` doublings ``expm1(2s) = expm1(s) (expm1(s) + 2)``
+    (a few ulp; ``k`` fixed per call from the largest ``gamma (x_iv - x_jv)^2``),
+    so that the loop over the support vectors runs in SIMD lanes.  If some
+    ``gamma (x_iv - x_jv)^2`` exceeds 700 (``exp`` would overflow) the update is
+    evaluated in log space instead, pair by pair.
 
     Parameters
     ----------
@@ -121,7 +206,16 @@ def rbf_dj(Xs: np.ndarray, M: np.ndarray, gamma: float) -> np.ndarray:
     """
     Xs = np.ascontiguousarray(Xs, dtype=np.float64)
     M = np.ascontiguousarray(M, dtype=np.float64)
-    return _rbf_dj_kernel(Xs, M, float(gamma))
+    gamma = float(gamma)
+    if Xs.shape[0] < 2:
+        return np.zeros(Xs.shape[1])
+    t_max = gamma * float(np.max(np.ptp(Xs, axis=0))) ** 2
+    if not t_max < _EXP_SAFE:
+        return _rbf_dj_kernel(Xs, M, gamma)
+    k = _K_REG
+    while t_max * 0.5 ** k > _S_MAX:
+        k += 1
+    return _rbf_dj_simd_kernel(np.ascontiguousarray(Xs.T), M, gamma, k)
 
 
 def linear_dj(Xs: np.ndarray, D: np.ndarray) -> np.ndarray:
