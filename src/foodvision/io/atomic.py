@@ -91,10 +91,28 @@ def atomic_write_text(path: str | os.PathLike, text: str, *, overwrite: bool = F
     return Path(path)
 
 
-def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, Any], *, overwrite: bool = False) -> Path:
-    """``np.savez_compressed`` of ``arrays`` (name -> array) to ``path``, written atomically; return the path."""
+def atomic_write_npz(path: str | os.PathLike, arrays: dict[str, Any], *, overwrite: bool = False,
+                     compresslevel: int | None = None) -> Path:
+    """``np.savez_compressed`` of ``arrays`` (name -> array) to ``path``, written atomically; return the path.
+
+    ``compresslevel`` (0-9, zlib's levels) trades size for time; None is numpy's default (zlib's 6),
+    0 stores the members uncompressed (as ``np.savez``).  ``np.load`` reads any level.
+    """
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    if compresslevel is None:
+        np.savez_compressed(buf, **arrays)
+    else:
+        import zipfile
+
+        if not (isinstance(compresslevel, int) and 0 <= compresslevel <= 9):
+            raise ValueError(f"compresslevel must be an int in 0..9 (zlib levels) or None, got {compresslevel!r}")
+        # the layout of np.savez_compressed: one NAME.npy member per array
+        # level 0: members stored (np.savez's layout), else deflated at that level
+        method = zipfile.ZIP_STORED if compresslevel == 0 else zipfile.ZIP_DEFLATED
+        with zipfile.ZipFile(buf, "w", compression=method, compresslevel=compresslevel or None) as zf:
+            for name, value in arrays.items():
+                with zf.open(f"{name}.npy", "w", force_zip64=True) as member:
+                    np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
     return atomic_write_bytes(path, buf.getvalue(), overwrite=overwrite)
 
 

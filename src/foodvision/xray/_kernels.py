@@ -313,3 +313,65 @@ def register_columns(u, d, tau, h0, j0, out_u, out_d):
                 level[i, c] = 2
                 out_u[i, c] = (1.0 - w) * u[k, c] + w * u[k + 1, c]
                 out_d[i, c] = (1.0 - w) * d[k, c] + w * d[k + 1, c]
+
+
+# ----------------------------------------------------------------------------- running median
+
+
+@numba.njit(cache=True, nogil=True)
+def running_median_rows(a, size, out):  # pragma: no cover - compiled
+    """Median over ``size`` consecutive samples of each row of ``a`` (edges: nearest sample repeated).
+
+    Exactly ``scipy.ndimage.median_filter(a, size=(1, size), mode="nearest")`` for finite input:
+    the window of sample i is ``i - size // 2 .. i - size // 2 + size - 1`` (indices clamped) and
+    the value is the element of rank ``size // 2`` of the sorted window.  The window is kept sorted:
+    each step removes the sample that leaves and inserts the one that enters (O(size)).
+    """
+    n_rows, n = a.shape
+    h = size // 2
+    win = np.empty(size)
+    for r in range(n_rows):
+        row = a[r]
+        # window of sample 0: indices -h .. size - 1 - h, clamped to 0 .. n - 1
+        for k in range(size):
+            j = k - h
+            if j < 0:
+                j = 0
+            elif j > n - 1:
+                j = n - 1
+            x = row[j]
+            # insertion sort
+            m = k
+            while m > 0 and win[m - 1] > x:
+                win[m] = win[m - 1]
+                m -= 1
+            win[m] = x
+        out[r, 0] = win[h]
+        for i in range(1, n):
+            jo = i - 1 - h
+            if jo < 0:
+                jo = 0
+            elif jo > n - 1:
+                jo = n - 1
+            ji = i - h + size - 1
+            if ji > n - 1:
+                ji = n - 1
+            elif ji < 0:
+                ji = 0
+            xo = row[jo]
+            xi = row[ji]
+            if xo != xi:
+                # remove xo (any copy: equal values are interchangeable)
+                m = 0
+                while win[m] != xo:
+                    m += 1
+                while m < size - 1:
+                    win[m] = win[m + 1]
+                    m += 1
+                # insert xi
+                m = size - 1
+                while m > 0 and win[m - 1] > xi:
+                    win[m] = win[m - 1]
+                    m -= 1
+                win[m] = xi
+            out[r, i] = win[h]

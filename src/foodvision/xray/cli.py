@@ -23,6 +23,8 @@ def _table(console, s: dict) -> None:
         for title, det, fp in (("compensated", s["detection"], s["false_positive_fillets"]),
                                ("baseline (uncompensated)", s["baseline_uncompensated"]["detection"],
                                 s["baseline_uncompensated"]["false_positive_fillets"])):
+            if det is None:  # --no-baseline
+                continue
             t = Table(title=f"{title}: false-positive fillets {fp:.3f}")
             for h in ("category", "size mm", "n", "detected", "recall"):
                 t.add_column(h, justify="right")
@@ -71,6 +73,8 @@ def inspection_options(f):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (audit log, crops, report); default RECORDING-inspection.")
 @inspection_options
+@click.option("--baseline/--no-baseline", default=True, show_default=True,
+              help="Also run the X-ray-only baseline on every product (a comparison; not in the decision).")
 @db_options
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
@@ -78,7 +82,8 @@ def inspection_options(f):
 @scada_option
 @serve_options
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False, scada_at=None, **web):
+            baseline=True, db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False,
+            scada_at=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING."""
     from rich.console import Console
     from rich.progress import Progress
@@ -88,7 +93,8 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
     from foodvision.xray.run import inspect_recording
 
     err = Console(stderr=True)
-    cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all",
+                          baseline=baseline)
     from pathlib import Path
 
     from foodvision.plc.loop import plc_observer

@@ -65,6 +65,10 @@ class InspectorConfig:
         (the range cannot follow the rim's steep flank, seen by no camera).
     baseline_median_px : int
         Window of the X-ray-only background (baseline).
+    baseline : bool
+        Also run the X-ray-only baseline on every product (the same detector on the uncompensated
+        image against a median background; a comparison, it does not enter the decision).  False
+        saves about a third of the per-product work; ``baseline_decision`` is then None.
     stripe_method : str
         Sub-pixel estimator for raw windows.
     stripe_min_peak : float
@@ -73,6 +77,10 @@ class InspectorConfig:
         Grey level of the background under the stripe in raw windows and frames.
     save_crops : {"rejects", "all", "none"}
         Which product crops are written.
+    crop_compresslevel : int
+        zlib level (0-9) of the crop files: 0 (the default) stores the arrays uncompressed (about
+        1.6x the size of level 6, at a twentieth of the CPU time: the float32 images deflate by
+        only ~40 %); 6 is numpy's ``savez_compressed``.
     max_detections : int
         Most detections kept per product (highest scores).
     detector : DetectorParams
@@ -116,10 +124,12 @@ class InspectorConfig:
     d_min_mm: float = 1.5
     rim_px: int = 2
     baseline_median_px: int = 15
+    baseline: bool = True
     stripe_method: str = "cog"
     stripe_min_peak: float = 20.0
     stripe_background: float = 6.0
     save_crops: str = "rejects"
+    crop_compresslevel: int = 0
     max_detections: int = _D.max_detections
     detector: DetectorParams = field(init=False, repr=False, compare=False)
 
@@ -132,5 +142,11 @@ class InspectorConfig:
             raise ValueError(f"stripe_method must be one of {sorted(METHODS)}, got {self.stripe_method!r}")
         if self.save_crops not in SAVE_CROPS:
             raise ValueError(f"save_crops must be 'rejects', 'all' or 'none', got {self.save_crops!r}")
+        if isinstance(self.crop_compresslevel, bool) or not isinstance(self.crop_compresslevel, int) \
+                or not 0 <= self.crop_compresslevel <= 9:
+            raise ValueError(f"crop_compresslevel must be an int in 0..9 (zlib levels; 0: stored), got "
+                             f"{self.crop_compresslevel!r}")
+        if not isinstance(self.baseline, bool):
+            raise ValueError(f"baseline must be True or False, got {self.baseline!r}")
         if int(self.max_object_ticks) < 16:
             raise ValueError(f"max_object_ticks must be >= 16, got {self.max_object_ticks}")

@@ -101,8 +101,25 @@ def xray_background(A, mask, size: int = 15) -> np.ndarray:
     """X-ray-only background: separable median of the attenuation over ``size`` pixels (baseline).
 
     Pixels outside ``mask`` (belt) are set to 0 first, so the background
-    drops at the product's rim as a plain X-ray inspector's would.
+    drops at the product's rim as a plain X-ray inspector's would.  The value
+    is ``scipy.ndimage.median_filter`` with ``size=(1, size)`` then
+    ``(size, 1)``, ``mode="nearest"``, computed by a compiled running median
+    (identical results for finite input; scipy itself for non-finite input).
     """
     a = np.where(mask, A, 0.0)
-    b = ndi.median_filter(a, size=(1, size), mode="nearest")
-    return ndi.median_filter(b, size=(size, 1), mode="nearest")
+    size = int(size)
+    if a.ndim != 2 or size < 1 or a.size == 0 or not np.isfinite(a).all():
+        # NaN has no rank: leave such input to scipy (and its errors for bad shapes and sizes)
+        b = ndi.median_filter(a, size=(1, size), mode="nearest")
+        return ndi.median_filter(b, size=(size, 1), mode="nearest")
+    from foodvision.xray._kernels import running_median_rows
+
+    # the same two separable passes as scipy's median_filter (mode "nearest"), by a compiled
+    # sorted-window running median: rows, then columns (as rows of the transpose)
+    a = np.ascontiguousarray(a, np.float64)
+    b = np.empty_like(a)
+    running_median_rows(a, size, b)
+    bt = np.ascontiguousarray(b.T)
+    out = np.empty_like(bt)
+    running_median_rows(bt, size, out)
+    return np.ascontiguousarray(out.T)

@@ -44,6 +44,7 @@ import time
 import warnings
 from collections import deque
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +85,15 @@ class Inspector:
     crops_dir : path-like, optional
         Folder for product crops (``.npz``: A, D, residual, baseline, flags, and the detector's z
         field with its threshold); None: none saved.
+    workers : int, default 0
+        Threads that inspect finished products (:func:`~foodvision.xray.product.inspect_product`)
+        and write their crops while the calling thread maps the range and segments the next ticks
+        (the numerical kernels release the interpreter lock, so two cores share the work).  0: all
+        in the calling thread, and :meth:`feed` returns each product in the block where it
+        finished.  With workers, a product's result comes out of a later :meth:`feed` (or
+        :meth:`finish`) once its inspection is done, still in stream order, with identical
+        decisions; at most ``2 * workers + 1`` products are in flight (constant memory).  The audit
+        log is appended, and warnings are raised, in the calling thread, in stream order.
 
     Examples
     --------
@@ -91,9 +101,19 @@ class Inspector:
     """
 
     def __init__(self, mapper: RangeMapper, dark, bright, *, pitch_mm: float = 0.4, pixel_mm: float = 0.368,
-                 config: InspectorConfig | None = None, audit=None, crops_dir=None) -> None:
+                 config: InspectorConfig | None = None, audit=None, crops_dir=None, workers: int = 0) -> None:
         if not isinstance(mapper, RangeMapper):
             raise TypeError(f"mapper must be a RangeMapper, got {type(mapper).__name__}")
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 0:
+            raise ValueError(f"workers must be an int >= 0 (threads inspecting finished products; 0: none), "
+                             f"got {workers!r}")
+        self.workers = int(workers)
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: deque = deque()
+        #: CPU seconds spent in feed()/finish() by the calling thread, and by the worker threads
+        #: inspecting products (``time.thread_time``): on an otherwise idle machine with as many cores
+        #: as threads, the loop's wall time is about the larger of the two.
+        self.cpu_seconds = {"calling_thread": 0.0, "workers": 0.0}
         self.mapper = mapper
         self.dark = np.asarray(dark, np.float64)
         self.bright = np.asarray(bright, np.float64)
@@ -215,6 +235,7 @@ class Inspector:
         :meth:`finish`).
         """
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         block = as_tick_block(block)
         k0, k1 = block.k0, block.k1
         nt = k1 - k0
@@ -246,6 +267,7 @@ class Inspector:
             done += self._segment(j0, *self._take_xray(D.shape[0]), D, flag)
         self.ticks_seen += nt
         self.seconds += time.perf_counter() - t0
+        self.cpu_seconds["calling_thread"] += time.thread_time() - c0
         return done
 
     def _take_xray(self, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -288,12 +310,12 @@ class Inspector:
                 self._buf.append(row)
                 self._gap = 0
                 if len(self._buf) >= cfg.max_object_ticks:
-                    done.append(self._finish_product())
+                    done += self._finish_product()
             elif self._buf:
                 self._buf.append(row)
                 self._gap += 1
                 if self._gap >= cfg.end_gap_ticks:
-                    done.append(self._finish_product())
+                    done += self._finish_product()
             else:
                 self._pre.append(row)
         return done
@@ -301,11 +323,22 @@ class Inspector:
     def finish(self) -> list[ProductResult]:
         """Inspect the ticks still pending (registration delay) and a product still in the buffer."""
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         done = self._flush_registration()
-        self.seconds += time.perf_counter() - t0
         if self._buf:
-            done.append(self._finish_product())
+            done += self._finish_product()
+        done += self._drain(wait=True)
+        self.close()
+        self.seconds += time.perf_counter() - t0
+        self.cpu_seconds["calling_thread"] += time.thread_time() - c0
         return done
+
+    def close(self) -> None:
+        """Stop the worker threads (after the products in flight); :meth:`finish` calls it.  A later
+        :meth:`feed` starts them again."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
 
     def run(self, source, progress: Progress | None = None, block: int = 256):
         """Inspect a whole source; yield each product's result as it leaves the beam.
@@ -392,23 +425,28 @@ class Inspector:
                 logger.info("detector blur estimated from %d products: sigma %.2f px (now fixed)",
                             self._PSF_PRODUCTS, self.psf_sigma_px)
 
-    def _persist(self, inspection: ProductInspection) -> ProductResult:
-        """Write the product's crop (as ``save_crops`` says), append a reject to the audit log, warn about a
-        product that could not be fully inspected; return its result (``crop`` set)."""
+    def _write_crop(self, inspection: ProductInspection) -> None:
+        """Write the product's crop file as ``save_crops`` says and set ``result.crop`` (any thread)."""
         cfg = self.config
         res = inspection.result
-        im = inspection.image
-        if self.mapping is None or im.bad.any():
-            why = "; ".join(r for r in res.reasons if not r.endswith("detection(s)"))
-            warnings.warn(f"product {res.index} (ticks {res.ticks[0]}-{res.ticks[1]}) rejected without a full "
-                          f"inspection: {why}", DetectionWarning, stacklevel=2)
         want_crop = self.crops_dir is not None and (cfg.save_crops == "all"
                                                     or (cfg.save_crops == "rejects" and res.decision == "reject"))
         if want_crop:
             self.crops_dir.mkdir(parents=True, exist_ok=True)
             name = f"product_{res.index:05d}.npz"
-            atomic_write_npz(self.crops_dir / name, inspection.crop_arrays(), overwrite=True)
+            atomic_write_npz(self.crops_dir / name, inspection.crop_arrays(), overwrite=True,
+                             compresslevel=cfg.crop_compresslevel)
             res.crop = name
+
+    def _record(self, inspection: ProductInspection) -> ProductResult:
+        """Append a reject to the audit log, warn about a product that could not be fully inspected;
+        return its result (calling thread, stream order)."""
+        res = inspection.result
+        im = inspection.image
+        if res.reasons and any(r == "no f_XL yet" or r.startswith("incomplete") for r in res.reasons):
+            why = "; ".join(r for r in res.reasons if not r.endswith("detection(s)"))
+            warnings.warn(f"product {res.index} (ticks {res.ticks[0]}-{res.ticks[1]}) rejected without a full "
+                          f"inspection: {why}", DetectionWarning, stacklevel=3)
         if self.audit is not None and res.decision == "reject":
             self.audit.append({"event": "reject", "product": res.index, "tick": res.ticks,
                                "position_mm": {"along": [res.ticks[0] * self.pitch_mm, res.ticks[1] * self.pitch_mm],
@@ -419,11 +457,49 @@ class Inspector:
                      res.decision, len(res.detections))
         return res
 
-    def _finish_product(self) -> ProductResult:
-        """The product in the buffer has passed: crop it, learn from it, inspect it, persist the result."""
+    def _persist(self, inspection: ProductInspection) -> ProductResult:
+        """Write the product's crop (as ``save_crops`` says), append a reject to the audit log, warn about a
+        product that could not be fully inspected; return its result (``crop`` set)."""
+        self._write_crop(inspection)
+        return self._record(inspection)
+
+    def _inspect(self, image: ProductImage, mapping, psf_sigma_px) -> tuple[ProductInspection, float]:
+        """Inspect one product and write its crop: the part a worker thread runs (no shared state).
+        Returns the inspection and the thread's CPU seconds."""
+        c0 = time.thread_time()
+        inspection = inspect_product(image, mapping, psf_sigma_px, self.config, pitch_mm=self.pitch_mm,
+                                     pixel_mm=self.pixel_mm, return_field=self.crops_dir is not None)
+        self._write_crop(inspection)
+        return inspection, time.thread_time() - c0
+
+    def _done(self, fut) -> ProductResult:
+        inspection, cpu = fut.result()
+        self.cpu_seconds["workers"] += cpu
+        return self._record(inspection)
+
+    def _drain(self, wait: bool) -> list[ProductResult]:
+        """Results of the products in flight that are done, in stream order (all of them if ``wait``)."""
+        out = []
+        while self._pending and (wait or self._pending[0].done()):
+            out.append(self._done(self._pending.popleft()))
+        return out
+
+    def _finish_product(self) -> list[ProductResult]:
+        """The product in the buffer has passed: crop it, learn from it, inspect it, persist the result.
+
+        Returns the results ready now: this product's (no workers), or those of the products in
+        flight that are done (workers).
+        """
         image = product_image(self._take_product(), self._n_products, self.n_pixels, self.config)
         self._n_products += 1
         self._learn(image)
-        inspection = inspect_product(image, self.mapping, self.psf_sigma_px, self.config, pitch_mm=self.pitch_mm,
-                                     pixel_mm=self.pixel_mm, return_field=self.crops_dir is not None)
-        return self._persist(inspection)
+        if self.workers == 0:
+            return [self._record(self._inspect(image, self.mapping, self.psf_sigma_px)[0])]
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="foodvision-inspect")
+        # self.mapping is replaced (never changed in place) by the next _learn: the worker keeps this one
+        self._pending.append(self._pool.submit(self._inspect, image, self.mapping, self.psf_sigma_px))
+        out = self._drain(wait=False)
+        while len(self._pending) > 2 * self.workers + 1:
+            out.append(self._done(self._pending.popleft()))
+        return out

@@ -44,7 +44,8 @@ class ProductResult:
     u_range : list of 2 int
         First and last detector pixel of the crop (inclusive).
     decision, baseline_decision : {"accept", "reject"}
-        Of the compensated inspection and of the uncompensated baseline.
+        Of the compensated inspection and of the uncompensated baseline (``baseline_decision`` is
+        None when the configuration turns the baseline off).
     reasons : list of str
         Why a product was rejected (empty when accepted).
     detections, baseline_detections : list of foodvision.xray.detection.Detection
@@ -70,7 +71,7 @@ class ProductResult:
     reasons: list
     detections: list
     baseline_detections: list
-    baseline_decision: str
+    baseline_decision: str | None
     bad_ticks: int
     filled_fraction: float
     unknown_fraction: float
@@ -142,7 +143,7 @@ class ProductInspection:
     residual : ndarray, shape (T, U)
         Compensated image ``A - f_XL(D)`` over the good pixels (0 elsewhere, or everywhere without f_XL).
     baseline : ndarray, shape (T, U)
-        Uncompensated residual against the X-ray-only background.
+        Uncompensated residual against the X-ray-only background (zeros when the baseline is off).
     z : ndarray of float32, shape (T, U), or None
         The detector's z field on ``residual`` (when asked for and searched).
     threshold : float
@@ -258,16 +259,19 @@ def inspect_product(image: ProductImage, mapping: XLMapping | None, psf_sigma_px
         reasons.append("no f_XL yet")
     if dets:
         reasons.append(f"{len(dets)} detection(s)")
-    # baseline: the same detector, uncompensated, against an X-ray-only background
-    mask_b = ~bad[:, None] & np.isfinite(A) & (np.nan_to_num(A) > cfg.object_attenuation)
-    Ab = np.where(mask_b, A, 0.0)
-    bg = xray_background(Ab, mask_b, cfg.baseline_median_px)
-    rb = np.where(mask_b, Ab - bg, 0.0)
-    vb = mask_b & eroded(mask_b, cfg.rim_px)
-    sig_b, _ = fit_noise_model(rb, np.exp(-bg), vb)
-    dets_b, _ = detect_contaminants(rb, sig_b, vb, cfg.detector, **geometry)
     decision = "reject" if (dets or bad.any() or mapping is None) else "accept"
-    decision_b = "reject" if (dets_b or bad.any()) else "accept"
+    if cfg.baseline:
+        # baseline: the same detector, uncompensated, against an X-ray-only background
+        mask_b = ~bad[:, None] & np.isfinite(A) & (np.nan_to_num(A) > cfg.object_attenuation)
+        Ab = np.where(mask_b, A, 0.0)
+        bg = xray_background(Ab, mask_b, cfg.baseline_median_px)
+        rb = np.where(mask_b, Ab - bg, 0.0)
+        vb = mask_b & eroded(mask_b, cfg.rim_px)
+        sig_b, _ = fit_noise_model(rb, np.exp(-bg), vb)
+        dets_b, _ = detect_contaminants(rb, sig_b, vb, cfg.detector, **geometry)
+        decision_b = "reject" if (dets_b or bad.any()) else "accept"
+    else:
+        rb, dets_b, decision_b = np.zeros_like(Az), [], None
     prod = (D > cfg.object_mm) & (F != UNKNOWN)
     n_prod = max(int(prod.sum()), 1)
     res = ProductResult(index=image.index, ticks=[tick0, int(image.ticks[-1])], u_range=[u0, image.u1 - 1],

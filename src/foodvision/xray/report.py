@@ -99,8 +99,9 @@ def write_report(folder, summary: dict, products: list[dict], crops_dir=None, tr
     hdr = ["category", "size (mm)", "n", "detected", "recall"]
     rep.heading("Compensated (range-based f_XL)")
     rep.table(hdr, detection_rows(summary["detection"]))
-    rep.heading("Baseline: uncompensated X-ray with an X-ray-only background")
-    rep.table(hdr, detection_rows(summary["baseline_uncompensated"]["detection"]))
+    if summary["baseline_uncompensated"]["detection"] is not None:
+        rep.heading("Baseline: uncompensated X-ray with an X-ray-only background")
+        rep.table(hdr, detection_rows(summary["baseline_uncompensated"]["detection"]))
     if summary.get("f_xl"):
         rep.paragraph("f_XL(D) = " + " + ".join(f"{c:.4g} D^{k}" for k, c in enumerate(summary["f_xl"]["coef"]))
                       + f" (robust scale {summary['f_xl'].get('scale', float('nan')):.4g})")

@@ -90,7 +90,7 @@ def worst_cases(products: list[dict], ev: dict | None, n: int = 6) -> list[tuple
 def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig | None = None,
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress: Progress | None = None, report: bool = True, block: int = 256,
-                      sheet_delay: bool = True, observers: Any = None) -> dict[str, Any]:
+                      sheet_delay: bool = True, observers: Any = None, workers: int = 2) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -118,6 +118,10 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         Told of the run's start, every finished product (its decision and, for a
         reject, a reject command), the running counts, and the final summary
         (:mod:`foodvision.io.observers`); a failing observer never stops the line.
+    workers : int
+        Threads inspecting finished products while the loop maps and segments the next ticks
+        (:class:`~foodvision.xray.pipeline.Inspector`; 0: one thread does everything).  The
+        decisions do not depend on it.
 
     Returns
     -------
@@ -161,8 +165,9 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                 "applied" if reg is not None else "not applied", out)
     with AuditLog(audit_path, fsync=False) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
-                         crops_dir=out / "crops")
+                         crops_dir=out / "crops", workers=workers)
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         for r in insp.run(seg, progress=progress, block=block):
             products.append(r.to_dict())
             if obs:
@@ -174,6 +179,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                             "rejected": sum(q["decision"] == "reject" for q in products),
                             "tick": int(p["ticks"][1]), "n_ticks": seg.n_ticks})
         wall = time.perf_counter() - t0
+        loop_cpu = time.thread_time() - c0
     check = verify_audit_log(audit_path)
     logger.info("%d products, %d rejected, in %.1f s; audit log ok: %s", len(products),
                 sum(p["decision"] == "reject" for p in products), wall, check.ok)
@@ -182,7 +188,10 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     summary: dict[str, Any] = {"fillets": None, "products": len(products), "false_positive_fillets": None,
                                "realtime_factor": round(rt, 3), "belt_speed_m_s": belt_speed_m_s,
                                "max_belt_speed_m_s": round(rt * belt_speed_m_s, 3), "n_ticks": seg.n_ticks,
-                               "pitch_mm": pitch, "wall_seconds": round(wall, 3),
+                               "pitch_mm": pitch, "wall_seconds": round(wall, 3), "baseline": cfg.baseline,
+                               "workers": workers,
+                               "cpu_seconds": {"calling_thread": round(loop_cpu, 3),
+                                               "workers": round(insp.cpu_seconds["workers"], 3)},
                                "rejected": sum(p["decision"] == "reject" for p in products),
                                "bad_ticks": len(insp.bad_ticks),
                                "f_xl": {"coef": [float(c) for c in insp.mapping.coef_],
@@ -199,13 +208,16 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
     ev = evb = None
     if truth is not None:
         ev = evaluate(truth, products)
-        evb = evaluate(truth, products, key="baseline_detections", decision_key="baseline_decision")
         summary.update(detection=ev["detection"], fillets=ev["fillets"], clean_fillets=ev["clean_fillets"],
                        false_positive_fillets=ev["false_positive_fillets"],
                        contaminated_fillets_rejected=ev["contaminated_fillets_rejected"], missed=ev["missed"],
-                       baseline_uncompensated={"detection": evb["detection"],
-                                               "false_positive_fillets": evb["false_positive_fillets"],
-                                               "contaminated_fillets_rejected": evb["contaminated_fillets_rejected"]})
+                       baseline_uncompensated={"detection": None, "false_positive_fillets": None,
+                                               "contaminated_fillets_rejected": None})
+        if cfg.baseline:
+            evb = evaluate(truth, products, key="baseline_detections", decision_key="baseline_decision")
+            summary["baseline_uncompensated"] = {"detection": evb["detection"],
+                                                 "false_positive_fillets": evb["false_positive_fillets"],
+                                                 "contaminated_fillets_rejected": evb["contaminated_fillets_rejected"]}
     else:
         summary.update(detection=None, baseline_uncompensated={"detection": None, "false_positive_fillets": None},
                        note="no fillets_truth.json beside the recording: decisions only, no recall")
