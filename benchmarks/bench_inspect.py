@@ -1,9 +1,12 @@
-"""Benchmark of the streaming inspector: real-time factor (goal >= 1) at 0.42 m/s, 0.4 mm pitch.
+"""Benchmark of the streaming inspector: real-time factor at 0.42 m/s and 1 m/s, 0.4 mm pitch.
 
 Simulates a fillet pass with the twin (in memory), then times, in the same run:
 
 * the project's inspector (:class:`foodvision.xray.pipeline.Inspector`: block
-  kernels for LUT mapping and fusion, per-product compensation and detection),
+  kernels for LUT mapping and fusion, per-product compensation and detection,
+  every product's crop written as ``rig inspect`` does), with the X-ray-only
+  baseline on and off, in one thread and with 2 worker threads (the decisions
+  of the four runs are compared; goal: realtime factor >= 2 at 1 m/s),
 * the plain implementation a user would otherwise write for the per-tick part:
   a Python loop over CCD columns through the LUTs and over detector pixels
   for the fusion, then ``A - f_XL(D)`` per line (no detection: that would only
@@ -29,6 +32,7 @@ Detector development on the tuning passes without re-simulating (docs/inspection
 from __future__ import annotations
 
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -68,7 +72,7 @@ def main(n_fillets: int = 12) -> None:
     from foodvision.sim.poultry import iter_fillet_pass, make_layout
     from foodvision.sim.rig import default_rig
     from foodvision.xray.compensation import attenuation
-    from foodvision.xray.pipeline import Inspector
+    from foodvision.xray.pipeline import Inspector, InspectorConfig
     from foodvision.xray.range import RangeMapper, load_rig_luts
     from foodvision.xray.source import IterSource
 
@@ -84,12 +88,23 @@ def main(n_fillets: int = 12) -> None:
     warm = IterSource(iter(blocks[:3]), n)
     list(Inspector(mapper, *warm.xray_references(), pitch_mm=rig.pitch_mm).run(warm))
 
-    src = IterSource(iter(blocks), n)
-    insp = Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900)
-    t0 = time.perf_counter()
-    res = list(insp.run(src))
-    t_proj = time.perf_counter() - t0
-
+    # as `rig inspect` runs it: every product's crop written, baseline on or off, 0 or 2 worker threads
+    runs = {}
+    for workers in (0, 2):
+        for baseline in (True, False):
+            with tempfile.TemporaryDirectory() as tmp:
+                src = IterSource(iter(blocks), n)
+                insp = Inspector(mapper, *src.xray_references(), pitch_mm=rig.pitch_mm, pixel_mm=700 / 1900,
+                                 config=InspectorConfig(save_crops="all", baseline=baseline), crops_dir=tmp,
+                                 workers=workers)
+                c0, t0 = time.process_time(), time.perf_counter()
+                res = [r.to_dict() for r in insp.run(src)]
+                runs[workers, baseline] = (time.perf_counter() - t0, time.process_time() - c0,
+                                           dict(insp.cpu_seconds), res)
+    t_proj = runs[0, True][0]
+    same = all(r[3] == runs[0, r_b][3] for (w, r_b), r in runs.items())
+    decisions = all([p["decision"] for p in r[3]] == [p["decision"] for p in runs[0, True][3]]
+                    for r in runs.values())
     # plain per-pixel version of the per-tick work on a sample of ticks
     dark, bright = blocks[0]["dark"], blocks[0]["bright"]
     sample = [b for b in blocks[1:] if b["k1"] > b["k0"]][len(blocks) // 3]
@@ -107,8 +122,18 @@ def main(n_fillets: int = 12) -> None:
     line_s = n * rig.pitch_mm / 1000.0 / belt
     print(f"fillets {n_fillets}, ticks {n} ({line_s:.1f} s of line at {belt} m/s, {belt / rig.pitch_mm * 1000:.0f} "
           f"ticks/s); simulated in {t_sim:.1f} s; products {len(res)}")
-    print(f"project inspector (whole pipeline incl. detection + baseline): {t_proj:.2f} s = "
-          f"{1e3 * t_proj / n:.3f} ms/tick -> realtime_factor {line_s / t_proj:.2f}")
+    print(f"project inspector (whole pipeline incl. detection + baseline, crops written, one thread): {t_proj:.2f} s "
+          f"= {1e3 * t_proj / n:.3f} ms/tick -> realtime_factor {line_s / t_proj:.2f}")
+    line_1 = n * rig.pitch_mm / 1000.0 / 1.0
+    print(f"at 1 m/s ({line_1:.2f} s of line): realtime_factor = line time / wall; 'CPU-bound' = line time / "
+          f"max(calling-thread CPU, total CPU / 2), the factor on an idle 2-core machine")
+    for (workers, baseline), (wall, cpu, th, _) in runs.items():
+        bound = max(th["calling_thread"] if workers else cpu, cpu / 2 if workers else cpu)
+        print(f"  workers {workers}, baseline {'on ' if baseline else 'off'}: wall {wall:6.2f} s  realtime_factor "
+              f"{line_1 / wall:5.2f}   CPU {cpu:6.2f} s (calling thread {th['calling_thread']:.2f}, workers "
+              f"{th['workers']:.2f}) -> CPU-bound factor {line_1 / bound:5.2f}")
+    print(f"  identical products in all four runs (baseline fields aside): {decisions}; "
+          f"workers 2 == workers 0 (all fields): {same}")
     print(f"plain per-pixel range+compensation only: {1e3 * t_plain_tick:.2f} ms/tick -> realtime_factor "
           f"{(rig.pitch_mm / 1000.0 / belt) / t_plain_tick:.2f}")
     print(f"ratio plain / project per tick: {t_plain_tick / (t_proj / n):.1f}x")

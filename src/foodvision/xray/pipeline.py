@@ -310,12 +310,12 @@ class Inspector:
                 self._buf.append(row)
                 self._gap = 0
                 if len(self._buf) >= cfg.max_object_ticks:
-                    done += self._finish_product()
+                    done += self._product_passed()
             elif self._buf:
                 self._buf.append(row)
                 self._gap += 1
                 if self._gap >= cfg.end_gap_ticks:
-                    done += self._finish_product()
+                    done += self._product_passed()
             else:
                 self._pre.append(row)
         return done
@@ -326,7 +326,7 @@ class Inspector:
         c0 = time.thread_time()
         done = self._flush_registration()
         if self._buf:
-            done += self._finish_product()
+            done += self._product_passed()
         done += self._drain(wait=True)
         self.close()
         self.seconds += time.perf_counter() - t0
@@ -484,17 +484,25 @@ class Inspector:
             out.append(self._done(self._pending.popleft()))
         return out
 
-    def _finish_product(self) -> list[ProductResult]:
-        """The product in the buffer has passed: crop it, learn from it, inspect it, persist the result.
-
-        Returns the results ready now: this product's (no workers), or those of the products in
-        flight that are done (workers).
-        """
+    def _finish_product(self) -> ProductResult:
+        """The product in the buffer has passed: crop it, learn from it, inspect it, persist the result."""
         image = product_image(self._take_product(), self._n_products, self.n_pixels, self.config)
         self._n_products += 1
         self._learn(image)
+        return self._record(self._inspect(image, self.mapping, self.psf_sigma_px)[0])
+
+    def _product_passed(self) -> list[ProductResult]:
+        """The product in the buffer has passed: the results ready now.
+
+        Without workers, :meth:`_finish_product` (this product's result); with workers, the product is
+        cropped and learnt from here, inspected by a worker thread, and the results of the products in
+        flight that are done are returned (at most ``2 * workers + 1`` stay in flight).
+        """
         if self.workers == 0:
-            return [self._record(self._inspect(image, self.mapping, self.psf_sigma_px)[0])]
+            return [self._finish_product()]
+        image = product_image(self._take_product(), self._n_products, self.n_pixels, self.config)
+        self._n_products += 1
+        self._learn(image)
         if self._pool is None:
             self._pool = ThreadPoolExecutor(self.workers, thread_name_prefix="foodvision-inspect")
         # self.mapping is replaced (never changed in place) by the next _learn: the worker keeps this one
