@@ -11,8 +11,8 @@ for every surviving feature, recompute the reduced kernel K(-v) from scratch
 (``rbf_kernel`` on the other features), either over all training samples or
 over the support vectors only (the fairer peer; the goal ratio refers to it).
 ``--eliminations K`` times the first K eliminations only (e.g. 10 at 2000 x
-56): the plain peers stop after K removals, SVMRFE stops at its (K+1)-th SVC fit
-(one fit more than the peers).  The script checks that the elimination orders
+56): K SVC fits and K rankings on both sides (SVMRFE through its private
+``_eliminate(..., max_stages=K)``).  The script checks that the elimination orders
 agree and prints the CPU-time ratios (best of --repeats), plus the share of the
 SVC fits in SVMRFE's time.
 """
@@ -69,28 +69,12 @@ def brute_force_rfe(X, y, C=1.0, gamma="scale", sv_only=False, n_elim=None, fit_
     return np.asarray(order)
 
 
-class _Stop(Exception):
-    pass
-
-
 def svmrfe_order(X, y, C, gamma, n_elim=None):
     """SVMRFE's elimination order (all of it, or the first ``n_elim`` removals)."""
     est = SVMRFE(C=C, gamma=gamma, kernel="rbf", n_features_to_select=1, step=1)
     if n_elim is None or n_elim >= X.shape[1] - 1:
         return est.fit(X, y).elimination_order_
-    seen = []
-
-    def on_stage(features, svc):
-        seen.append(features)
-        if len(seen) > n_elim:
-            raise _Stop
-
-    try:
-        _eliminate(est, X, y, 1, 1, on_stage)
-    except _Stop:
-        pass
-    # the removed feature of stage s is the one missing from stage s + 1
-    return np.asarray([int(np.setdiff1d(a, b)[0]) for a, b in zip(seen[:-1], seen[1:])])
+    return _eliminate(est, X, y, 1, 1, max_stages=n_elim)["order"]
 
 
 def best_time(fn, repeats):

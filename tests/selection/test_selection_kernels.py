@@ -118,7 +118,8 @@ def test_multiclass_dj_is_sum_over_pairs(gamma):
     np.testing.assert_allclose(got, ref, rtol=0, atol=TOL["selection.dj_rel"] * np.abs(ref).max())
 
 
-@pytest.mark.parametrize(("n", "p", "gamma"), [(40, 6, 0.05), (40, 6, 0.5), (33, 3, 20.0), (2, 1, 1.0)])
+@pytest.mark.parametrize(("n", "p", "gamma"), [(40, 6, 0.05), (40, 7, 0.05), (40, 6, 0.5), (33, 3, 20.0),
+                                             (2, 1, 1.0)])
 def test_rbf_dj_polynomial_expm1_matches_libm_kernel(n, p, gamma):
     # rbf_dj evaluates expm1 by a Taylor polynomial of t / 2^k and k doublings (vectorised);
     # gamma = 0.05 needs only the in-register doublings, 0.5 and 20 extra passes, all of

@@ -138,7 +138,33 @@ def _rbf_dj_simd_kernel(XT, M, gamma, k_doublings):  # pragma: no cover - compil
         Mi = M[i, j0:]
         for j in range(m):
             w[j] = Mi[j] * math.exp(-gamma * d2[j])
-        for v in range(p):
+        v_start = 0
+        if extra <= 0:
+            # two features per pass over j: twice the independent work per loaded w[j]
+            for v in range(0, p - 1, 2):
+                a = XT[v, i]
+                b = XT[v + 1, i]
+                row = XT[v, j0:]
+                row2 = XT[v + 1, j0:]
+                accv = acc[v, j0:]
+                accv2 = acc[v + 1, j0:]
+                for j in range(m):
+                    t = row[j] - a
+                    s = g_inv * (t * t)
+                    e = s * (1.0 + s * (c2 + s * (c3 + s * (c4 + s * (c5 + s * (c6 + s * (
+                        c7 + s * (c8 + s * (c9 + s * (c10 + s * c11))))))))))
+                    t2 = row2[j] - b
+                    s2 = g_inv * (t2 * t2)
+                    e2 = s2 * (1.0 + s2 * (c2 + s2 * (c3 + s2 * (c4 + s2 * (c5 + s2 * (c6 + s2 * (
+                        c7 + s2 * (c8 + s2 * (c9 + s2 * (c10 + s2 * c11))))))))))
+                    for _ in range(_K_REG):
+                        e = e * (e + 2.0)
+                        e2 = e2 * (e2 + 2.0)
+                    wj = w[j]
+                    accv[j] -= wj * e
+                    accv2[j] -= wj * e2
+            v_start = p - p % 2
+        for v in range(v_start, p):
             a = XT[v, i]
             row = XT[v, j0:]
             accv = acc[v, j0:]

@@ -34,11 +34,13 @@ def _dj(svc, Xsub, gamma, kernel):
     return rbf_dj(Xs, D.T @ D, gamma)
 
 
-def _eliminate(est, X, y, n_keep, step, on_stage=None):
+def _eliminate(est, X, y, n_keep, step, on_stage=None, max_stages=None):
     """One backward elimination of all features down to one.
 
     Returns a dict with the stage records; ``on_stage(features, svc)`` is called
-    for every trained stage SVM (``features`` sorted ascending).
+    for every trained stage SVM (``features`` sorted ascending).  ``max_stages``
+    (benchmarks: the first stages only) stops after that many removal stages,
+    before the next fit; the result then has no ``kept`` selection.
     """
     n_features = X.shape[1]
     params = _svc_params(est)
@@ -74,6 +76,8 @@ def _eliminate(est, X, y, n_keep, step, on_stage=None):
         order.extend(int(f) for f in removed)
         scores.extend(float(s) for s in dj[ranks[:n_remove]])
         support[removed] = False
+        if max_stages is not None and len(stages_n) >= max_stages:
+            break
     return dict(order=np.asarray(order, dtype=np.intp), scores=np.asarray(scores),
                 stages_n=np.asarray(stages_n, dtype=np.intp), stages_est=stages_est,
                 stages_gamma=np.asarray(stages_gamma, dtype=float), kept=kept)
