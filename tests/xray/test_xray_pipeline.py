@@ -137,9 +137,18 @@ def test_rig_inspect_cli_json(rig, tmp_path):
     # results are not overwritten silently
     res2 = CliRunner().invoke(inspect, [str(rec), "--rig", str(rigfile), "--json", "--out", str(tmp_path / "o")])
     assert res2.exit_code != 0 and "force" in res2.output
+    first = json.loads((tmp_path / "o" / "products.json").read_text())
     res3 = CliRunner().invoke(inspect, [str(rec), "--rig", str(rigfile), "--out", str(tmp_path / "o"), "--force",
-                                        "--no-report"])
+                                        "--no-report", "--no-baseline"])
     assert res3.exit_code == 0 and "realtime factor" in res3.output
+    assert "compensated" in res3.output and "baseline (uncompensated)" not in res3.output
+    # without the baseline: the same decisions, no baseline figures
+    summary = json.loads((tmp_path / "o" / "inspection.json").read_text())
+    assert summary["baseline"] is False and summary["baseline_uncompensated"]["detection"] is None
+    assert out["baseline"] is True and out["workers"] == 2 and set(out["cpu_seconds"]) == {"calling_thread", "workers"}
+    again = json.loads((tmp_path / "o" / "products.json").read_text())
+    assert [(p["decision"], p["detections"]) for p in again] == [(p["decision"], p["detections"]) for p in first]
+    assert all(p["baseline_decision"] is None for p in again)
 
 
 def test_stream_without_range_and_tiny_product_is_strict_json(mapper):
