@@ -88,7 +88,7 @@ def test_protocol_on_the_cluster_equals_the_local_run_even_when_a_worker_is_kill
 
 
 def _comparable(summary):
-    drop = {"wall_seconds", "realtime_factor", "max_belt_speed_m_s", "output", "report", "audit"}
+    drop = {"wall_seconds", "cpu_seconds", "realtime_factor", "max_belt_speed_m_s", "output", "report", "audit"}
     return {k: v for k, v in summary.items() if k not in drop}
 
 
