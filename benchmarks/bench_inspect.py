@@ -131,7 +131,7 @@ def main(n_fillets: int = 12) -> None:
         bound = max(th["calling_thread"] if workers else cpu, cpu / 2 if workers else cpu)
         print(f"  workers {workers}, baseline {'on ' if baseline else 'off'}: wall {wall:6.2f} s  realtime_factor "
               f"{line_1 / wall:5.2f}   CPU {cpu:6.2f} s (calling thread {th['calling_thread']:.2f}, workers "
-              f"{th['workers']:.2f}) -> CPU-bound factor {line_1 / bound:5.2f}")
+              f"{th['workers']:.2f}, reader {th['reader']:.2f}) -> CPU-bound factor {line_1 / bound:5.2f}")
     print(f"  identical products in all four runs (baseline fields aside): {decisions}; "
           f"workers 2 == workers 0 (all fields): {same}")
     print(f"plain per-pixel range+compensation only: {1e3 * t_plain_tick:.2f} ms/tick -> realtime_factor "

@@ -121,3 +121,23 @@ def test_atomic_write_npz_levels_round_trip(tmp_path, level):
         atomic_write_npz(p, arrays, compresslevel=level)
     with pytest.raises(ValueError, match="compresslevel must be an int in 0..9"):
         atomic_write_npz(tmp_path / "d.npz", arrays, compresslevel=12)
+
+
+def test_prefetched_blocks_keep_order_raise_errors_and_stop_early():
+    from foodvision.xray.pipeline import _prefetched
+
+    assert list(_prefetched(iter(range(50)), 2, {})) == list(range(50))
+
+    def failing():
+        yield 1
+        raise OSError("truncated recording")
+
+    g = _prefetched(failing(), 2, {})
+    assert next(g) == 1
+    with pytest.raises(OSError, match="truncated recording"):
+        next(g)
+    cpu = {}
+    g = _prefetched(iter(range(10_000)), 2, cpu)
+    assert next(g) == 0
+    g.close()  # the consumer stops: the reading thread ends too
+    assert cpu["reader"] >= 0.0

@@ -145,7 +145,8 @@ def test_rig_inspect_cli_json(rig, tmp_path):
     # without the baseline: the same decisions, no baseline figures
     summary = json.loads((tmp_path / "o" / "inspection.json").read_text())
     assert summary["baseline"] is False and summary["baseline_uncompensated"]["detection"] is None
-    assert out["baseline"] is True and out["workers"] == 2 and set(out["cpu_seconds"]) == {"calling_thread", "workers"}
+    assert out["baseline"] is True and out["workers"] == 2
+    assert set(out["cpu_seconds"]) == {"calling_thread", "workers", "reader"}
     again = json.loads((tmp_path / "o" / "products.json").read_text())
     assert [(p["decision"], p["detections"]) for p in again] == [(p["decision"], p["detections"]) for p in first]
     assert all(p["baseline_decision"] is None for p in again)

@@ -93,7 +93,9 @@ class Inspector:
         finished.  With workers, a product's result comes out of a later :meth:`feed` (or
         :meth:`finish`) once its inspection is done, still in stream order, with identical
         decisions; at most ``2 * workers + 1`` products are in flight (constant memory).  The audit
-        log is appended, and warnings are raised, in the calling thread, in stream order.
+        log is appended, and warnings are raised, in the calling thread, in stream order.  With
+        workers, :meth:`run` also reads a recording (a source with ``blocks``) 2 blocks ahead in
+        another thread.
 
     Examples
     --------
@@ -110,10 +112,10 @@ class Inspector:
         self.workers = int(workers)
         self._pool: ThreadPoolExecutor | None = None
         self._pending: deque = deque()
-        #: CPU seconds spent in feed()/finish() by the calling thread, and by the worker threads
-        #: inspecting products (``time.thread_time``): on an otherwise idle machine with as many cores
-        #: as threads, the loop's wall time is about the larger of the two.
-        self.cpu_seconds = {"calling_thread": 0.0, "workers": 0.0}
+        #: CPU seconds spent in feed()/finish() by the calling thread, by the worker threads inspecting
+        #: products, and by the thread reading a recording ahead (``time.thread_time``): on an otherwise
+        #: idle 2-core machine the loop's wall time is about max(calling thread, total / 2).
+        self.cpu_seconds = {"calling_thread": 0.0, "workers": 0.0, "reader": 0.0}
         self.mapper = mapper
         self.dark = np.asarray(dark, np.float64)
         self.bright = np.asarray(bright, np.float64)
@@ -361,14 +363,22 @@ class Inspector:
         ProductResult
         """
         it = source.blocks(block) if hasattr(source, "blocks") else blocks_from_ticks(source, self.n_pixels)
+        if self.workers > 0 and hasattr(source, "blocks"):
+            # a recording: read and decode the next blocks in a thread too (a live source stays where it is)
+            it = _prefetched(it, 2, self.cpu_seconds)
         try:
             total = len(source)
         except TypeError:
             total = None
-        for b in it:
-            yield from self.feed(b)
-            report(progress, self.ticks_seen, total)
-        yield from self.finish()
+        try:
+            for b in it:
+                yield from self.feed(b)
+                report(progress, self.ticks_seen, total)
+            yield from self.finish()
+        finally:
+            close = getattr(it, "close", None)
+            if close is not None:
+                close()
 
     # ------------------------------------------------------------------ per product
     _PSF_GRID = (0.0, 0.3, 0.45, 0.6, 0.75, 0.9, 1.2)
@@ -511,3 +521,51 @@ class Inspector:
         while len(self._pending) > 2 * self.workers + 1:
             out.append(self._done(self._pending.popleft()))
         return out
+
+
+def _prefetched(blocks, depth: int, cpu: dict):
+    """Iterate ``blocks`` in a background thread, at most ``depth`` blocks ahead (same blocks, same order;
+    an exception of the source is raised here, where the block would have come).  The thread's CPU
+    seconds are added to ``cpu["reader"]``."""
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=max(1, int(depth)))
+    stop = threading.Event()
+    end = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def reader() -> None:
+        c0 = time.thread_time()
+        try:
+            for b in blocks:
+                if not put((b, None)):
+                    return
+        except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+            put((None, exc))
+            return
+        finally:
+            cpu["reader"] = cpu.get("reader", 0.0) + time.thread_time() - c0
+        put((end, None))
+
+    t = threading.Thread(target=reader, name="foodvision-read", daemon=True)
+    t.start()
+    try:
+        while True:
+            item, exc = q.get()
+            if exc is not None:
+                raise exc
+            if item is end:
+                return
+            yield item
+    finally:
+        stop.set()
+        t.join(timeout=5.0)
