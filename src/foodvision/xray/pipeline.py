@@ -364,7 +364,8 @@ class Inspector:
         """
         it = source.blocks(block) if hasattr(source, "blocks") else blocks_from_ticks(source, self.n_pixels)
         if self.workers > 0 and hasattr(source, "blocks"):
-            # a recording: read and decode the next blocks in a thread too (a live source stays where it is)
+            # a source that cuts its own blocks (a recording, an IterSource): the next blocks are read and
+            # decoded in a thread too (a source of single ticks is iterated here, where it may belong)
             it = _prefetched(it, 2, self.cpu_seconds)
         try:
             total = len(source)
