@@ -1,4 +1,5 @@
-"""Numerical kernels of the inspection pipeline (private; numba, ``cache=True``).
+"""Numerical kernels of the inspection pipeline (private; numba, ``cache=True``, ``nogil=True``: they run
+while other threads hold the interpreter lock, e.g. the inspector's worker threads).
 
 Nothing here validates its input: the public functions in :mod:`foodvision.xray`
 do.  Arrays are C-contiguous float64 unless stated.
@@ -37,7 +38,7 @@ def _subpixel(vm, v0, vp, method):
     return 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def peaks_in_windows(win, row0, method, min_peak, background, thresh_frac, out_row, out_amp):
     """Sub-pixel stripe row per column from column windows.
 
@@ -83,7 +84,7 @@ def peaks_in_windows(win, row0, method, min_peak, background, thresh_frac, out_r
                 out_row[t, c] = row0[t, c] + k + d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def peaks_in_frame(img, row_lo, row_hi, method, min_peak, background, thresh_frac, half, out_row, out_amp):
     """Sub-pixel stripe row per column of a full frame (rows [row_lo[c], row_hi[c]] searched)."""
     H, Wd = img.shape
@@ -122,7 +123,7 @@ def peaks_in_frame(img, row_lo, row_hi, method, min_peak, background, thresh_fra
 # ----------------------------------------------------------------------------- LUT mapping and fusion
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def lut_columns(rows, lut_pos, lut_path, out_u, out_d, lut_tau=None, out_tau=None):
     """Map a stripe row per column through LUT_POSITION and LUT_PATH (linear in the row).
 
@@ -151,7 +152,7 @@ def lut_columns(rows, lut_pos, lut_path, out_u, out_d, lut_tau=None, out_tau=Non
                 out_tau[t, c] = (1.0 - w) * lut_tau[r0, c] + w * lut_tau[r0 + 1, c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def splat_range(u, d, max_gap, acc, cnt):
     """Resample one camera's (u', D) samples onto the detector grid by linear interpolation.
 
@@ -185,7 +186,7 @@ def splat_range(u, d, max_gap, acc, cnt):
                 cnt[t, j] += 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def fill_gaps(line, cnt, max_fill, out, flag):
     """Average, then fill gaps along each line by linear interpolation between valid neighbours.
 
@@ -229,7 +230,7 @@ def fill_gaps(line, cnt, max_fill, out, flag):
 # ----------------------------------------------------------------------------- histograms (f_XL accumulator)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def hist2d_add(D, A, valid, d_step, a_lo, a_step, hist):
     nd, na = hist.shape
     n = D.shape[0]
@@ -246,7 +247,7 @@ def hist2d_add(D, A, valid, d_step, a_lo, a_step, hist):
 # ----------------------------------------------------------------------------- laser-sheet registration delay
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def register_columns(u, d, tau, h0, j0, out_u, out_d):
     """Resample per-column range samples along the belt onto X-ray ticks.
 
