@@ -1,4 +1,5 @@
-"""Numerical kernels of the inspection pipeline (private; numba, ``cache=True``).
+"""Numerical kernels of the inspection pipeline (private; numba, ``cache=True``, ``nogil=True``: they run
+while other threads hold the interpreter lock, e.g. the inspector's worker threads).
 
 Nothing here validates its input: the public functions in :mod:`foodvision.xray`
 do.  Arrays are C-contiguous float64 unless stated.
@@ -37,7 +38,7 @@ def _subpixel(vm, v0, vp, method):
     return 0.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def peaks_in_windows(win, row0, method, min_peak, background, thresh_frac, out_row, out_amp):
     """Sub-pixel stripe row per column from column windows.
 
@@ -83,7 +84,7 @@ def peaks_in_windows(win, row0, method, min_peak, background, thresh_frac, out_r
                 out_row[t, c] = row0[t, c] + k + d
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def peaks_in_frame(img, row_lo, row_hi, method, min_peak, background, thresh_frac, half, out_row, out_amp):
     """Sub-pixel stripe row per column of a full frame (rows [row_lo[c], row_hi[c]] searched)."""
     H, Wd = img.shape
@@ -122,7 +123,7 @@ def peaks_in_frame(img, row_lo, row_hi, method, min_peak, background, thresh_fra
 # ----------------------------------------------------------------------------- LUT mapping and fusion
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def lut_columns(rows, lut_pos, lut_path, out_u, out_d, lut_tau=None, out_tau=None):
     """Map a stripe row per column through LUT_POSITION and LUT_PATH (linear in the row).
 
@@ -151,7 +152,7 @@ def lut_columns(rows, lut_pos, lut_path, out_u, out_d, lut_tau=None, out_tau=Non
                 out_tau[t, c] = (1.0 - w) * lut_tau[r0, c] + w * lut_tau[r0 + 1, c]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def splat_range(u, d, max_gap, acc, cnt):
     """Resample one camera's (u', D) samples onto the detector grid by linear interpolation.
 
@@ -185,7 +186,7 @@ def splat_range(u, d, max_gap, acc, cnt):
                 cnt[t, j] += 1.0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def fill_gaps(line, cnt, max_fill, out, flag):
     """Average, then fill gaps along each line by linear interpolation between valid neighbours.
 
@@ -229,7 +230,7 @@ def fill_gaps(line, cnt, max_fill, out, flag):
 # ----------------------------------------------------------------------------- histograms (f_XL accumulator)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def hist2d_add(D, A, valid, d_step, a_lo, a_step, hist):
     nd, na = hist.shape
     n = D.shape[0]
@@ -246,7 +247,7 @@ def hist2d_add(D, A, valid, d_step, a_lo, a_step, hist):
 # ----------------------------------------------------------------------------- laser-sheet registration delay
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def register_columns(u, d, tau, h0, j0, out_u, out_d):
     """Resample per-column range samples along the belt onto X-ray ticks.
 
@@ -313,3 +314,65 @@ def register_columns(u, d, tau, h0, j0, out_u, out_d):
                 level[i, c] = 2
                 out_u[i, c] = (1.0 - w) * u[k, c] + w * u[k + 1, c]
                 out_d[i, c] = (1.0 - w) * d[k, c] + w * d[k + 1, c]
+
+
+# ----------------------------------------------------------------------------- running median
+
+
+@numba.njit(cache=True, nogil=True)
+def running_median_rows(a, size, out):  # pragma: no cover - compiled
+    """Median over ``size`` consecutive samples of each row of ``a`` (edges: nearest sample repeated).
+
+    Exactly ``scipy.ndimage.median_filter(a, size=(1, size), mode="nearest")`` for finite input:
+    the window of sample i is ``i - size // 2 .. i - size // 2 + size - 1`` (indices clamped) and
+    the value is the element of rank ``size // 2`` of the sorted window.  The window is kept sorted:
+    each step removes the sample that leaves and inserts the one that enters (O(size)).
+    """
+    n_rows, n = a.shape
+    h = size // 2
+    win = np.empty(size)
+    for r in range(n_rows):
+        row = a[r]
+        # window of sample 0: indices -h .. size - 1 - h, clamped to 0 .. n - 1
+        for k in range(size):
+            j = k - h
+            if j < 0:
+                j = 0
+            elif j > n - 1:
+                j = n - 1
+            x = row[j]
+            # insertion sort
+            m = k
+            while m > 0 and win[m - 1] > x:
+                win[m] = win[m - 1]
+                m -= 1
+            win[m] = x
+        out[r, 0] = win[h]
+        for i in range(1, n):
+            jo = i - 1 - h
+            if jo < 0:
+                jo = 0
+            elif jo > n - 1:
+                jo = n - 1
+            ji = i - h + size - 1
+            if ji > n - 1:
+                ji = n - 1
+            elif ji < 0:
+                ji = 0
+            xo = row[jo]
+            xi = row[ji]
+            if xo != xi:
+                # remove xo (any copy: equal values are interchangeable)
+                m = 0
+                while win[m] != xo:
+                    m += 1
+                while m < size - 1:
+                    win[m] = win[m + 1]
+                    m += 1
+                # insert xi
+                m = size - 1
+                while m > 0 and win[m - 1] > xi:
+                    win[m] = win[m - 1]
+                    m -= 1
+                win[m] = xi
+            out[r, i] = win[h]

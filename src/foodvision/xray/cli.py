@@ -27,6 +27,8 @@ def _table(console, s: dict) -> None:
         for title, det, fp in (("compensated", s["detection"], s["false_positive_fillets"]),
                                ("baseline (uncompensated)", s["baseline_uncompensated"]["detection"],
                                 s["baseline_uncompensated"]["false_positive_fillets"])):
+            if det is None:  # --no-baseline
+                continue
             t = Table(title=f"{title}: false-positive fillets {fp:.3f}")
             for h in ("category", "size mm", "n", "detected", "recall"):
                 t.add_column(h, justify="right")
@@ -78,6 +80,8 @@ def inspection_options(f):
 @click.option("--out", type=click.Path(file_okay=False), default=None,
               help="Output folder (audit log, crops, report); default RECORDING-inspection.")
 @inspection_options
+@click.option("--baseline/--no-baseline", default=True, show_default=True,
+              help="Also run the X-ray-only baseline on every product (a comparison; not in the decision).")
 @db_options
 @plc_option
 @click.option("--simulate", "simulate_plc", is_flag=True,
@@ -92,8 +96,8 @@ def inspection_options(f):
 @serve_options
 @key_option
 def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min_size, no_report, force, as_json,
-            no_rig_check=False, db=None, line_id=None, lot=None, product_code=None, plc_uri=None, simulate_plc=False,
-            scada_at=None, cameras=(), line_config_path=None, key_path=None, **web):
+            no_rig_check=False, baseline=True, db=None, line_id=None, lot=None, product_code=None, plc_uri=None,
+            simulate_plc=False, scada_at=None, cameras=(), line_config_path=None, key_path=None, **web):
     """Detect bone fragments and foreign bodies in the fillet pass of RECORDING (a recording folder or a
     rig shift store of 'foodvision record --simulate rig')."""
     import contextlib
@@ -120,7 +124,8 @@ def inspect(recording, rig_json, out, segment, belt_speed, false_alarm_rate, min
             cam_ctx = camera_source(recording, camera_roles(cameras, lf))
         except (LineConfigError, CameraConfigError, ValueError) as exc:
             raise click.BadParameter(str(exc), param_hint="--camera") from None
-    cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all")
+    cfg = InspectorConfig(false_alarm_rate=false_alarm_rate, min_size_px=min_size, save_crops="all",
+                          baseline=baseline)
 
     from foodvision.plc.loop import plc_observer
 

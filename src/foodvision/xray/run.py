@@ -115,7 +115,7 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
                       belt_speed_m_s: float = 0.42, segment: str | None = None, force: bool = False,
                       progress: Progress | None = None, report: bool = True, block: int = 256,
                       sheet_delay: bool = True, observers: Any = None, source: Any = None,
-                      rig_check: bool = True, key: Any = "default") -> dict[str, Any]:
+                      rig_check: bool = True, key: Any = "default", workers: int = 2) -> dict[str, Any]:
     """Inspect the fillet pass of ``recording`` with the calibrated rig ``rig_json``.
 
     Parameters
@@ -155,6 +155,10 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
         Told of the run's start, every finished product (its decision and, for a
         reject, a reject command), the running counts, and the final summary
         (:mod:`foodvision.io.observers`); a failing observer never stops the line.
+    workers : int
+        Threads inspecting finished products while the loop maps and segments the next ticks
+        (:class:`~foodvision.xray.pipeline.Inspector`; 0: one thread does everything).  The
+        decisions do not depend on it.
 
     source : block source, optional
         Inspect this instead of the recording's fillet pass: anything with ``blocks(block)``,
@@ -210,11 +214,11 @@ def inspect_recording(recording, rig_json, out=None, *, config: InspectorConfig 
             raise FileExistsError(f"'{result_file}' exists: pass --force to replace the results, or choose "
                                   "another --out")
         return _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, bright, cfg, out,
-                        result_file, force, progress, report, block, belt_speed_m_s, observers, key, fit)
+                        result_file, force, progress, report, block, belt_speed_m_s, observers, key, fit, workers)
 
 
 def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, bright, cfg, out, result_file, force,
-             progress, report, block, belt_speed_m_s, observers, key, fit) -> dict[str, Any]:
+             progress, report, block, belt_speed_m_s, observers, key, fit, workers) -> dict[str, Any]:
     from foodvision.xray.evaluate import evaluate, load_truth
 
     audit_path = out / "audit.jsonl"
@@ -229,8 +233,9 @@ def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, br
                         run_info={"command": "rig inspect", "recording": str(rec), "rig_sha256": rig.get("sha256"),
                                   "n_ticks": seg.n_ticks}) as audit:
         insp = Inspector(mapper, dark, bright, pitch_mm=pitch, pixel_mm=pix, config=cfg, audit=audit,
-                         crops_dir=out / "crops")
+                         crops_dir=out / "crops", workers=workers)
         t0 = time.perf_counter()
+        c0 = time.thread_time()
         for r in insp.run(seg, progress=progress, block=block):
             products.append(r.to_dict())
             if obs:
@@ -242,6 +247,7 @@ def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, br
                             "rejected": sum(q["decision"] == "reject" for q in products),
                             "tick": int(p["ticks"][1]), "n_ticks": seg.n_ticks})
         wall = time.perf_counter() - t0
+        loop_cpu = time.thread_time() - c0
     summary_stale = _move_stale_crops(out / "crops", {p["crop"] for p in products if p.get("crop")})
     run_records = audit.run_records
     check = verify_audit_log(audit_path)
@@ -252,7 +258,11 @@ def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, br
     summary: dict[str, Any] = {"fillets": None, "products": len(products), "false_positive_fillets": None,
                                "realtime_factor": round(rt, 3), "belt_speed_m_s": belt_speed_m_s,
                                "max_belt_speed_m_s": round(rt * belt_speed_m_s, 3), "n_ticks": seg.n_ticks,
-                               "pitch_mm": pitch, "wall_seconds": round(wall, 3),
+                               "pitch_mm": pitch, "wall_seconds": round(wall, 3), "baseline": cfg.baseline,
+                               "workers": workers,
+                               "cpu_seconds": {"calling_thread": round(loop_cpu, 3),
+                                               "workers": round(insp.cpu_seconds["workers"], 3),
+                                               "reader": round(insp.cpu_seconds["reader"], 3)},
                                "rejected": sum(p["decision"] == "reject" for p in products),
                                "bad_ticks": len(insp.bad_ticks),
                                "f_xl": {"coef": [float(c) for c in insp.mapping.coef_],
@@ -272,13 +282,16 @@ def _inspect(rec, seg, rig, luts, info, mapper, reg, delay, pitch, pix, dark, br
     ev = evb = None
     if truth is not None:
         ev = evaluate(truth, products)
-        evb = evaluate(truth, products, key="baseline_detections", decision_key="baseline_decision")
         summary.update(detection=ev["detection"], fillets=ev["fillets"], clean_fillets=ev["clean_fillets"],
                        false_positive_fillets=ev["false_positive_fillets"],
                        contaminated_fillets_rejected=ev["contaminated_fillets_rejected"], missed=ev["missed"],
-                       baseline_uncompensated={"detection": evb["detection"],
-                                               "false_positive_fillets": evb["false_positive_fillets"],
-                                               "contaminated_fillets_rejected": evb["contaminated_fillets_rejected"]})
+                       baseline_uncompensated={"detection": None, "false_positive_fillets": None,
+                                               "contaminated_fillets_rejected": None})
+        if cfg.baseline:
+            evb = evaluate(truth, products, key="baseline_detections", decision_key="baseline_decision")
+            summary["baseline_uncompensated"] = {"detection": evb["detection"],
+                                                 "false_positive_fillets": evb["false_positive_fillets"],
+                                                 "contaminated_fillets_rejected": evb["contaminated_fillets_rejected"]}
     else:
         summary.update(detection=None, baseline_uncompensated={"detection": None, "false_positive_fillets": None},
                        note="no fillets_truth.json beside the recording: decisions only, no recall")
