@@ -22,14 +22,23 @@ def wait_gone(pid: int, timeout: float) -> bool:
 
 
 def children() -> list[int]:
-    """Process ids whose parent is this process (zombies included: a child not reaped is one)."""
+    """Process ids whose parent is this process (zombies included: a child not reaped is one).
+
+    The standard library's ``multiprocessing`` resource tracker is not counted: one per
+    process, started by the first spawned child or shared-memory segment, it lives as long as
+    its parent and ends with it.
+    """
     me, out = os.getpid(), []
     for d in os.listdir("/proc"):
         if d.isdigit():
             try:
                 with open(f"/proc/{d}/stat") as f:
-                    if int(f.read().rsplit(")", 1)[1].split()[1]) == me:
-                        out.append(int(d))
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) != me:
+                        continue
+                with open(f"/proc/{d}/cmdline", "rb") as f:
+                    if b"multiprocessing.resource_tracker" in f.read():
+                        continue
+                out.append(int(d))
             except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
                 pass
     return out

@@ -7,7 +7,7 @@ import signal
 from procs import children, running, wait_gone
 from test_records_runs import _assert_rows_equal_log, _db_rows
 
-from foodvision.io.audit import AuditLog
+from foodvision.io.audit import AuditLog, verify_audit_log
 from foodvision.io.observers import LineObserver
 from foodvision.records.process import RecordsProcess
 
@@ -31,7 +31,7 @@ def test_a_sort_through_the_writer_process_is_recorded_exactly(model, db_url, tm
     assert obs.exitcode == 0 and obs.lost == 0 and not children()
     rows, run = _db_rows(db_url, st["run_id"])
     _assert_rows_equal_log(rows, ap, "walnut")
-    assert run["audit_head"] == AuditLog(ap).head and run["lot_id"] == "LOT-7"
+    assert run["audit_head"] == verify_audit_log(ap).data_head and run["lot_id"] == "LOT-7"  # before the run end
     assert run["summary"]["fragments"] == summary["fragments"]
 
 
