@@ -38,7 +38,7 @@ def plc_option(f):
     """The ``--plc URI`` option (shared by ``walnut sort`` and ``rig inspect``)."""
     return click.option("--plc", "plc_uri", default=None, metavar="URI", callback=check_uri,
                         help="Send every reject to the PLC at URI (opc.tcp://HOST:PORT or modbus+tcp://HOST:PORT). "
-                             "With --simulate a PLC simulator is served at URI in this process (port 0: a free "
+                             "With --simulate a PLC simulator is served at URI by a child process (port 0: a free "
                              "port) and driven by the simulated belt. --json gains 'plc'.")(f)
 
 

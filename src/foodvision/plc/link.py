@@ -108,12 +108,8 @@ class PlcLink:
     def __init__(self, transport: Any, *, count_fn: Callable[[], int] | None = None, margin_ticks: int = 0,
                  queue_size: int = 4096, backoff_s: float = 0.05, backoff_max_s: float = 1.0,
                  max_records: int = 100_000, id_base: int | None = None) -> None:
-        if int(margin_ticks) < 0:
-            raise ValueError(f"margin_ticks must be >= 0, got {margin_ticks!r}")
-        if int(queue_size) < 1:
-            raise ValueError(f"queue_size must be >= 1, got {queue_size!r}")
-        if not 0 < float(backoff_s) <= float(backoff_max_s):
-            raise ValueError(f"need 0 < backoff_s <= backoff_max_s, got {backoff_s!r}, {backoff_max_s!r}")
+        self.check_options(margin_ticks=margin_ticks, queue_size=queue_size, backoff_s=backoff_s,
+                           backoff_max_s=backoff_max_s)
         self.transport = transport
         self.protocol = getattr(transport, "protocol", "?")
         self.count_fn = count_fn
@@ -123,6 +119,7 @@ class PlcLink:
         self._lock = threading.Lock()
         self._idle = threading.Condition(self._lock)
         self._busy = 0                        # queued or in flight
+        self._owed: dict[int, int] = {}       # id -> action count of every action queued, in flight or re-owed
         self._retry: collections.deque = collections.deque()
         self._armed: dict[int, Action] = {}   # acknowledged in the current epoch, not yet past
         self._records: list[dict[str, Any]] = []
@@ -131,8 +128,7 @@ class PlcLink:
             import secrets
 
             id_base = 1 + secrets.randbelow((1 << 31) - 1)
-        if not 0 <= int(id_base) < (1 << 31):
-            raise ValueError(f"id_base must be in [0, 2**31), got {id_base!r}")
+        self.check_options(id_base=id_base)
         self._next_id = int(id_base) << 32
         self._epoch: int | None = None
         self._last_ack_count = 0
@@ -155,6 +151,21 @@ class PlcLink:
         self._thread = threading.Thread(target=self._run, name=f"plc-link-{self.protocol}", daemon=True)
         self._thread.start()
 
+    @staticmethod
+    def check_options(*, margin_ticks: int = 0, queue_size: int = 1, backoff_s: float = 0.05,
+                      backoff_max_s: float = 1.0, max_records: int = 1, id_base: int = 0) -> None:
+        """Validate the link's options (raises ``ValueError`` naming the option)."""
+        if int(margin_ticks) < 0:
+            raise ValueError(f"margin_ticks must be >= 0, got {margin_ticks!r}")
+        if int(queue_size) < 1:
+            raise ValueError(f"queue_size must be >= 1, got {queue_size!r}")
+        if not 0 < float(backoff_s) <= float(backoff_max_s):
+            raise ValueError(f"need 0 < backoff_s <= backoff_max_s, got {backoff_s!r}, {backoff_max_s!r}")
+        if int(max_records) < 1:
+            raise ValueError(f"max_records must be >= 1, got {max_records!r}")
+        if not 0 <= int(id_base) < (1 << 31):
+            raise ValueError(f"id_base must be in [0, 2**31), got {id_base!r}")
+
     # ------------------------------------------------------------------ pipeline side
     def new_id(self) -> int:
         """A new idempotent action id (re-sends reuse it)."""
@@ -168,11 +179,17 @@ class PlcLink:
             return int(self.count_fn())
         return self._last_ack_count
 
-    def submit(self, action: Action) -> bool:
-        """Queue one action; never blocks.  False if the queue was full (the action is handled fail-safe)."""
-        t = time.perf_counter()
+    def submit(self, action: Action, submitted_at: float | None = None) -> bool:
+        """Queue one action; never blocks.  False if the queue was full (the action is handled fail-safe).
+
+        ``submitted_at`` is the decision's ``time.perf_counter()`` when it was
+        taken elsewhere (another process on this machine: the clock is the
+        system's monotonic clock); by default now.
+        """
+        t = time.perf_counter() if submitted_at is None else float(submitted_at)
         with self._lock:
             self._busy += 1
+            self._owed[action.action_id] = action.action_count
             if len(self.submit_times) < self.max_records:
                 self.submit_times[action.action_id] = t
         try:
@@ -181,6 +198,7 @@ class PlcLink:
         except queue.Full:
             with self._lock:
                 self._busy -= 1
+                self._owed.pop(action.action_id, None)
                 self._fail(action, "overflow", None)
             return False
 
@@ -202,6 +220,25 @@ class PlcLink:
             while self._busy > 0:
                 left = end - time.monotonic()
                 if left <= 0:
+                    return False
+                self._idle.wait(min(left, 0.05))
+            return True
+
+    def wait_due(self, tick: int, timeout: float = 5.0) -> bool:
+        """Wait until every action whose deadline the encoder passes at ``tick`` is settled.
+
+        An action is due when ``action count - margin_ticks <= tick``: the belt
+        must not move to ``tick`` before the PLC has acknowledged it (or it
+        has failed safe).  Actions further ahead stay in flight (pipelined).
+        Returns early, False, when the link is down (the belt then runs on and
+        the link fails what expires) or after ``timeout`` s.
+        """
+        end = time.monotonic() + float(timeout)
+        lim = int(tick) + self.margin_ticks
+        with self._idle:
+            while any(c <= lim for c in self._owed.values()):
+                left = end - time.monotonic()
+                if left <= 0 or self._disconnected_long():
                     return False
                 self._idle.wait(min(left, 0.05))
             return True
@@ -234,11 +271,13 @@ class PlcLink:
                 break
             with self._lock:
                 self._busy -= 1
+                self._owed.pop(action.action_id, None)
                 self._fail(action, "lost", None)
         while self._retry:
             with self._lock:
-                self._fail(self._retry.popleft(), "lost", None)
-                self._done()
+                a = self._retry.popleft()
+                self._fail(a, "lost", None)
+                self._done(a)
 
     def summary(self) -> dict[str, Any]:
         """The ``plc`` block of a run's ``--json``."""
@@ -293,11 +332,12 @@ class PlcLink:
         except Exception:  # noqa: BLE001
             return self._last_ack_count
 
-    def _done(self) -> None:
+    def _done(self, action: Action) -> None:
         self._busy -= 1
+        self._owed.pop(action.action_id, None)
         if self._busy <= 0:
             self._busy = 0
-            self._idle.notify_all()
+        self._idle.notify_all()
 
     # ------------------------------------------------------------------ sender thread
     def _run(self) -> None:
@@ -361,6 +401,7 @@ class PlcLink:
                 self._fail(act, "lost", None)
         self._armed.clear()
         self._retry.extend(redo)
+        self._owed.update((a.action_id, a.action_count) for a in redo)
         self._busy += len(redo)               # owed again until the restarted PLC acknowledges them
         self.stats["resent"] += len(redo)
         self._epoch = epoch
@@ -378,14 +419,14 @@ class PlcLink:
                     break
                 if item[0].action_count - self.margin_ticks < now:
                     self._fail(item[0], "lost", None)
-                    self._done()
+                    self._done(item[0])
                 else:
                     keep.append(item)
             for a in list(self._retry):
                 if a.action_count - self.margin_ticks < now:
                     self._retry.remove(a)
                     self._fail(a, "lost", None)
-                    self._done()
+                    self._done(a)
             self._idle.notify_all()
         for item in keep:            # order kept: nothing else puts while we hold the only consumer
             try:
@@ -393,7 +434,7 @@ class PlcLink:
             except queue.Full:
                 with self._lock:
                     self._fail(item[0], "overflow", None)
-                    self._done()
+                    self._done(item[0])
 
     def _prune(self) -> None:
         now = self._safe_count()
@@ -417,7 +458,7 @@ class PlcLink:
         if action.action_count - self.margin_ticks < now:
             with self._lock:
                 self._fail(action, "late", None)
-                self._done()
+                self._done(action)
             return
         try:
             status, arrival, epoch = self.transport.send(action)
@@ -460,4 +501,4 @@ class PlcLink:
                     self.stats["late"] += 1
                 self._failed.append((action, "late" if status == LATE else "invalid"))
                 self._set_status("fail_safe", "late" if status == LATE else "invalid")
-            self._done()
+            self._done(action)

@@ -9,8 +9,10 @@ for every block it
    is the PLC's counter);
 2. turns the sorter's fire commands into :class:`~foodvision.plc.actions.AirJet`
    actions and hands them to the :class:`~foodvision.plc.link.PlcLink`;
-3. waits (bounded) until the link has settled them (lockstep: the simulated
-   belt does not run ahead of the network; when the link is down it does not
+3. before the belt moves on, waits (bounded) until the link has settled
+   every command whose deadline the belt is about to pass (pipelined
+   lockstep: the simulated belt never runs ahead of the network, and
+   commands further ahead stay in flight; when the link is down it does not
    wait);
 4. returns, for the accounting, the jets the PLC simulator **actuated** up to
    the belt's count, and the fail-safe fallback (the dump gate over the
@@ -40,55 +42,91 @@ __all__ = ["WalnutPlcActuator", "PoultryPlcObserver", "PlcSession", "plc_actuato
 
 
 class PlcSession:
-    """A link to a PLC at ``uri``, optionally with a PLC simulator served in this process.
+    """A link to a PLC at ``uri``, optionally with a PLC simulator served at ``uri``.
 
     Parameters
     ----------
     uri : str
         ``opc.tcp://HOST:PORT`` or ``modbus+tcp://HOST:PORT``.
     simulate : bool
-        Serve a PLC simulator at ``uri`` in this process (port 0: a free port)
-        and let the simulated belt drive its encoder.
+        Serve a PLC simulator at ``uri`` (port 0: a free port) and let the
+        simulated belt drive its encoder.
     margin_ticks : int
         Required encoder margin at arrival.
     timeout_s : float
         Per-request timeout of the transport.
+    backoff_s, backoff_max_s : float
+        Reconnection backoff of the link, s.
+    isolate : bool
+        Run the simulator and the link in child processes
+        (:mod:`foodvision.plc._proc`), off this process's interpreter, as a
+        real PLC and a network stack cost the vision computer nothing (the
+        default).  False: both run as threads of this process.
+
+    Notes
+    -----
+    The vision side's encoder for the link's deadlines is the belt's count
+    given to :meth:`drive` (the shared encoder input); in a session without
+    isolation and with a simulator it is the simulator's counter.
     """
 
     def __init__(self, uri: str, *, simulate: bool = False, margin_ticks: int = 0, timeout_s: float = 1.0,
-                 backoff_s: float = 0.05, backoff_max_s: float = 1.0) -> None:
+                 backoff_s: float = 0.05, backoff_max_s: float = 1.0, isolate: bool = True) -> None:
         from foodvision.plc.link import PlcLink, connect_transport, parse_plc_uri
 
         proto, host, port = parse_plc_uri(uri)
-        self.simulator = None
-        if simulate:
-            from foodvision.plc.simulator import PlcCore, PlcSimulator
-
-            self.simulator = PlcSimulator(proto, host, port, core=PlcCore()).start()
-            port = self.simulator.port
+        self.isolated = bool(isolate)
+        self.simulator: Any = None
+        self.link: Any = None
         scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
-        self.uri = f"{scheme}://{host}:{port}"
-        self.transport = connect_transport(self.uri, timeout_s=timeout_s)
-        core = self.simulator.core if self.simulator is not None else None
-        self.link = PlcLink(self.transport, count_fn=(lambda: core.count) if core is not None else None,
-                            margin_ticks=margin_ticks, backoff_s=backoff_s, backoff_max_s=backoff_max_s)
+        try:
+            if simulate:
+                if self.isolated:
+                    from foodvision.plc._proc import SimulatorProcess
+
+                    self.simulator = SimulatorProcess(proto, host, port).start()
+                else:
+                    from foodvision.plc.simulator import PlcCore, PlcSimulator
+
+                    self.simulator = PlcSimulator(proto, host, port, core=PlcCore()).start()
+                port = self.simulator.port
+            self.uri = f"{scheme}://{host}:{port}"
+            if self.isolated:
+                from foodvision.plc._proc import LinkProcess
+
+                self.link = LinkProcess(self.uri, timeout_s=timeout_s, margin_ticks=margin_ticks,
+                                        backoff_s=backoff_s, backoff_max_s=backoff_max_s)
+            else:
+                core = self.simulator.core if self.simulator is not None else None
+                self.link = PlcLink(connect_transport(self.uri, timeout_s=timeout_s),
+                                    count_fn=(lambda: core.count) if core is not None else None,
+                                    margin_ticks=margin_ticks, backoff_s=backoff_s, backoff_max_s=backoff_max_s)
+        except BaseException:
+            self.close()
+            raise
 
     @property
     def core(self) -> Any:
         return self.simulator.core if self.simulator is not None else None
 
     def drive(self, tick: float, rate: float = 0.0) -> None:
-        """Drive the simulator's encoder (no-op against a real PLC: it has its own encoder)."""
+        """The belt's encoder is at ``tick``: the link's deadlines use it, and the simulator's counter follows it.
+
+        Against a real PLC only the link's count moves (the PLC has its own encoder).
+        """
+        if self.isolated and self.link is not None:
+            self.link.set_count(int(tick))
         if self.simulator is not None:
             self.simulator.core.drive(tick, rate)
 
     def close(self) -> None:
-        """Close the link (sending what is queued first) and stop the simulator."""
+        """Close the link (sending what is queued first) and stop the simulator (ending their processes)."""
         try:
-            self.link.close()
+            if self.link is not None:
+                self.link.close()
         finally:
             if self.simulator is not None:
-                self.simulator.stop()
+                getattr(self.simulator, "close", self.simulator.stop)()
 
 
 def _region_jet(line: Any, cmd: Any, reason: str, margin: int = 0) -> Any:
@@ -116,7 +154,8 @@ class WalnutPlcActuator:
     audit : AuditLog, optional
         The sorter's audit log; each command's outcome is appended to it.
     sync_timeout_s : float
-        Longest wait per block for the link to settle the block's commands.
+        Longest wait per block for the link to settle the commands whose
+        deadline the belt is about to pass.
     fallback : {"dump_gate", "none"}
         Fail-safe for an air jet that cannot reach the PLC in time: the dump
         gate diverts the whole belt over the jet's ticks (widened by
@@ -156,8 +195,14 @@ class WalnutPlcActuator:
         return int(t)
 
     def execute(self, cmds: list[Any]) -> list[Any]:
-        """Send one block's fire commands through the PLC; return the jets actuated (and fallbacks) so far."""
+        """Send one block's fire commands through the PLC; return the jets actuated (and fallbacks) so far.
+
+        Pipelined lockstep: before the belt moves to the block's tick, the link
+        must have settled every command whose deadline (action count minus the
+        margin) that tick passes; commands further ahead stay in flight.
+        """
         tick = self._belt(cmds)
+        self.link.wait_due(tick, self.sync_timeout_s)
         self.session.drive(tick)          # stepped: the simulated belt, not wall time, moves the encoder
         for c in cmds:
             a = AirJet(self.link.new_id(), int(c.nozzle0), int(c.nozzle1), max(int(c.open_tick), 0),
@@ -167,12 +212,13 @@ class WalnutPlcActuator:
             self.submitted += 1
             self.link.submit(a)
         if cmds:
-            self.link.flush(self.sync_timeout_s)
+            self.link.wait_due(tick, self.sync_timeout_s)    # the block's own late ones fail at once
         return self._collect(tick)
 
     def _collect(self, tick: float) -> list[Any]:
         core = self.session.core
-        self._buffer.extend(core.take_actuated())
+        # a simulator process reports the actuations with the drives (no extra round trip)
+        self._buffer.extend(getattr(core, "take_actuated_driven", core.take_actuated)())
         due = sorted((r for r in self._buffer if r.action_count <= tick), key=lambda r: (r.action_count,
                                                                                          r.action.action_id))
         self._buffer = [r for r in self._buffer if r.action_count > tick]
@@ -204,6 +250,7 @@ class WalnutPlcActuator:
         end = max([c.close_tick for c in self._cmd.values()], default=self.line.imaged_ticks) + 1
         self.session.drive(end, 0.0)
         self.link.settle(self.link.backoff_max_s * 2 + max(self.sync_timeout_s, 5.0))
+        self._buffer.extend(self.session.core.take_actuated())       # everything, whenever it was actuated
         return self._collect(end)
 
     def summary(self) -> dict[str, Any]:
@@ -370,7 +417,7 @@ def plc_observer(uri: str | None, simulate: bool, recording: Any, out: Any, belt
     folder = Path(out) if out is not None else rec.with_name(rec.name + "-inspection")
     # the encoder steps with the recording's ticks (the replay is not paced to the belt)
     obs = PoultryPlcObserver(session, audit_path=folder / "plc_audit.jsonl")
-    if session.simulator is None:
+    if session.simulator is None and not session.isolated:
         session.link.count_fn = lambda: obs.tick     # the vision side's encoder: the ticks it has inspected
     try:
         yield obs
