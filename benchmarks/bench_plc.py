@@ -1,6 +1,6 @@
 """The PLC in the loop: decision-to-PLC-arrival latency, encoder margin at arrival, sorter throughput.
 
-Run:  python benchmarks/bench_plc.py [--seconds 3] [--seed 0] [--protocols modbus opcua]
+Run:  python benchmarks/bench_plc.py [--seconds 3] [--seed 0] [--protocols modbus opcua] [--threads]
 
 On loopback, at the default walnut line (1 m/s = 5000 ticks/s, 200 fragments/s,
 10 ms valves = 50 ticks), in the same run:
@@ -8,15 +8,21 @@ On loopback, at the default walnut line (1 m/s = 5000 ticks/s, 200 fragments/s,
 1. **Throughput.**  The sorter on the simulated line with its own valves (the
    plain line: ``SimulatedLine.execute``) and then with every fire command
    going through the link, the real protocol stack and the PLC simulator, whose
-   actuations the accounting uses.  Prints fragments/s of the sorter's
-   processing (the link runs in its own thread: its cost shows as contention)
-   and end to end (fragments over the wall time of the whole loop, including
-   the lockstep waits for acknowledgements), and the ratios with / without
-   (goal >= 0.9).  The accounting must be identical.
+   actuations the accounting uses.  The PLC simulator (its protocol server)
+   and the link run in child processes, as a PLC and its network stack cost
+   the vision computer nothing (``PlcSession(isolate=True)``); ``--threads``
+   adds the same runs with both as threads of the sorter's process
+   (``isolate=False``).  Prints fragments/s of the sorter's processing (what
+   the PLC side costs it shows as contention) and end to end (fragments over
+   the wall time of the whole loop, including the lockstep waits for
+   acknowledgements), the ratios with / without (goal >= 0.9), and the CPU
+   time of the sorter's process per fragment (``time.process_time``, all its
+   threads: independent of other load on the machine) and of the PLC side's
+   child processes.  The accounting must be identical.
 2. **Latency.**  Decision (the command handed to the link) to arrival at the
    PLC simulator's server, wall ms, p50 / p99, from the whole-loop runs.
 3. **Encoder margin at arrival, real time.**  A free-running PLC simulator
-   whose encoder advances at 5000 ticks/s of wall time; the fire commands of
+   (a child process) whose encoder advances at 5000 ticks/s of wall time; the fire commands of
    run 1 are replayed at their decision times, each stamped with its action
    count = encoder now + the slack the sorter left it (open tick - decision
    tick).  The margin is the action count minus the PLC's own count at
@@ -41,13 +47,16 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--protocols", nargs="+", default=["modbus", "opcua"], choices=["modbus", "opcua"])
     ap.add_argument("--repeats", type=int, default=3,
                     help="Rounds; each runs every configuration once, in a rotated order (after one warm-up run).")
+    ap.add_argument("--threads", action="store_true",
+                    help="Also run the PLC simulator and the link as threads of the sorter's process.")
     args = ap.parse_args(argv)
+    import resource
 
     from foodvision.io.observers import LineObserver
+    from foodvision.plc._proc import SimulatorProcess
     from foodvision.plc.actions import AirJet
     from foodvision.plc.link import PlcLink, connect_transport
     from foodvision.plc.loop import PlcSession, WalnutPlcActuator
-    from foodvision.plc.simulator import PlcCore, PlcSimulator
     from foodvision.sim.walnut_line import LineConfig
     from foodvision.sorter.simulate import simulate_sort
     from foodvision.sorter.training import default_model
@@ -68,26 +77,41 @@ def main(argv: list[str] | None = None) -> dict:
     col = Commands()
     runs: dict = {"plain": []}
     simulate_sort(min(args.seconds, 1.0), args.seed, model, line_config=cfg)      # warm-up, not measured
-    configs = ["plain", *args.protocols]
+    variants = [*args.protocols, *([f"{p}-threads" for p in args.protocols] if args.threads else [])]
+    configs = ["plain", *variants]
+
+    def children_cpu() -> float:
+        r = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return r.ru_utime + r.ru_stime
+
     for rep in range(args.repeats):
         order = configs[rep % len(configs):] + configs[:rep % len(configs)]
-        for proto in order:
-            if proto == "plain":
-                runs["plain"].append(simulate_sort(args.seconds, args.seed, model, line_config=cfg,
-                                                   observers=[col] if rep == 0 else None))
+        for name in order:
+            if name == "plain":
+                cpu0 = time.process_time()
+                s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
+                                  observers=[col] if rep == 0 else None)
+                s["_cpu"], s["_child_cpu"] = time.process_time() - cpu0, 0.0
+                runs["plain"].append(s)
                 continue
+            proto = name.split("-")[0]
             scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
-            sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True)
+            sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True, isolate=not name.endswith("-threads"))
+            ch0 = children_cpu()
             try:
+                cpu0 = time.process_time()
                 s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
                                   actuator=lambda line, sess=sess: WalnutPlcActuator(sess, line))
+                s["_cpu"] = time.process_time() - cpu0
                 sub = sess.link.submit_times
-                s["_lat"] = [(r.wall_s - sub[r.action_id]) * 1e3 for r in sess.core.arrivals
+                arrivals = sess.core.arrivals
+                s["_lat"] = [(r.wall_s - sub[r.action_id]) * 1e3 for r in arrivals
                              if r.kind == 1 and r.action_id in sub]
-                s["_stepped"] = [r.action_count - r.arrival_count for r in sess.core.arrivals if r.kind == 1]
+                s["_stepped"] = [r.action_count - r.arrival_count for r in arrivals if r.kind == 1]
             finally:
                 sess.close()
-            runs.setdefault(proto, []).append(s)
+            s["_child_cpu"] = children_cpu() - ch0       # the simulator's and the link's processes, start to end
+            runs.setdefault(name, []).append(s)
     plain = runs["plain"][0]
     f_plain = float(np.median([s["fragments_per_s"] for s in runs["plain"]]))
     e_plain = float(np.median([s["fragments"] / s["wall_seconds"] for s in runs["plain"]]))
@@ -95,8 +119,11 @@ def main(argv: list[str] | None = None) -> dict:
           f"valve latency {cfg.valve_latency_s * 1e3:.0f} ms = {valve_ticks:.0f} ticks; {args.seconds} s of belt")
     print(f"plain line : {plain['fragments']} fragments, {plain['jets']} jets; sorter {f_plain:.0f} fragments/s, "
           f"end to end {e_plain:.0f} fragments/s (medians of {args.repeats} runs, interleaved with the PLC runs)")
-    out: dict = {"plain": {"fragments_per_s": f_plain, "end_to_end_fragments_per_s": e_plain}}
-    for proto in args.protocols:
+    cpu_plain = float(np.median([s["_cpu"] / s["fragments"] for s in runs["plain"]])) * 1e3
+    print(f"           sorter process CPU {cpu_plain:.3f} ms per fragment (median)")
+    out: dict = {"plain": {"fragments_per_s": f_plain, "end_to_end_fragments_per_s": e_plain,
+                           "cpu_ms_per_fragment": cpu_plain}}
+    for proto in variants:
         s = runs[proto][0]
         lat = np.concatenate([np.asarray(r["_lat"]) for r in runs[proto]])
         stepped = np.concatenate([np.asarray(r["_stepped"]) for r in runs[proto]])
@@ -113,6 +140,10 @@ def main(argv: list[str] | None = None) -> dict:
               f"{late}, plain {[q['late_decisions'] for q in runs['plain']]}); sorter {f:.0f} fragments/s "
               f"(ratio of medians {f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
               f"end to end {e:.0f} fragments/s (ratio {e / e_plain:.3f})")
+        cpu = float(np.median([r["_cpu"] / r["fragments"] for r in runs[proto]])) * 1e3
+        child = float(np.median([r["_child_cpu"] / r["fragments"] for r in runs[proto]])) * 1e3
+        print(f"         sorter process CPU {cpu:.3f} ms per fragment ({cpu / cpu_plain:.3f} x plain); "
+              f"PLC side's child processes {child:.3f} ms per fragment")
         print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, "
               f"p99 {np.percentile(lat, 99):.2f} ms"
               f" (n={lat.size}); margin at arrival on the simulated belt's encoder: p99 "
@@ -121,14 +152,16 @@ def main(argv: list[str] | None = None) -> dict:
                       "throughput_ratio_per_round": pr,
                       "accounting_identical": same, "latency_ms_p50": float(np.percentile(lat, 50)),
                       "latency_ms_p99": float(np.percentile(lat, 99)),
-                      "stepped_margin_ticks_p99": float(np.percentile(stepped, 1))}
+                      "stepped_margin_ticks_p99": float(np.percentile(stepped, 1)),
+                      "cpu_ms_per_fragment": cpu, "cpu_over_plain": cpu / cpu_plain,
+                      "child_cpu_ms_per_fragment": child}
 
     # ---- 3. real-time encoder: replay the commands at their decision times
     cmds = sorted(col.cmds, key=lambda c: c.issued_tick)
     for proto in args.protocols:
-        core = PlcCore(line_rate=rate)
         at_submit: dict = {}
-        with PlcSimulator(proto, core=core) as sim:
+        with SimulatorProcess(proto, line_rate=rate) as sim:
+            core = sim.core                           # its encoder read over the simulator process's side channel
             link = PlcLink(connect_transport(sim.uri), count_fn=lambda core=core: core.count)
             try:
                 link.flush(10)
