@@ -50,7 +50,6 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--threads", action="store_true",
                     help="Also run the PLC simulator and the link as threads of the sorter's process.")
     args = ap.parse_args(argv)
-    import resource
 
     from foodvision.io.observers import LineObserver
     from foodvision.plc._proc import SimulatorProcess
@@ -80,10 +79,6 @@ def main(argv: list[str] | None = None) -> dict:
     variants = [*args.protocols, *([f"{p}-threads" for p in args.protocols] if args.threads else [])]
     configs = ["plain", *variants]
 
-    def children_cpu() -> float:
-        r = resource.getrusage(resource.RUSAGE_CHILDREN)
-        return r.ru_utime + r.ru_stime
-
     for rep in range(args.repeats):
         order = configs[rep % len(configs):] + configs[:rep % len(configs)]
         for name in order:
@@ -97,12 +92,18 @@ def main(argv: list[str] | None = None) -> dict:
             proto = name.split("-")[0]
             scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
             sess = PlcSession(f"{scheme}://127.0.0.1:0", simulate=True, isolate=not name.endswith("-threads"))
-            ch0 = children_cpu()
+            iso = sess.isolated
+
+            def child_cpu(sess=sess, iso=iso) -> float:
+                return sess.simulator.cpu_seconds() + sess.link.cpu_seconds() if iso else 0.0
+
             try:
+                ch0 = child_cpu()
                 cpu0 = time.process_time()
                 s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
                                   actuator=lambda line, sess=sess: WalnutPlcActuator(sess, line))
                 s["_cpu"] = time.process_time() - cpu0
+                s["_child_cpu"] = child_cpu() - ch0      # the simulator's and the link's processes, during the run
                 sub = sess.link.submit_times
                 arrivals = sess.core.arrivals
                 s["_lat"] = [(r.wall_s - sub[r.action_id]) * 1e3 for r in arrivals
@@ -110,7 +111,6 @@ def main(argv: list[str] | None = None) -> dict:
                 s["_stepped"] = [r.action_count - r.arrival_count for r in arrivals if r.kind == 1]
             finally:
                 sess.close()
-            s["_child_cpu"] = children_cpu() - ch0       # the simulator's and the link's processes, start to end
             runs.setdefault(name, []).append(s)
     plain = runs["plain"][0]
     f_plain = float(np.median([s["fragments_per_s"] for s in runs["plain"]]))

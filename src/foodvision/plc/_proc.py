@@ -94,6 +94,8 @@ def _simulator_main(conn: Any, ppid: int, protocol: str, host: str, port: int, c
         if op == "sim":                        # start / stop serving (a PLC restart)
             getattr(sim, args[0])()
             return sim.running
+        if op == "cpu":
+            return time.process_time()
         if op == "snapshot":
             with core._lock:
                 return _snapshot(core, sim)
@@ -133,6 +135,8 @@ def _link_main(conn: Any, ppid: int, uri: str, transport_kw: dict, link_kw: dict
                 "line_status": dict(link.line_status), "last_error": link.last_error}
 
     def handle(op: str, args: tuple) -> Any:
+        if op == "cpu":
+            return time.process_time()
         if op == "!count":
             encoder[0] = int(args[0])
             return None
@@ -356,6 +360,10 @@ class SimulatorProcess:
     def running(self) -> bool:
         return self._child is not None and self._serving
 
+    def cpu_seconds(self) -> float:
+        """CPU time of the simulator's process so far (all its threads), s."""
+        return float(self._alive().call("cpu"))
+
     def _alive(self) -> _Child:
         if self._child is None:
             raise RuntimeError("the PLC simulator process is not running: start() it")
@@ -463,6 +471,12 @@ class LinkProcess:
     @property
     def pid(self) -> int | None:
         return None if self._child is None else self._child.pid
+
+    def cpu_seconds(self) -> float:
+        """CPU time of the link's process so far (all its threads), s."""
+        if self._child is None:
+            raise RuntimeError("the PLC link process has ended")
+        return float(self._child.call("cpu"))
 
     def new_id(self) -> int:
         """A new idempotent action id (re-sends reuse it)."""
