@@ -79,14 +79,34 @@ def main(argv: list[str] | None = None) -> dict:
     variants = [*args.protocols, *([f"{p}-threads" for p in args.protocols] if args.threads else [])]
     configs = ["plain", *variants]
 
+    class TimedActuator(WalnutPlcActuator):
+        """The actuator, with the main thread's CPU time spent in it (pipe round trips, bookkeeping)."""
+
+        cpu = 0.0
+
+        def execute(self, cmds):
+            t = time.thread_time()
+            try:
+                return super().execute(cmds)
+            finally:
+                self.cpu += time.thread_time() - t
+
+        def finish(self):
+            t = time.thread_time()
+            try:
+                return super().finish()
+            finally:
+                self.cpu += time.thread_time() - t
+
     for rep in range(args.repeats):
         order = configs[rep % len(configs):] + configs[:rep % len(configs)]
         for name in order:
             if name == "plain":
-                cpu0 = time.process_time()
+                cpu0, th0 = time.process_time(), time.thread_time()
                 s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
                                   observers=[col] if rep == 0 else None)
                 s["_cpu"], s["_child_cpu"] = time.process_time() - cpu0, 0.0
+                s["_main"], s["_act"] = time.thread_time() - th0, 0.0
                 runs["plain"].append(s)
                 continue
             proto = name.split("-")[0]
@@ -99,10 +119,12 @@ def main(argv: list[str] | None = None) -> dict:
 
             try:
                 ch0 = child_cpu()
-                cpu0 = time.process_time()
+                acts = []
+                cpu0, th0 = time.process_time(), time.thread_time()
                 s = simulate_sort(args.seconds, args.seed, model, line_config=cfg,
-                                  actuator=lambda line, sess=sess: WalnutPlcActuator(sess, line))
-                s["_cpu"] = time.process_time() - cpu0
+                                  actuator=lambda line, sess=sess, acts=acts: acts.append(
+                                      TimedActuator(sess, line)) or acts[-1])
+                s["_cpu"], s["_main"], s["_act"] = time.process_time() - cpu0, time.thread_time() - th0, acts[0].cpu
                 s["_child_cpu"] = child_cpu() - ch0      # the simulator's and the link's processes, during the run
                 sub = sess.link.submit_times
                 arrivals = sess.core.arrivals
@@ -119,10 +141,14 @@ def main(argv: list[str] | None = None) -> dict:
           f"valve latency {cfg.valve_latency_s * 1e3:.0f} ms = {valve_ticks:.0f} ticks; {args.seconds} s of belt")
     print(f"plain line : {plain['fragments']} fragments, {plain['jets']} jets; sorter {f_plain:.0f} fragments/s, "
           f"end to end {e_plain:.0f} fragments/s (medians of {args.repeats} runs, interleaved with the PLC runs)")
-    cpu_plain = float(np.median([s["_cpu"] / s["fragments"] for s in runs["plain"]])) * 1e3
-    print(f"           sorter process CPU {cpu_plain:.3f} ms per fragment (median)")
+    def per_frag(rs, key):
+        return float(np.median([r[key] / r["fragments"] for r in rs])) * 1e3
+
+    cpu_plain = per_frag(runs["plain"], "_cpu")
+    main_plain = per_frag(runs["plain"], "_main")
+    print(f"           sorter process CPU {cpu_plain:.3f} ms per fragment (median), main thread {main_plain:.3f}")
     out: dict = {"plain": {"fragments_per_s": f_plain, "end_to_end_fragments_per_s": e_plain,
-                           "cpu_ms_per_fragment": cpu_plain}}
+                           "cpu_ms_per_fragment": cpu_plain, "main_thread_cpu_ms_per_fragment": main_plain}}
     for proto in variants:
         s = runs[proto][0]
         lat = np.concatenate([np.asarray(r["_lat"]) for r in runs[proto]])
@@ -140,10 +166,11 @@ def main(argv: list[str] | None = None) -> dict:
               f"{late}, plain {[q['late_decisions'] for q in runs['plain']]}); sorter {f:.0f} fragments/s "
               f"(ratio of medians {f / f_plain:.3f}; per round {', '.join(f'{x:.2f}' for x in pr)}), "
               f"end to end {e:.0f} fragments/s (ratio {e / e_plain:.3f})")
-        cpu = float(np.median([r["_cpu"] / r["fragments"] for r in runs[proto]])) * 1e3
-        child = float(np.median([r["_child_cpu"] / r["fragments"] for r in runs[proto]])) * 1e3
-        print(f"         sorter process CPU {cpu:.3f} ms per fragment ({cpu / cpu_plain:.3f} x plain); "
-              f"PLC side's child processes {child:.3f} ms per fragment")
+        cpu, child = per_frag(runs[proto], "_cpu"), per_frag(runs[proto], "_child_cpu")
+        main, act = per_frag(runs[proto], "_main"), per_frag(runs[proto], "_act")
+        print(f"         CPU ms per fragment: sorter process {cpu:.3f} ({cpu / cpu_plain:.3f} x plain), its main thread "
+              f"{main:.3f} ({main / main_plain:.3f} x), of which in the PLC actuator {act:.3f}, the rest "
+              f"{(main - act) / main_plain:.3f} x plain; PLC side's child processes {child:.3f}")
         print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, "
               f"p99 {np.percentile(lat, 99):.2f} ms"
               f" (n={lat.size}); margin at arrival on the simulated belt's encoder: p99 "
@@ -154,6 +181,7 @@ def main(argv: list[str] | None = None) -> dict:
                       "latency_ms_p99": float(np.percentile(lat, 99)),
                       "stepped_margin_ticks_p99": float(np.percentile(stepped, 1)),
                       "cpu_ms_per_fragment": cpu, "cpu_over_plain": cpu / cpu_plain,
+                      "main_thread_cpu_ms_per_fragment": main, "actuator_cpu_ms_per_fragment": act,
                       "child_cpu_ms_per_fragment": child}
 
     # ---- 3. real-time encoder: replay the commands at their decision times
