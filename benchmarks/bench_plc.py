@@ -169,8 +169,8 @@ def main(argv: list[str] | None = None) -> dict:
         cpu, child = per_frag(runs[proto], "_cpu"), per_frag(runs[proto], "_child_cpu")
         main, act = per_frag(runs[proto], "_main"), per_frag(runs[proto], "_act")
         print(f"         CPU ms per fragment: sorter process {cpu:.3f} ({cpu / cpu_plain:.3f} x plain), "
-              f"its main thread {main:.3f} ({main / main_plain:.3f} x), of which in the PLC actuator {act:.3f}, the rest "
-              f"{(main - act) / main_plain:.3f} x plain; PLC side's child processes {child:.3f}")
+              f"its main thread {main:.3f} ({main / main_plain:.3f} x), of which in the PLC actuator {act:.3f}, "
+              f"the rest {(main - act) / main_plain:.3f} x plain; PLC side's child processes {child:.3f}")
         print(f"         decision -> PLC arrival: p50 {np.percentile(lat, 50):.2f} ms, "
               f"p99 {np.percentile(lat, 99):.2f} ms"
               f" (n={lat.size}); margin at arrival on the simulated belt's encoder: p99 "
