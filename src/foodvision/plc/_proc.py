@@ -459,7 +459,8 @@ class LinkProcess:
         self.submit_times: dict[int, float] = {}
         self._records: list[dict[str, Any]] = []
         self._failed: list[tuple[Any, str]] = []
-        self.stats: dict[str, int] = {}
+        self.stats: dict[str, int] = dict.fromkeys(("sent", "acknowledged", "late", "lost", "failed_safe", "reconnects",
+                                                    "duplicates", "resent", "send_errors", "plc_restarts"), 0)
         self.connected = False
         self.line_status = {"state": "running", "reason": ""}
         self.last_error = ""
