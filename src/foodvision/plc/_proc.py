@@ -131,7 +131,8 @@ def _link_main(conn: Any, ppid: int, uri: str, transport_kw: dict, link_kw: dict
         with link._lock:
             recs, link._records = link._records, []
             failed, link._failed = link._failed, []
-        return {"records": recs, "failed": failed, "stats": dict(link.stats), "connected": link.connected,
+            owed = dict(link._owed)
+        return {"records": recs, "failed": failed, "owed": owed, "stats": dict(link.stats), "connected": link.connected,
                 "line_status": dict(link.line_status), "last_error": link.last_error}
 
     def handle(op: str, args: tuple) -> Any:
@@ -466,6 +467,7 @@ class LinkProcess:
         self.last_error = ""
         self._summary: dict[str, Any] | None = None
         self._pending: list[tuple[Any, float]] = []
+        self._owed: dict[int, int] = {}        # id -> action count not known to be settled (as of the last answer)
         self._child: _Child | None = _Child(_link_main, (uri, {"timeout_s": float(timeout_s)}, link_kw),
                                             f"plc-link-{proto}")
 
@@ -496,6 +498,7 @@ class LinkProcess:
         if len(self.submit_times) < self.max_records:
             self.submit_times[action.action_id] = t
         self._pending.append((action, t))
+        self._owed[action.action_id] = action.action_count
         return True
 
     def _send_pending(self) -> None:
@@ -504,6 +507,7 @@ class LinkProcess:
             self._child.tell("!submit", batch)
 
     def _update(self, st: dict[str, Any]) -> None:
+        self._owed = st["owed"]
         self._records.extend(st["records"])
         self._failed.extend(st["failed"])
         self.stats, self.connected = st["stats"], st["connected"]
@@ -518,7 +522,16 @@ class LinkProcess:
         return bool(ok)
 
     def wait_due(self, tick: int, timeout: float = 5.0) -> bool:
-        """See :meth:`PlcLink.wait_due <foodvision.plc.link.PlcLink.wait_due>`."""
+        """See :meth:`PlcLink.wait_due <foodvision.plc.link.PlcLink.wait_due>`.
+
+        No round trip when no action not yet known to be settled is due at
+        ``tick`` (what the owner knows: its submissions, and what the link
+        owed at its last answer).
+        """
+        lim = int(tick) + self.margin_ticks
+        if not any(c <= lim for c in self._owed.values()):
+            self._send_pending()
+            return True
         return self._wait("wait_due", int(tick), timeout=timeout)
 
     def flush(self, timeout: float = 5.0) -> bool:
