@@ -139,3 +139,30 @@ def test_children_end_when_their_owner_is_killed(tmp_path):
         if owner.poll() is None:
             owner.kill()
             owner.wait(30)
+
+
+def test_the_run_goes_on_fail_safe_when_the_link_process_dies(model):
+    """The link's process is killed mid-run: what it owed and everything after is dumped and counted."""
+    from foodvision.plc.loop import PlcSession, WalnutPlcActuator
+    from foodvision.sim.walnut_line import LineConfig
+    from foodvision.sorter.simulate import simulate_sort
+
+    state = {"block": 0, "killed": None}
+
+    def on_block(sorter, counts):
+        state["block"] += 1
+        if state["killed"] is None and state["block"] >= 5 and sess.link.stats["acknowledged"] > 0:
+            state["killed"] = sess.link.pid
+            os.kill(sess.link.pid, signal.SIGKILL)
+
+    sess = PlcSession("modbus+tcp://127.0.0.1:0", simulate=True)
+    try:
+        s = simulate_sort(0.8, 4, model, line_config=LineConfig(nozzle_distance_mm=600.0), on_block=on_block,
+                          actuator=lambda line: WalnutPlcActuator(sess, line))
+    finally:
+        sess.close()
+    p = s["plc"]
+    assert state["killed"] is not None and _gone(state["killed"])
+    assert p["acknowledged"] >= 1 and p["lost"] >= 1 and p["fallback_region_rejects"] >= 1
+    assert p["actuated"] + p["fallback_region_rejects"] == p["submitted"] == s["jets"] and p["unaccounted"] == 0
+    assert p["line_status"] == {"state": "fail_safe", "reason": "lost"} and "link process" in p["last_error"]

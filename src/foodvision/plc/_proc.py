@@ -468,6 +468,8 @@ class LinkProcess:
         self._summary: dict[str, Any] | None = None
         self._pending: list[tuple[Any, float]] = []
         self._owed: dict[int, int] = {}        # id -> action count not known to be settled (as of the last answer)
+        self._actions: dict[int, Any] = {}     # submitted actions not long past (to fail them if the child dies)
+        self._count = 0
         self._child: _Child | None = _Child(_link_main, (uri, {"timeout_s": float(timeout_s)}, link_kw),
                                             f"plc-link-{proto}")
 
@@ -476,10 +478,9 @@ class LinkProcess:
         return None if self._child is None else self._child.pid
 
     def cpu_seconds(self) -> float:
-        """CPU time of the link's process so far (all its threads), s."""
-        if self._child is None:
-            raise RuntimeError("the PLC link process has ended")
-        return float(self._child.call("cpu"))
+        """CPU time of the link's process so far (all its threads), s (nan once it has ended)."""
+        out = self._call("cpu")
+        return float("nan") if out is None else float(out)
 
     def new_id(self) -> int:
         """A new idempotent action id (re-sends reuse it)."""
@@ -488,23 +489,83 @@ class LinkProcess:
 
     def set_count(self, tick: int) -> None:
         """The vision side's encoder count (the belt's), for the link's deadlines."""
+        self._count = int(tick)
+        if len(self._actions) > 4096:
+            self._actions = {i: a for i, a in self._actions.items()
+                             if i in self._owed or a.end_count >= self._count - 100_000}
         self._send_pending()
-        if self._child is not None:
-            self._child.tell("!count", int(tick))
+        self._tell("!count", int(tick))
 
     def submit(self, action: Any) -> bool:
-        """Hand one action to the link (never blocks; sent down the pipe with the next request)."""
+        """Hand one action to the link (never blocks; sent down the pipe with the next request).
+
+        False when the link's process has ended (the action is handled fail-safe, ``lost``).
+        """
         t = time.perf_counter()
         if len(self.submit_times) < self.max_records:
             self.submit_times[action.action_id] = t
-        self._pending.append((action, t))
+        self._actions[action.action_id] = action
         self._owed[action.action_id] = action.action_count
+        if self._child is None:
+            self._fail_owed()
+            return False
+        self._pending.append((action, t))
         return True
 
     def _send_pending(self) -> None:
         if self._pending and self._child is not None:
             batch, self._pending = self._pending, []
-            self._child.tell("!submit", batch)
+            self._tell("!submit", batch)
+
+    def _tell(self, op: str, *args: Any) -> None:
+        if self._child is not None:
+            try:
+                self._child.tell(op, *args)
+            except ConnectionError as exc:
+                self._child_lost(exc)
+
+    def _call(self, op: str, *args: Any, timeout: float = 60.0) -> Any:
+        """A round trip; None when the child has ended (then everything owed is failed safe)."""
+        if self._child is None:
+            return None
+        try:
+            return self._child.call(op, *args, timeout=timeout)
+        except ConnectionError as exc:
+            self._child_lost(exc)
+            return None
+
+    def _child_lost(self, exc: BaseException) -> None:
+        """The link's process ended unexpectedly: what it owed is lost, handled fail-safe; the line says why."""
+        child, self._child = self._child, None
+        if child is not None:
+            child.end(2.0)
+        self.last_error = f"the PLC link process ended: {exc}"
+        self.connected = False
+        self._pending = []
+        self._fail_owed()
+        if self._summary is None:
+            self._summary = {"protocol": self.protocol, **{k: self.stats[k] for k in (
+                "sent", "acknowledged", "late", "failed_safe", "reconnects", "lost", "duplicates", "resent",
+                "plc_restarts", "send_errors")}, "latency_ms_p50": None, "latency_ms_p99": None,
+                "margin_ticks_p01": None, "margin_ticks_min": None, "line_status": dict(self.line_status),
+                "status_changes": [dict(self.line_status, count=self._count)], "last_error": self.last_error}
+
+    def _fail_owed(self) -> None:
+        for aid in list(self._owed):
+            del self._owed[aid]
+            a = self._actions.pop(aid, None)
+            if a is None:
+                continue
+            self._failed.append((a, "lost"))
+            self._records.append({"type": "plc_command", "protocol": self.protocol, "action": a.to_dict(),
+                                  "status": "not_executed", "arrival_count": None, "epoch": None,
+                                  "failed_safe": "lost"})
+            self.stats["failed_safe"] += 1
+            self.stats["lost"] += 1
+        self.line_status = {"state": "fail_safe", "reason": "lost"}
+        if self._summary is not None:
+            self._summary.update({k: self.stats[k] for k in ("failed_safe", "lost")},
+                                 line_status=dict(self.line_status), last_error=self.last_error)
 
     def _update(self, st: dict[str, Any]) -> None:
         self._owed = st["owed"]
@@ -515,9 +576,10 @@ class LinkProcess:
 
     def _wait(self, op: str, *args: Any, timeout: float) -> bool:
         self._send_pending()
-        if self._child is None:
+        out = self._call(op, *args, float(timeout), timeout=float(timeout) + 30.0)
+        if out is None:
             return False
-        ok, st = self._child.call(op, *args, float(timeout), timeout=float(timeout) + 30.0)
+        ok, st = out
         self._update(st)
         return bool(ok)
 
@@ -554,28 +616,21 @@ class LinkProcess:
 
     def summary(self) -> dict[str, Any]:
         """The ``plc`` block of a run's ``--json`` (the last one once the link is closed)."""
-        if self._child is None:
-            if self._summary is None:
-                raise RuntimeError("the PLC link process ended before its summary was read")
-            return dict(self._summary)
         self._send_pending()
-        s, st = self._child.call("summary")
+        out = self._call("summary")
+        if out is None:
+            return dict(self._summary or {})
+        s, st = out
         self._update(st)
         return s
 
     def close(self, timeout: float = 10.0) -> None:
         """Send what is queued (within ``timeout``), close the link and end the process."""
-        child = self._child
-        if child is None:
-            return
-        try:
-            self._send_pending()
-            self._summary, st = child.call("close", float(timeout), timeout=float(timeout) * 2 + 30.0)
+        self._send_pending()
+        out = self._call("close", float(timeout), timeout=float(timeout) * 2 + 30.0)
+        child, self._child = self._child, None
+        if out is not None:
+            self._summary, st = out
             self._update(st)
-        except (ConnectionError, RuntimeError) as exc:
-            self.last_error = str(exc)
-            for action, _ in self._pending:
-                self._failed.append((action, "lost"))
-        finally:
-            self._child = None
+        if child is not None:
             child.end()
