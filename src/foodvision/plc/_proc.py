@@ -145,7 +145,7 @@ def _link_main(conn: Any, ppid: int, uri: str, transport_kw: dict, link_kw: dict
             for action, t in args[0]:
                 link.submit(action, t)
             return None
-        if op in ("wait_due", "flush", "settle"):
+        if op in ("wait_due", "flush", "settle", "confirm"):
             return getattr(link, op)(*args), state()
         if op == "summary":
             return link.summary(), state()
@@ -162,6 +162,29 @@ def _link_main(conn: Any, ppid: int, uri: str, transport_kw: dict, link_kw: dict
 
 
 # ---------------------------------------------------------------------- owner side
+_MAIN_LOCK = threading.Lock()
+
+
+def _start_without_main(process: Any) -> None:
+    """Start a *spawn* process without re-running the owner's ``__main__`` in it.
+
+    The child needs only this package; a script that makes a session at
+    its top level (without an ``if __name__ == "__main__":`` guard) would
+    otherwise be run again by the child, which multiprocessing refuses.
+    """
+    import sys
+    import types
+
+    with _MAIN_LOCK:
+        main = sys.modules.get("__main__")
+        sys.modules["__main__"] = types.ModuleType("__main__")     # no __file__, no __spec__: nothing to re-run
+        try:
+            process.start()
+        finally:
+            if main is not None:
+                sys.modules["__main__"] = main
+
+
 class _Child:
     """One child process and its request pipe (owner side)."""
 
@@ -171,7 +194,7 @@ class _Child:
         ctx = mp.get_context("spawn")          # never fork a process that runs threads
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(target=target, args=(child, os.getpid(), *args), name=name, daemon=True)
-        self.process.start()
+        _start_without_main(self.process)
         child.close()
         self._lock = threading.Lock()
         self.name = name
@@ -595,6 +618,10 @@ class LinkProcess:
             self._send_pending()
             return True
         return self._wait("wait_due", int(tick), timeout=timeout)
+
+    def confirm(self, count: int, timeout: float = 5.0) -> bool:
+        """See :meth:`PlcLink.confirm <foodvision.plc.link.PlcLink.confirm>` (one round trip)."""
+        return self._wait("confirm", int(count), timeout=timeout)
 
     def flush(self, timeout: float = 5.0) -> bool:
         """See :meth:`PlcLink.flush <foodvision.plc.link.PlcLink.flush>`."""

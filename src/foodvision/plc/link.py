@@ -47,6 +47,9 @@ __all__ = ["PlcLink", "connect_transport", "parse_plc_uri", "require_stack"]
 
 logger = logging.getLogger(__name__)
 
+#: a queue item asking the sender to read the PLC's encoder (:meth:`PlcLink.confirm`)
+_HEARTBEAT = "heartbeat"
+
 
 def parse_plc_uri(uri: str) -> tuple[str, str, int]:
     """``opc.tcp://HOST:PORT`` or ``modbus+tcp://HOST:PORT`` -> ``(protocol, host, port)``.
@@ -243,6 +246,49 @@ class PlcLink:
                 self._idle.wait(min(left, 0.05))
             return True
 
+    def confirm(self, count: int, timeout: float = 5.0) -> bool:
+        """Wait until the PLC has answered at an encoder count >= ``count`` (False when the link is down).
+
+        After the belt has passed actions the PLC had armed, this tells the link
+        that the PLC was alive when it executed them: if it restarts later, they
+        are not among those the link cannot know about (handled fail-safe).
+        An acknowledgement counts; otherwise the sender reads the PLC's encoder.
+        """
+        end = time.monotonic() + float(timeout)
+        with self._idle:
+            if self._contact_count >= int(count):
+                return True
+            if not self.connected:
+                return False
+        try:
+            self._q.put_nowait((_HEARTBEAT, int(count)))
+        except queue.Full:
+            return False
+        with self._idle:
+            while self._contact_count < int(count):
+                left = end - time.monotonic()
+                if left <= 0 or not self.connected:
+                    return False
+                self._idle.wait(min(left, 0.05))
+            return True
+
+    def _heartbeat(self) -> None:
+        try:
+            c = int(self.transport.read_count())
+        except (ConnectionError, OSError) as exc:
+            self.connected = False
+            self.last_error = str(exc)
+            with self._lock:
+                self._record({"type": "plc_link", "event": "disconnected", "protocol": self.protocol,
+                              "error": str(exc)[:200], "count": int(self._safe_count())})
+                self._set_status("fail_safe", "lost")
+                self._idle.notify_all()
+            return
+        with self._lock:
+            self._contact_count = c
+            self._last_ack_count = max(self._last_ack_count, c)
+            self._idle.notify_all()
+
     def _disconnected_long(self) -> bool:
         return not self.connected and (self._epoch is not None or self._attempts > 0)
 
@@ -269,6 +315,8 @@ class PlcLink:
                 action, _ = self._q.get_nowait()
             except queue.Empty:
                 break
+            if action is _HEARTBEAT:
+                continue
             with self._lock:
                 self._busy -= 1
                 self._owed.pop(action.action_id, None)
@@ -364,6 +412,9 @@ class PlcLink:
                 except queue.Empty:
                     self._prune()
                     continue
+                if action is _HEARTBEAT:
+                    self._heartbeat()
+                    continue
             self._send_one(action, t_sub)
         try:
             self.transport.close()
@@ -417,6 +468,8 @@ class PlcLink:
                     item = self._q.get_nowait()
                 except queue.Empty:
                     break
+                if item[0] is _HEARTBEAT:
+                    continue
                 if item[0].action_count - self.margin_ticks < now:
                     self._fail(item[0], "lost", None)
                     self._done(item[0])

@@ -213,6 +213,13 @@ class WalnutPlcActuator:
             self.link.submit(a)
         if cmds:
             self.link.wait_due(tick, self.sync_timeout_s)    # the block's own late ones fail at once
+        core = self.session.core
+        driven = getattr(core, "take_actuated_driven", core.take_actuated)()
+        self._buffer.extend(driven)
+        if driven:
+            # the PLC executed actions at this count: the link must know it was alive then (if it restarts
+            # later, only what it had armed beyond this count is unknown and handled fail-safe)
+            self.link.confirm(tick, self.sync_timeout_s)
         return self._collect(tick)
 
     def _collect(self, tick: float) -> list[Any]:
