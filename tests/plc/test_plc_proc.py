@@ -166,3 +166,18 @@ def test_the_run_goes_on_fail_safe_when_the_link_process_dies(model):
     assert p["acknowledged"] >= 1 and p["lost"] >= 1 and p["fallback_region_rejects"] >= 1
     assert p["actuated"] + p["fallback_region_rejects"] == p["submitted"] == s["jets"] and p["unaccounted"] == 0
     assert p["line_status"] == {"state": "fail_safe", "reason": "lost"} and "link process" in p["last_error"]
+
+
+def test_a_script_without_a_main_guard_can_make_a_session(tmp_path):
+    """The children do not run the owner's script again (multiprocessing's spawn would, and refuse)."""
+    script = tmp_path / "line.py"
+    script.write_text(textwrap.dedent("""
+        from foodvision.plc.loop import PlcSession
+        s = PlcSession("modbus+tcp://127.0.0.1:0", simulate=True)
+        s.drive(100)
+        print("count", s.core.count, flush=True)
+        s.close()
+    """))
+    res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.split() == ["count", "100"]
