@@ -136,6 +136,7 @@ class PlcLink:
         self._epoch: int | None = None
         self._last_ack_count = 0
         self._contact_count = 0
+        self._beats = 0                       # heartbeats answered (confirm)
         self.connected = False
         self._attempts = 0
         self.closing = False
@@ -252,7 +253,9 @@ class PlcLink:
         After the belt has passed actions the PLC had armed, this tells the link
         that the PLC was alive when it executed them: if it restarts later, they
         are not among those the link cannot know about (handled fail-safe).
-        An acknowledgement counts; otherwise the sender reads the PLC's encoder.
+        An acknowledgement counts; otherwise the sender reads the PLC's encoder:
+        an answer to a request sent when the vision side's encoder (the shared
+        input) was at ``n`` shows the PLC alive at a count >= ``n``.
         """
         end = time.monotonic() + float(timeout)
         with self._idle:
@@ -260,6 +263,7 @@ class PlcLink:
                 return True
             if not self.connected:
                 return False
+            beats = self._beats
         try:
             self._q.put_nowait((_HEARTBEAT, int(count)))
         except queue.Full:
@@ -267,12 +271,13 @@ class PlcLink:
         with self._idle:
             while self._contact_count < int(count):
                 left = end - time.monotonic()
-                if left <= 0 or not self.connected:
+                if left <= 0 or not self.connected or self._beats > beats:
                     return False
                 self._idle.wait(min(left, 0.05))
             return True
 
     def _heartbeat(self) -> None:
+        sent_at = int(self._safe_count())
         try:
             c = int(self.transport.read_count())
         except (ConnectionError, OSError) as exc:
@@ -285,8 +290,9 @@ class PlcLink:
                 self._idle.notify_all()
             return
         with self._lock:
-            self._contact_count = c
+            self._contact_count = max(c, sent_at)
             self._last_ack_count = max(self._last_ack_count, c)
+            self._beats += 1
             self._idle.notify_all()
 
     def _disconnected_long(self) -> bool:
