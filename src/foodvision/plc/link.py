@@ -136,7 +136,7 @@ class PlcLink:
         self._epoch: int | None = None
         self._last_ack_count = 0
         self._contact_count = 0
-        self._beats = 0                       # heartbeats answered (confirm)
+        self._beat_for = -1                   # largest count a heartbeat was asked for and answered (confirm)
         self.connected = False
         self._attempts = 0
         self.closing = False
@@ -263,7 +263,6 @@ class PlcLink:
                 return True
             if not self.connected:
                 return False
-            beats = self._beats
         try:
             self._q.put_nowait((_HEARTBEAT, int(count)))
         except queue.Full:
@@ -271,12 +270,12 @@ class PlcLink:
         with self._idle:
             while self._contact_count < int(count):
                 left = end - time.monotonic()
-                if left <= 0 or not self.connected or self._beats > beats:
-                    return False
+                if left <= 0 or not self.connected or self._beat_for >= int(count):
+                    return False              # or its own heartbeat was answered below ``count``
                 self._idle.wait(min(left, 0.05))
             return True
 
-    def _heartbeat(self) -> None:
+    def _heartbeat(self, target: int) -> None:
         sent_at = int(self._safe_count())
         try:
             c = int(self.transport.read_count())
@@ -290,9 +289,9 @@ class PlcLink:
                 self._idle.notify_all()
             return
         with self._lock:
-            self._contact_count = max(c, sent_at)
+            self._contact_count = max(self._contact_count, c, sent_at)
             self._last_ack_count = max(self._last_ack_count, c)
-            self._beats += 1
+            self._beat_for = max(self._beat_for, target)
             self._idle.notify_all()
 
     def _disconnected_long(self) -> bool:
@@ -419,7 +418,7 @@ class PlcLink:
                     self._prune()
                     continue
                 if action is _HEARTBEAT:
-                    self._heartbeat()
+                    self._heartbeat(t_sub)
                     continue
             self._send_one(action, t_sub)
         try:

@@ -114,10 +114,10 @@ class PlcSession:
 
         Against a real PLC only the link's count moves (the PLC has its own encoder).
         """
+        if self.simulator is not None:         # the PLC's encoder first: the vision side never reads ahead of it
+            self.simulator.core.drive(tick, rate)
         if self.isolated and self.link is not None:
             self.link.set_count(int(tick))
-        if self.simulator is not None:
-            self.simulator.core.drive(tick, rate)
 
     def close(self) -> None:
         """Close the link (sending what is queued first) and stop the simulator (ending their processes)."""
