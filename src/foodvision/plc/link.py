@@ -47,6 +47,9 @@ __all__ = ["PlcLink", "connect_transport", "parse_plc_uri", "require_stack"]
 
 logger = logging.getLogger(__name__)
 
+#: a queue item asking the sender to read the PLC's encoder (:meth:`PlcLink.confirm`)
+_HEARTBEAT = "heartbeat"
+
 
 def parse_plc_uri(uri: str) -> tuple[str, str, int]:
     """``opc.tcp://HOST:PORT`` or ``modbus+tcp://HOST:PORT`` -> ``(protocol, host, port)``.
@@ -108,12 +111,8 @@ class PlcLink:
     def __init__(self, transport: Any, *, count_fn: Callable[[], int] | None = None, margin_ticks: int = 0,
                  queue_size: int = 4096, backoff_s: float = 0.05, backoff_max_s: float = 1.0,
                  max_records: int = 100_000, id_base: int | None = None) -> None:
-        if int(margin_ticks) < 0:
-            raise ValueError(f"margin_ticks must be >= 0, got {margin_ticks!r}")
-        if int(queue_size) < 1:
-            raise ValueError(f"queue_size must be >= 1, got {queue_size!r}")
-        if not 0 < float(backoff_s) <= float(backoff_max_s):
-            raise ValueError(f"need 0 < backoff_s <= backoff_max_s, got {backoff_s!r}, {backoff_max_s!r}")
+        self.check_options(margin_ticks=margin_ticks, queue_size=queue_size, backoff_s=backoff_s,
+                           backoff_max_s=backoff_max_s)
         self.transport = transport
         self.protocol = getattr(transport, "protocol", "?")
         self.count_fn = count_fn
@@ -123,6 +122,7 @@ class PlcLink:
         self._lock = threading.Lock()
         self._idle = threading.Condition(self._lock)
         self._busy = 0                        # queued or in flight
+        self._owed: dict[int, int] = {}       # id -> action count of every action queued, in flight or re-owed
         self._retry: collections.deque = collections.deque()
         self._armed: dict[int, Action] = {}   # acknowledged in the current epoch, not yet past
         self._records: list[dict[str, Any]] = []
@@ -131,12 +131,12 @@ class PlcLink:
             import secrets
 
             id_base = 1 + secrets.randbelow((1 << 31) - 1)
-        if not 0 <= int(id_base) < (1 << 31):
-            raise ValueError(f"id_base must be in [0, 2**31), got {id_base!r}")
+        self.check_options(id_base=id_base)
         self._next_id = int(id_base) << 32
         self._epoch: int | None = None
         self._last_ack_count = 0
         self._contact_count = 0
+        self._beat_for = -1                   # largest count a heartbeat was asked for and answered (confirm)
         self.connected = False
         self._attempts = 0
         self.closing = False
@@ -155,6 +155,21 @@ class PlcLink:
         self._thread = threading.Thread(target=self._run, name=f"plc-link-{self.protocol}", daemon=True)
         self._thread.start()
 
+    @staticmethod
+    def check_options(*, margin_ticks: int = 0, queue_size: int = 1, backoff_s: float = 0.05,
+                      backoff_max_s: float = 1.0, max_records: int = 1, id_base: int = 0) -> None:
+        """Validate the link's options (raises ``ValueError`` naming the option)."""
+        if int(margin_ticks) < 0:
+            raise ValueError(f"margin_ticks must be >= 0, got {margin_ticks!r}")
+        if int(queue_size) < 1:
+            raise ValueError(f"queue_size must be >= 1, got {queue_size!r}")
+        if not 0 < float(backoff_s) <= float(backoff_max_s):
+            raise ValueError(f"need 0 < backoff_s <= backoff_max_s, got {backoff_s!r}, {backoff_max_s!r}")
+        if int(max_records) < 1:
+            raise ValueError(f"max_records must be >= 1, got {max_records!r}")
+        if not 0 <= int(id_base) < (1 << 31):
+            raise ValueError(f"id_base must be in [0, 2**31), got {id_base!r}")
+
     # ------------------------------------------------------------------ pipeline side
     def new_id(self) -> int:
         """A new idempotent action id (re-sends reuse it)."""
@@ -168,11 +183,17 @@ class PlcLink:
             return int(self.count_fn())
         return self._last_ack_count
 
-    def submit(self, action: Action) -> bool:
-        """Queue one action; never blocks.  False if the queue was full (the action is handled fail-safe)."""
-        t = time.perf_counter()
+    def submit(self, action: Action, submitted_at: float | None = None) -> bool:
+        """Queue one action; never blocks.  False if the queue was full (the action is handled fail-safe).
+
+        ``submitted_at`` is the decision's ``time.perf_counter()`` when it was
+        taken elsewhere (another process on this machine: the clock is the
+        system's monotonic clock); by default now.
+        """
+        t = time.perf_counter() if submitted_at is None else float(submitted_at)
         with self._lock:
             self._busy += 1
+            self._owed[action.action_id] = action.action_count
             if len(self.submit_times) < self.max_records:
                 self.submit_times[action.action_id] = t
         try:
@@ -181,6 +202,7 @@ class PlcLink:
         except queue.Full:
             with self._lock:
                 self._busy -= 1
+                self._owed.pop(action.action_id, None)
                 self._fail(action, "overflow", None)
             return False
 
@@ -205,6 +227,72 @@ class PlcLink:
                     return False
                 self._idle.wait(min(left, 0.05))
             return True
+
+    def wait_due(self, tick: int, timeout: float = 5.0) -> bool:
+        """Wait until every action whose deadline the encoder passes at ``tick`` is settled.
+
+        An action is due when ``action count - margin_ticks <= tick``: the belt
+        must not move to ``tick`` before the PLC has acknowledged it (or it
+        has failed safe).  Actions further ahead stay in flight (pipelined).
+        Returns early, False, when the link is down (the belt then runs on and
+        the link fails what expires) or after ``timeout`` s.
+        """
+        end = time.monotonic() + float(timeout)
+        lim = int(tick) + self.margin_ticks
+        with self._idle:
+            while any(c <= lim for c in self._owed.values()):
+                left = end - time.monotonic()
+                if left <= 0 or self._disconnected_long():
+                    return False
+                self._idle.wait(min(left, 0.05))
+            return True
+
+    def confirm(self, count: int, timeout: float = 5.0) -> bool:
+        """Wait until the PLC has answered at an encoder count >= ``count`` (False when the link is down).
+
+        After the belt has passed actions the PLC had armed, this tells the link
+        that the PLC was alive when it executed them: if it restarts later, they
+        are not among those the link cannot know about (handled fail-safe).
+        An acknowledgement counts; otherwise the sender reads the PLC's encoder:
+        an answer to a request sent when the vision side's encoder (the shared
+        input) was at ``n`` shows the PLC alive at a count >= ``n``.
+        """
+        end = time.monotonic() + float(timeout)
+        with self._idle:
+            if self._contact_count >= int(count):
+                return True
+            if not self.connected:
+                return False
+        try:
+            self._q.put_nowait((_HEARTBEAT, int(count)))
+        except queue.Full:
+            return False
+        with self._idle:
+            while self._contact_count < int(count):
+                left = end - time.monotonic()
+                if left <= 0 or not self.connected or self._beat_for >= int(count):
+                    return False              # or its own heartbeat was answered below ``count``
+                self._idle.wait(min(left, 0.05))
+            return True
+
+    def _heartbeat(self, target: int) -> None:
+        sent_at = int(self._safe_count())
+        try:
+            c = int(self.transport.read_count())
+        except (ConnectionError, OSError) as exc:
+            self.connected = False
+            self.last_error = str(exc)
+            with self._lock:
+                self._record({"type": "plc_link", "event": "disconnected", "protocol": self.protocol,
+                              "error": str(exc)[:200], "count": int(self._safe_count())})
+                self._set_status("fail_safe", "lost")
+                self._idle.notify_all()
+            return
+        with self._lock:
+            self._contact_count = max(self._contact_count, c, sent_at)
+            self._last_ack_count = max(self._last_ack_count, c)
+            self._beat_for = max(self._beat_for, target)
+            self._idle.notify_all()
 
     def _disconnected_long(self) -> bool:
         return not self.connected and (self._epoch is not None or self._attempts > 0)
@@ -232,13 +320,17 @@ class PlcLink:
                 action, _ = self._q.get_nowait()
             except queue.Empty:
                 break
+            if action is _HEARTBEAT:
+                continue
             with self._lock:
                 self._busy -= 1
+                self._owed.pop(action.action_id, None)
                 self._fail(action, "lost", None)
         while self._retry:
             with self._lock:
-                self._fail(self._retry.popleft(), "lost", None)
-                self._done()
+                a = self._retry.popleft()
+                self._fail(a, "lost", None)
+                self._done(a)
 
     def summary(self) -> dict[str, Any]:
         """The ``plc`` block of a run's ``--json``."""
@@ -293,11 +385,12 @@ class PlcLink:
         except Exception:  # noqa: BLE001
             return self._last_ack_count
 
-    def _done(self) -> None:
+    def _done(self, action: Action) -> None:
         self._busy -= 1
+        self._owed.pop(action.action_id, None)
         if self._busy <= 0:
             self._busy = 0
-            self._idle.notify_all()
+        self._idle.notify_all()
 
     # ------------------------------------------------------------------ sender thread
     def _run(self) -> None:
@@ -323,6 +416,9 @@ class PlcLink:
                     action, t_sub = self._q.get(timeout=0.01)
                 except queue.Empty:
                     self._prune()
+                    continue
+                if action is _HEARTBEAT:
+                    self._heartbeat(t_sub)
                     continue
             self._send_one(action, t_sub)
         try:
@@ -361,6 +457,7 @@ class PlcLink:
                 self._fail(act, "lost", None)
         self._armed.clear()
         self._retry.extend(redo)
+        self._owed.update((a.action_id, a.action_count) for a in redo)
         self._busy += len(redo)               # owed again until the restarted PLC acknowledges them
         self.stats["resent"] += len(redo)
         self._epoch = epoch
@@ -376,16 +473,18 @@ class PlcLink:
                     item = self._q.get_nowait()
                 except queue.Empty:
                     break
+                if item[0] is _HEARTBEAT:
+                    continue
                 if item[0].action_count - self.margin_ticks < now:
                     self._fail(item[0], "lost", None)
-                    self._done()
+                    self._done(item[0])
                 else:
                     keep.append(item)
             for a in list(self._retry):
                 if a.action_count - self.margin_ticks < now:
                     self._retry.remove(a)
                     self._fail(a, "lost", None)
-                    self._done()
+                    self._done(a)
             self._idle.notify_all()
         for item in keep:            # order kept: nothing else puts while we hold the only consumer
             try:
@@ -393,7 +492,7 @@ class PlcLink:
             except queue.Full:
                 with self._lock:
                     self._fail(item[0], "overflow", None)
-                    self._done()
+                    self._done(item[0])
 
     def _prune(self) -> None:
         now = self._safe_count()
@@ -417,7 +516,7 @@ class PlcLink:
         if action.action_count - self.margin_ticks < now:
             with self._lock:
                 self._fail(action, "late", None)
-                self._done()
+                self._done(action)
             return
         try:
             status, arrival, epoch = self.transport.send(action)
@@ -460,4 +559,4 @@ class PlcLink:
                     self.stats["late"] += 1
                 self._failed.append((action, "late" if status == LATE else "invalid"))
                 self._set_status("fail_safe", "late" if status == LATE else "invalid")
-            self._done()
+            self._done(action)
