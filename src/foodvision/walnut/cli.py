@@ -21,8 +21,8 @@ from foodvision._cliparams import FINITE, FiniteFloat, check_out_folder
 from foodvision._progress import Progress
 from foodvision.cluster.cli import client_from_options, cluster_options
 from foodvision.io.atomic import json_default
-from foodvision.io.images import MAX_IMAGE_PIXELS
 from foodvision.io.cli import key_option, trust_options
+from foodvision.io.images import MAX_IMAGE_PIXELS
 
 
 def _echo_json(obj: Any) -> None:
