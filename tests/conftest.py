@@ -28,3 +28,15 @@ import os  # noqa: E402
 import tempfile  # noqa: E402
 
 os.environ["FOODVISION_KEY"] = str(Path(tempfile.gettempdir()) / f"foodvision-test-key-{os.getuid()}" / "signing.key")
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _child_baseline():
+    """Tests that check for leftover processes (``procs.children``) ignore the children that already
+    ran when they started (another test's reusable workers in the same pytest worker)."""
+    import procs
+
+    procs.mark_baseline()
+    yield

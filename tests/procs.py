@@ -21,12 +21,24 @@ def wait_gone(pid: int, timeout: float) -> bool:
     return not running(pid)
 
 
-def children() -> list[int]:
+#: children of this process when the current test started (set by the ``_child_baseline``
+#: fixture of tests/conftest.py): e.g. the reusable joblib workers of an earlier test
+BASELINE: set[int] = set()
+
+
+def mark_baseline() -> None:
+    """Remember this process's children now: :func:`children` leaves them out."""
+    BASELINE.clear()
+    BASELINE.update(children(all_=True))
+
+
+def children(all_: bool = False) -> list[int]:
     """Process ids whose parent is this process (zombies included: a child not reaped is one).
 
-    The standard library's ``multiprocessing`` resource tracker is not counted: one per
-    process, started by the first spawned child or shared-memory segment, it lives as long as
-    its parent and ends with it.
+    Children that already ran when the test started are left out (``all_``: counted). The
+    standard library's ``multiprocessing`` resource tracker is not counted: one per process,
+    started by the first spawned child or shared-memory segment, it lives as long as its
+    parent and ends with it.
     """
     me, out = os.getpid(), []
     for d in os.listdir("/proc"):
@@ -38,7 +50,8 @@ def children() -> list[int]:
                 with open(f"/proc/{d}/cmdline", "rb") as f:
                     if b"multiprocessing.resource_tracker" in f.read():
                         continue
-                out.append(int(d))
+                if all_ or int(d) not in BASELINE:
+                    out.append(int(d))
             except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
                 pass
     return out

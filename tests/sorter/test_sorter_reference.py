@@ -48,7 +48,7 @@ def decisions(audit_path: Path) -> dict:
         s.finish()
         take(s, rows)
     regions = [[r["tick0"], r["tick1"], r["reason"]] for r in map(json.loads, audit_path.read_text().splitlines())
-               if r["type"] == "region_reject"]
+               if r.get("type") == "region_reject"]
     return {"seed": SEED, "seconds": SECONDS, "bad_block_rate": BAD, "decisions": rows, "regions": regions}
 
 

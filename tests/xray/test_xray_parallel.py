@@ -10,7 +10,7 @@ from scipy import ndimage as ndi
 from threadpoolctl import threadpool_limits
 
 from foodvision.io.atomic import atomic_write_npz
-from foodvision.io.audit import AuditLog
+from foodvision.io.audit import MARKER, AuditLog
 from foodvision.xray.detection import DetectionWarning
 from foodvision.xray.noise import xray_background
 from foodvision.xray.pipeline import Inspector, InspectorConfig
@@ -26,7 +26,9 @@ def _products(mapper, lay, blocks, rig, tmp_path, name, workers, **cfg):
                          config=InspectorConfig(save_crops="all", **cfg), audit=log, crops_dir=folder / "crops",
                          workers=workers)
         res = [r.to_dict() for r in insp.run(src)]
-    audit = [json.loads(line) for line in (folder / "audit.jsonl").read_text().splitlines()]
+    # the data records, without the chain: each run's run-start marker (pid, time, key) differs
+    audit = [{k: v for k, v in r.items() if k not in ("hash", "prev", "sig")}
+             for r in map(json.loads, (folder / "audit.jsonl").read_text().splitlines()) if MARKER not in r]
     return insp, res, audit, folder / "crops"
 
 
