@@ -55,7 +55,82 @@ def _zarr():
     return zarr
 
 
-class ShiftStoreWriter:
+def _positive_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or int(value) != value or value < 1:
+        raise StoreError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+class _ChunkedWriter:
+    """What both store writers share: a new folder, arrays appended along their first axis one
+    chunk at a time, and ``committed.json`` replaced after each chunk is on disk.
+
+    A subclass creates its arrays in ``self._arrays`` (all with the same first-axis chunk
+    ``self.chunk``), passes every append's rows to :meth:`_append`, and describes itself in
+    :meth:`_committed`.
+    """
+
+    chunk: int
+    _arrays: dict[str, Any]
+
+    @staticmethod
+    def _new_folder(path: str | os.PathLike) -> Path:
+        path = Path(path)
+        if path.exists():
+            raise FileExistsError(f"store '{path}' exists: choose another --out (a store is never overwritten)")
+        if not path.parent.is_dir():
+            raise FileNotFoundError(f"folder '{path.parent}' for store '{path.name}' does not exist")
+        return path
+
+    def _start(self) -> None:
+        self._buf: dict[str, list[np.ndarray]] = {k: [] for k in self._arrays}
+        self._buffered = 0
+        self.lines = 0
+        self.started = time.time()
+        self._commit(complete=False)
+
+    def _committed(self) -> dict[str, Any]:  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
+
+    def _commit(self, complete: bool) -> None:
+        atomic_write_json(self.path / "committed.json",
+                          {**self._committed(), "lines": self.lines, "complete": complete, "started": self.started,
+                           "updated": time.time()}, overwrite=True)
+
+    def _append(self, rows: dict[str, np.ndarray], n: int) -> None:
+        for k, v in rows.items():
+            self._buf[k].append(v)
+        self._buffered += n
+        while self._buffered >= self.chunk:
+            self._write(self.chunk)
+
+    def _write(self, n: int) -> None:
+        n0 = self.lines
+        for k, arr in self._arrays.items():
+            parts = self._buf[k]
+            data = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            arr.resize((n0 + n, *arr.shape[1:]))
+            arr[n0:n0 + n] = data[:n]
+            self._buf[k] = [data[n:]] if len(data) > n else []
+        self._buffered -= n
+        self.lines = n0 + n
+        self._commit(complete=False)        # the chunk is on disk: readers may use it
+
+    def close(self) -> None:
+        """Write the last (partial) chunk and mark the store complete."""
+        if self._buffered:
+            self._write(self._buffered)
+        self._commit(complete=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type: Any, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+
+
+class ShiftStoreWriter(_ChunkedWriter):
     """Append line-scan lines to a new shift store, one durable chunk at a time.
 
     Parameters
@@ -74,35 +149,22 @@ class ShiftStoreWriter:
     def __init__(self, path: str | os.PathLike, width: int, *, dtype: str = "uint8", chunk_lines: int = 512,
                  meta: dict[str, Any] | None = None) -> None:
         zarr = _zarr()
-        self.path = Path(path)
-        if self.path.exists():
-            raise FileExistsError(f"store '{self.path}' exists: choose another --out (a store is never overwritten)")
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"folder '{self.path.parent}' for store '{self.path.name}' does not exist")
-        if int(width) != width or width < 1:
-            raise StoreError(f"width must be a positive integer, got {width!r}")
+        self.path = self._new_folder(path)
+        self.width = _positive_int(width, "width")
         if dtype not in ("uint8", "uint16"):
             raise StoreError(f"dtype must be 'uint8' or 'uint16', got {dtype!r}")
-        if int(chunk_lines) != chunk_lines or chunk_lines < 1:
-            raise StoreError(f"chunk_lines must be a positive integer, got {chunk_lines!r}")
-        self.width, self.dtype, self.chunk_lines = int(width), np.dtype(dtype), int(chunk_lines)
+        self.dtype, self.chunk = np.dtype(dtype), _positive_int(chunk_lines, "chunk_lines")
+        self.chunk_lines = self.chunk
         self.meta = dict(meta or {})
         g = zarr.open_group(str(self.path), mode="w-")
-        self._lines = g.create_array("lines", shape=(0, self.width), chunks=(self.chunk_lines, self.width),
-                                     dtype=self.dtype)
-        self._ticks = g.create_array("ticks", shape=(0,), chunks=(self.chunk_lines,), dtype="int64")
-        self._buf: list[np.ndarray] = []
-        self._tbuf: list[np.ndarray] = []
-        self._buffered = 0
-        self.lines = 0
-        self.started = time.time()
-        self._commit(complete=False)
+        self._arrays = {"lines": g.create_array("lines", shape=(0, self.width), chunks=(self.chunk, self.width),
+                                                dtype=self.dtype),
+                        "ticks": g.create_array("ticks", shape=(0,), chunks=(self.chunk,), dtype="int64")}
+        self._start()
 
-    def _commit(self, complete: bool) -> None:
-        atomic_write_json(self.path / "committed.json",
-                          {"format": STORE_FORMAT, "lines": self.lines, "complete": complete,
-                           "width": self.width, "dtype": self.dtype.name, "chunk_lines": self.chunk_lines,
-                           "started": self.started, "updated": time.time(), "meta": self.meta}, overwrite=True)
+    def _committed(self) -> dict[str, Any]:
+        return {"format": STORE_FORMAT, "width": self.width, "dtype": self.dtype.name, "chunk_lines": self.chunk,
+                "meta": self.meta}
 
     def append(self, lines: np.ndarray, ticks: np.ndarray) -> None:
         """Append ``lines`` (n, width) with their encoder counts ``ticks`` (n,)."""
@@ -114,39 +176,7 @@ class ShiftStoreWriter:
             raise StoreError(f"lines must be {self.dtype.name}, got {lines.dtype}")
         if ticks.shape != (lines.shape[0],):
             raise StoreError(f"ticks must have shape ({lines.shape[0]},), got {ticks.shape}")
-        self._buf.append(lines)
-        self._tbuf.append(ticks)
-        self._buffered += lines.shape[0]
-        while self._buffered >= self.chunk_lines:
-            self._write(self.chunk_lines)
-
-    def _write(self, n: int) -> None:
-        data = np.concatenate(self._buf) if len(self._buf) > 1 else self._buf[0]
-        tk = np.concatenate(self._tbuf) if len(self._tbuf) > 1 else self._tbuf[0]
-        head, rest = data[:n], data[n:]
-        n0 = self.lines
-        self._lines.resize((n0 + n, self.width))
-        self._ticks.resize((n0 + n,))
-        self._lines[n0:n0 + n] = head
-        self._ticks[n0:n0 + n] = tk[:n]
-        self.lines = n0 + n
-        self._buf = [rest] if len(rest) else []
-        self._tbuf = [tk[n:]] if len(rest) else []
-        self._buffered = len(rest)
-        self._commit(complete=False)        # the chunk is on disk: readers may use it
-
-    def close(self) -> None:
-        """Write the last (partial) chunk and mark the store complete."""
-        if self._buffered:
-            self._write(self._buffered)
-        self._commit(complete=True)
-
-    def __enter__(self) -> ShiftStoreWriter:
-        return self
-
-    def __exit__(self, exc_type: Any, *exc: object) -> None:
-        if exc_type is None:
-            self.close()
+        self._append({"lines": lines, "ticks": ticks}, lines.shape[0])
 
 
 class ShiftStore:
@@ -214,7 +244,7 @@ class ShiftStore:
 RIG_STORE_FORMAT = "foodvision-rig-store/1"
 
 
-class RigStoreWriter:
+class RigStoreWriter(_ChunkedWriter):
     """Append the poultry rig's ticks (X-ray lines and the CCDs' stripe profiles) to a new store.
 
     Layout (Zarr v3, every array chunked along the ticks, zstd-compressed)::
@@ -255,18 +285,11 @@ class RigStoreWriter:
                  rig: dict[str, Any] | None = None, chunk_ticks: int = 512,
                  meta: dict[str, Any] | None = None) -> None:
         zarr = _zarr()
-        self.path = Path(path)
-        if self.path.exists():
-            raise FileExistsError(f"store '{self.path}' exists: choose another --out (a store is never overwritten)")
-        if not self.path.parent.is_dir():
-            raise FileNotFoundError(f"folder '{self.path.parent}' for store '{self.path.name}' does not exist")
-        if isinstance(n_pixels, bool) or int(n_pixels) != n_pixels or n_pixels < 1:
-            raise StoreError(f"n_pixels must be a positive integer, got {n_pixels!r}")
+        self.path = self._new_folder(path)
+        self.n_pixels = _positive_int(n_pixels, "n_pixels")
         if not isinstance(cameras, dict) or not cameras:
             raise StoreError(f"cameras must be a non-empty dict {{camera: columns}}, got {cameras!r}")
-        if isinstance(chunk_ticks, bool) or int(chunk_ticks) != chunk_ticks or chunk_ticks < 1:
-            raise StoreError(f"chunk_ticks must be a positive integer, got {chunk_ticks!r}")
-        self.n_pixels, self.chunk = int(n_pixels), int(chunk_ticks)
+        self.chunk = _positive_int(chunk_ticks, "chunk_ticks")
         self.cameras = {str(c): int(w) for c, w in cameras.items()}
         refs = []
         for name, ref in (("dark", dark), ("bright", bright)):
@@ -286,18 +309,12 @@ class RigStoreWriter:
             self._arrays[f"profile_{c}_amp"] = g.create_array(f"profile_{c}_amp", shape=(0, w), chunks=(self.chunk, w),
                                                               dtype="uint8")
         self._arrays["ticks"] = g.create_array("ticks", shape=(0,), chunks=(self.chunk,), dtype="int64")
-        self._buf: dict[str, list[np.ndarray]] = {k: [] for k in self._arrays}
-        self._buffered = 0
-        self.lines = 0
-        self.started = time.time()
-        self._commit(complete=False)
+        self._start()
 
-    def _commit(self, complete: bool) -> None:
-        atomic_write_json(self.path / "committed.json",
-                          {"format": RIG_STORE_FORMAT, "lines": self.lines, "complete": complete,
-                           "n_pixels": self.n_pixels, "cameras": self.cameras, "chunk_lines": self.chunk,
-                           "xray_dark": self._refs[0], "xray_bright": self._refs[1], "rig": self.rig,
-                           "started": self.started, "updated": time.time(), "meta": self.meta}, overwrite=True)
+    def _committed(self) -> dict[str, Any]:
+        return {"format": RIG_STORE_FORMAT, "n_pixels": self.n_pixels, "cameras": self.cameras,
+                "chunk_lines": self.chunk, "xray_dark": self._refs[0], "xray_bright": self._refs[1], "rig": self.rig,
+                "meta": self.meta}
 
     def append(self, xray: np.ndarray, profiles: dict[str, tuple[np.ndarray, np.ndarray]], ticks: np.ndarray) -> None:
         """Append ``n`` ticks: X-ray lines (n, n_pixels) uint16, ``{camera: (row code uint16, amp uint8)}``
@@ -318,36 +335,7 @@ class RigStoreWriter:
                 raise StoreError(f"profiles[{c!r}] must be (uint16 row code, uint8 amp) of shape ({n}, {w}), got "
                                  f"{row.dtype} {row.shape}, {amp.dtype} {amp.shape}")
             rows[f"profile_{c}_row"], rows[f"profile_{c}_amp"] = row, amp
-        for k, v in rows.items():
-            self._buf[k].append(v)
-        self._buffered += n
-        while self._buffered >= self.chunk:
-            self._write(self.chunk)
-
-    def _write(self, n: int) -> None:
-        n0 = self.lines
-        for k, arr in self._arrays.items():
-            parts = self._buf[k]
-            data = np.concatenate(parts) if len(parts) > 1 else parts[0]
-            arr.resize((n0 + n, *arr.shape[1:]))
-            arr[n0:n0 + n] = data[:n]
-            self._buf[k] = [data[n:]] if len(data) > n else []
-        self._buffered -= n
-        self.lines = n0 + n
-        self._commit(complete=False)        # the chunk is on disk: readers may use it
-
-    def close(self) -> None:
-        """Write the last (partial) chunk and mark the store complete."""
-        if self._buffered:
-            self._write(self._buffered)
-        self._commit(complete=True)
-
-    def __enter__(self) -> RigStoreWriter:
-        return self
-
-    def __exit__(self, exc_type: Any, *exc: object) -> None:
-        if exc_type is None:
-            self.close()
+        self._append(rows, n)
 
 
 class RigStore:
