@@ -246,9 +246,10 @@ TOL: dict[str, float] = {
     # flat-field under a 15 % illumination change: object areas within this fraction of those
     # at nominal light (the threshold is relative to the tracked backlight)
     "sorter.area_rel_drift": 0.05,
-    # decisions against the stored reference run (scores, centroids): float64 round-off of a
-    # reordered sum may move the last digits; a changed pixel or feature moves them by > 1e-6
-    "sorter.reference_rel": 1e-9,
+    # decisions against the stored reference run (scores, centroids): the decisions must be equal;
+    # the figures move in the 6th digit with the library versions (2.1e-6 relative seen with the
+    # oldest declared versions, .ci/min_requirements.py), a changed pixel or feature moves them more
+    "sorter.reference_rel": 2e-5,
     # --- web (live page) -------------------------------------------------------------
     # a rate shown on the page has 4 significant digits (JavaScript toPrecision(4)): relative
     # rounding error <= 5e-4; counts are compared exactly

@@ -1,7 +1,6 @@
 """What failed or killed writers leave behind: removed or reused on the next run, never blocking it
 (real processes, kill -9 by pid); file permissions of results."""
 
-import json
 import os
 import signal
 import stat
@@ -10,6 +9,7 @@ import sys
 from pathlib import Path
 
 from click.testing import CliRunner
+from cliout import json_of
 
 from foodvision.cli import main
 from foodvision.io.atomic import atomic_write_json, default_file_mode
@@ -90,7 +90,7 @@ def test_partial_synth_folder_does_not_block_its_rerun(tmp_path):
     assert not (out / "labels.csv").exists()
     r = CliRunner().invoke(main, [str(a) for a in args])
     assert r.exit_code == 0, r.output
-    assert json.loads(r.stdout)["n_images"] == 43
+    assert json_of(r)["n_images"] == 43
     assert not (out / "labels.csv.lock").exists()
     # a complete dataset still needs --force; so does a folder of other files
     assert CliRunner().invoke(main, [str(a) for a in args]).exit_code != 0

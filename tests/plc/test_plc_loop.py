@@ -84,7 +84,11 @@ def test_plc_restart_mid_run_fails_safe_and_recovers(model, tmp_path):
     # every command either actuated by the PLC or handled by the fallback; none executed twice
     assert p["actuated"] + p["fallback_region_rejects"] == p["submitted"] and p["unaccounted"] == 0
     ids = [r.action.action_id for r in core.actuated]
-    assert len(ids) == len(set(ids)) == p["actuated"]
+    assert len(ids) == len(set(ids))  # no action executed twice (idempotent ids across the reconnect)
+    # an action the PLC executed just before it stopped, whose acknowledgement was lost with it, is
+    # also covered by the fallback (the link cannot know it ran): executed >= acknowledged, and the
+    # difference is among the failed-safe actions
+    assert p["actuated"] <= len(ids) <= p["actuated"] + p["failed_safe"]
     assert {r.epoch for r in core.actuated} <= {1, 2} and any(r.epoch == 2 for r in core.actuated)
     assert s["jets"] == s["plc"]["submitted"]
     states = [(c["state"], c["reason"]) for c in p["status_changes"]]

@@ -1,9 +1,9 @@
 """``foodvision walnut synth | evaluate | train | classify`` end to end on a tiny set."""
 
-import json
 
 import pytest
 from click.testing import CliRunner
+from cliout import json_of
 from fault_harness import forge_model
 
 from foodvision.cli import main
@@ -14,7 +14,7 @@ def data(tmp_path_factory):
     out = tmp_path_factory.mktemp("cli") / "ds"
     r = CliRunner().invoke(main, ["walnut", "synth", "--out", str(out), "--seed", "2", "--scale", "0.05", "--json"])
     assert r.exit_code == 0, r.output
-    summary = json.loads(r.output)
+    summary = json_of(r)
     assert summary["n_images"] == 43 and summary["counts"]["light_meat"] == 11
     return out
 
@@ -30,7 +30,7 @@ def test_evaluate_json_and_report(data, tmp_path):
             "--out", str(rep)]
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
-    d = json.loads(r.output)
+    d = json_of(r)
     for key in ("svm_rfe", "svm_all"):
         assert {"n_features", "accuracy", "shell_accuracy", "meat_accuracy"} <= set(d[key])
         assert set(d[key]["accuracy"]) == {"mean", "std"}
@@ -56,7 +56,7 @@ def test_train_and_classify(data, tmp_path):
     model = tmp_path / "m.skops"
     r = CliRunner().invoke(main, ["walnut", "train", str(data), "--out", str(model), "--n-features", "4", "--json"])
     assert r.exit_code == 0, r.output
-    t = json.loads(r.output)
+    t = json_of(r)
     assert len(t["feature_names"]) == 4 and len(t["sha256"]) == 64
     assert CliRunner().invoke(main, ["walnut", "train", str(data), "--out", str(model)]).exit_code != 0
     imgs = sorted((data / "images").glob("*.png"))
@@ -64,7 +64,7 @@ def test_train_and_classify(data, tmp_path):
     meat = [p for p in imgs if "meat" in p.name][:3]
     r = CliRunner().invoke(main, ["walnut", "classify", str(model), *map(str, shell + meat), "--json"])
     assert r.exit_code == 0, r.output
-    c = json.loads(r.output)
+    c = json_of(r)
     assert c["model_sha256"] == t["sha256"] and c["errors"] == 0
     labels = [x["label"] for x in c["results"]]
     assert sum(lab == "shell" for lab in labels[:3]) + sum(lab == "meat" for lab in labels[3:]) >= 5
@@ -74,7 +74,7 @@ def test_train_and_classify(data, tmp_path):
     r = CliRunner().invoke(main, ["walnut", "classify", str(model), str(bad), str(shell[0]), "--json",
                                   "--shell-recall", "0.99"])
     assert r.exit_code == 1
-    c = json.loads(r.output)
+    c = json_of(r)
     assert [x["status"] for x in c["results"]] == ["error", "ok"] and "bad.png" in c["results"][0]["error"]
     # the model is signed by the trainer's key; an edited one (decision inverted, hash recomputed) is refused
     assert len(t["signer"]) == 16 and c["model_signature"] == {**c["model_signature"], "signature": "valid",
@@ -83,7 +83,7 @@ def test_train_and_classify(data, tmp_path):
     r = CliRunner().invoke(main, ["walnut", "classify", str(forged), str(shell[0]), "--json"])
     assert r.exit_code == 2 and "edited" in r.output and "--allow-unsigned" in r.output
     r = CliRunner().invoke(main, ["walnut", "classify", str(forged), str(shell[0]), "--json", "--allow-unsigned"])
-    assert r.exit_code == 0 and json.loads(r.stdout)["model_signature"]["signature"] == "invalid"
+    assert r.exit_code == 0 and json_of(r)["model_signature"]["signature"] == "invalid"
     assert "signature invalid" in r.stderr
 
 
@@ -92,7 +92,7 @@ def test_evaluate_cv_grids(data):
             "--g-grid", "1"]
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
-    cfg = json.loads(r.output)["config"]
+    cfg = json_of(r)["config"]
     assert cfg["C_grid"] == [1.0, 10.0] and cfg["g_grid"] == [1.0]
     for bad in ("a,b", "1,-1"):
         r = CliRunner().invoke(main, ["walnut", "evaluate", str(data), "--trials", "1", "--c-grid", bad])

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from cliout import json_of
 from threadpoolctl import threadpool_limits
 
 from foodvision.cli import main
@@ -95,7 +96,7 @@ def test_cli_refuses_a_swapped_rig_before_any_output_and_can_be_overridden(recor
     r = CliRunner().invoke(main, ["rig", "inspect", str(rec), "--rig", str(bad), "--out", str(out), "--json",
                                   "--no-report", "--no-rig-check"])
     assert r.exit_code == 0, r.output
-    s = json.loads(r.stdout)
+    s = json_of(r)
     assert s["rig_check"]["ok"] is None and "skipped" in s["rig_check"]["note"]
 
 
@@ -134,14 +135,14 @@ def test_inspect_dot_and_stale_crops(recording, tmp_path, monkeypatch):
     r = CliRunner().invoke(main, ["rig", "inspect", ".", "--rig", "truth.json", "--json", "--no-report"])
     assert r.exit_code == 0, r.output
     out = tmp_path / "REC-inspection"
-    s = json.loads(r.stdout)
+    s = json_of(r)
     assert s["output"] == str(out) and s["products"] == 3
     crops = sorted(p.name for p in (out / "crops").iterdir())
     assert len(crops) == 3
     (out / "crops" / "product_00007.npz").write_bytes(b"an earlier run's crop")
     r = CliRunner().invoke(main, ["rig", "inspect", ".", "--rig", "truth.json", "--json", "--no-report", "--force"])
     assert r.exit_code == 0, r.output
-    s = json.loads(r.stdout)
+    s = json_of(r)
     assert sorted(p.name for p in (out / "crops").iterdir()) == crops
     moved = s["stale_crops_moved"]
     assert moved["n"] == 1 and (tmp_path / "REC-inspection" / "crops-replaced").is_dir()
