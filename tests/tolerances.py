@@ -250,6 +250,9 @@ TOL: dict[str, float] = {
     # the figures move in the 6th digit with the library versions (2.1e-6 relative seen with the
     # oldest declared versions, .ci/min_requirements.py), a changed pixel or feature moves them more
     "sorter.reference_rel": 2e-5,
+    # verdicts that may differ from the stored reference when other library versions compute it
+    # (scores are then not compared): at most one fragment of ~300
+    "sorter.reference_flips_other_libraries": 1,
     # --- web (live page) -------------------------------------------------------------
     # a rate shown on the page has 4 significant digits (JavaScript toPrecision(4)): relative
     # rounding error <= 5e-4; counts are compared exactly

@@ -84,7 +84,7 @@ def test_train_and_classify(data, tmp_path):
     assert r.exit_code == 2 and "edited" in r.output and "--allow-unsigned" in r.output
     r = CliRunner().invoke(main, ["walnut", "classify", str(forged), str(shell[0]), "--json", "--allow-unsigned"])
     assert r.exit_code == 0 and json_of(r)["model_signature"]["signature"] == "invalid"
-    assert "signature invalid" in r.stderr
+    assert "signature invalid" in r.output  # the warning goes to stderr (click < 8.2 mixes it into output)
 
 
 def test_evaluate_cv_grids(data):
