@@ -40,10 +40,16 @@ os.environ.setdefault("PYLON_CAMEMU", "1")
 
 
 def _records(path: Path) -> list[dict]:
+    """The run's data records without the chain, signatures and latencies (the run markers name the
+    process and its times: they differ by run)."""
+    from foodvision.io.audit import MARKER
+
     out = []
     for line in path.read_text().splitlines():
         r = json.loads(line)
-        for k in ("hash", "prev", "latency_ms"):
+        if MARKER in r:
+            continue
+        for k in ("hash", "prev", "sig", "latency_ms"):
             r.pop(k, None)
         out.append(r)
     return out
