@@ -179,27 +179,27 @@ class ShiftStoreWriter(_ChunkedWriter):
         self._append({"lines": lines, "ticks": ticks}, lines.shape[0])
 
 
-class ShiftStore:
-    """Read a shift store, complete or not (also while it is being written).
+class _CommittedStore:
+    """What both store readers share: ``committed.json`` of the expected format, the arrays
+    opened read-only, and the committed count as the length readers trust."""
 
-    Parameters
-    ----------
-    path : path-like
-    """
+    format: str
 
     def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self.info = _read_committed(self.path)
-        if self.info.get("format") != STORE_FORMAT:
-            raise StoreError(f"'{self.path}': format {self.info.get('format')!r}, expected {STORE_FORMAT!r}")
+        if self.info.get("format") != self.format:
+            raise StoreError(f"'{self.path}': format {self.info.get('format')!r}, expected {self.format!r}")
         zarr = _zarr()
-        self._lines = zarr.open_array(str(self.path / "lines"), mode="r")
-        self._ticks = zarr.open_array(str(self.path / "ticks"), mode="r")
+        self.arrays = {k: zarr.open_array(str(self.path / k), mode="r") for k in self._array_names()}
+
+    def _array_names(self) -> list[str]:  # pragma: no cover - every subclass defines it
+        raise NotImplementedError
 
     @property
     def lines(self) -> int:
-        """Lines safely stored (the committed count; never more than the arrays hold)."""
-        return int(min(self.info["lines"], self._lines.shape[0], self._ticks.shape[0]))
+        """Lines (ticks) safely stored: the committed count, never more than every array holds."""
+        return int(min([self.info["lines"]] + [a.shape[0] for a in self.arrays.values()]))
 
     @property
     def complete(self) -> bool:
@@ -208,6 +208,20 @@ class ShiftStore:
     @property
     def meta(self) -> dict[str, Any]:
         return dict(self.info.get("meta") or {})
+
+
+class ShiftStore(_CommittedStore):
+    """Read a shift store, complete or not (also while it is being written).
+
+    Parameters
+    ----------
+    path : path-like
+    """
+
+    format = STORE_FORMAT
+
+    def _array_names(self) -> list[str]:
+        return ["lines", "ticks"]
 
     def describe(self) -> dict[str, Any]:
         """``lines``, ``complete``, ``format`` and the store's description."""
@@ -218,7 +232,7 @@ class ShiftStore:
     def read(self, start: int = 0, stop: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Lines ``[start, stop)`` and their encoder counts (within the committed lines)."""
         stop = self.lines if stop is None else min(int(stop), self.lines)
-        return np.asarray(self._lines[start:stop]), np.asarray(self._ticks[start:stop])
+        return np.asarray(self.arrays["lines"][start:stop]), np.asarray(self.arrays["ticks"][start:stop])
 
     def blocks(self, block_lines: int, *, line_rate_hz: float | None = None) -> Iterator[Any]:
         """The stored lines as the sorter's line blocks (a tick jump inside a block splits it).
@@ -338,7 +352,7 @@ class RigStoreWriter(_ChunkedWriter):
         self._append(rows, n)
 
 
-class RigStore:
+class RigStore(_CommittedStore):
     """Read a poultry rig store, complete or not (also while it is being written).
 
     Parameters
@@ -346,28 +360,15 @@ class RigStore:
     path : path-like
     """
 
-    def __init__(self, path: str | os.PathLike) -> None:
-        self.path = Path(path)
-        self.info = _read_committed(self.path)
-        if self.info.get("format") != RIG_STORE_FORMAT:
-            raise StoreError(f"'{self.path}': format {self.info.get('format')!r}, expected {RIG_STORE_FORMAT!r}")
-        zarr = _zarr()
-        self.cameras = dict(self.info["cameras"])
-        names = ["xray", "ticks"] + [f"profile_{c}_{k}" for c in self.cameras for k in ("row", "amp")]
-        self.arrays = {k: zarr.open_array(str(self.path / k), mode="r") for k in names}
+    format = RIG_STORE_FORMAT
 
     @property
-    def lines(self) -> int:
-        """Ticks safely stored (the committed count; never more than every array holds)."""
-        return int(min([self.info["lines"]] + [a.shape[0] for a in self.arrays.values()]))
+    def cameras(self) -> dict[str, int]:
+        """``{camera: columns}`` of the stripe profiles."""
+        return dict(self.info["cameras"])
 
-    @property
-    def complete(self) -> bool:
-        return bool(self.info.get("complete"))
-
-    @property
-    def meta(self) -> dict[str, Any]:
-        return dict(self.info.get("meta") or {})
+    def _array_names(self) -> list[str]:
+        return ["xray", "ticks"] + [f"profile_{c}_{k}" for c in self.cameras for k in ("row", "amp")]
 
     @property
     def rig(self) -> dict[str, Any]:
