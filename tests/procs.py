@@ -55,3 +55,30 @@ def children(all_: bool = False) -> list[int]:
             except (FileNotFoundError, ProcessLookupError, IndexError, ValueError):
                 pass
     return out
+
+
+def kill_when_ready(args: list[str], ready, *, timeout_s: float = 60.0, what: str = "the writer") -> None:
+    """Start the Python script ``args`` (``sys.executable args...``), poll ``ready()`` until it is true
+    (a reader that fails to open a half-written output raises FileNotFoundError or ValueError:
+    polled again), then kill the process with SIGKILL and reap it; fail the test if it never got ready."""
+    import signal
+    import subprocess
+    import sys
+
+    import pytest
+
+    proc = subprocess.Popen([sys.executable, *map(str, args)], env={**os.environ})
+    try:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                if ready():
+                    break
+            except (FileNotFoundError, ValueError):
+                pass
+            time.sleep(0.05)
+        else:
+            pytest.fail(f"{what} stored nothing within {timeout_s:g} s")
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)

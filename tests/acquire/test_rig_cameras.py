@@ -8,16 +8,12 @@ complete chunk.
 """
 
 import json
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from procs import kill_when_ready
 
 from foodvision.io.audit import MARKER
 
@@ -179,25 +175,12 @@ _SLOW_WRITER = textwrap.dedent("""
 
 def test_a_store_whose_writer_was_killed_is_replayed_up_to_its_last_chunk(rig_store, tmp_path):
     from foodvision.acquire.cli import record
-    from foodvision.io.store import RigStore, StoreError
+    from foodvision.io.store import RigStore
 
     part = tmp_path / "killed"
     script = tmp_path / "writer.py"
     script.write_text(_SLOW_WRITER)
-    proc = subprocess.Popen([sys.executable, str(script), str(rig_store), str(part)], env={**os.environ})
-    try:
-        for _ in range(1200):
-            try:
-                if RigStore(part).lines >= 3 * 128:
-                    break
-            except (StoreError, FileNotFoundError, ValueError):
-                pass
-            time.sleep(0.05)
-        else:
-            pytest.fail("the writer stored nothing within 60 s")
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
+    kill_when_ready([script, rig_store, part], lambda: RigStore(part).lines >= 3 * 128)
     st = RigStore(part)
     assert not st.complete and st.lines >= 384 and st.lines % 128 == 0
     full = RigStore(rig_store)

@@ -2,15 +2,13 @@
 
 import json
 import os
-import signal
 import subprocess
-import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from procs import kill_when_ready
 
 from foodvision.io.store import ShiftStore, ShiftStoreWriter, StoreError
 
@@ -57,21 +55,7 @@ def test_a_writer_killed_with_sigkill_loses_at_most_its_last_chunk(tmp_path):
     p = tmp_path / "killed"
     script = tmp_path / "writer.py"
     script.write_text(_WRITER)
-    proc = subprocess.Popen([sys.executable, str(script), str(p)], env={**os.environ})
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            try:
-                if ShiftStore(p).lines >= 5 * 32:
-                    break
-            except (StoreError, FileNotFoundError, ValueError):
-                pass
-            time.sleep(0.05)
-        else:
-            pytest.fail("the writer stored nothing within 60 s")
-    finally:
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=10)
+    kill_when_ready([script, p], lambda: ShiftStore(p).lines >= 5 * 32)
     s = ShiftStore(p)
     assert not s.complete and s.lines >= 160 and s.lines % 32 == 0
     img, tk = s.read()

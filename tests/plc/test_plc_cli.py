@@ -5,10 +5,9 @@ import subprocess
 import sys
 import time
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
-from threadpoolctl import threadpool_limits
+from fillet_pass import record_fillet_pass
 
 from foodvision.plc.simulator import free_port
 
@@ -46,20 +45,7 @@ def test_bad_plc_uri_is_a_usage_error(tmp_path):
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("rec") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 3, np.random.default_rng(5))
-    w.write_json("truth.json", twin.truth())
-    w.close()
-    return rec
+    return record_fillet_pass(tmp_path_factory.mktemp("rec"), 3)
 
 
 def test_rig_inspect_through_the_plc_simulator(recording, tmp_path):

@@ -18,9 +18,8 @@ import tempfile
 import uuid
 from pathlib import Path
 
-import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
+from fillet_pass import record_fillet_pass
 
 
 def _pg_bin() -> Path | None:
@@ -146,17 +145,4 @@ def model_path(model, tmp_path_factory):
 @pytest.fixture(scope="session")
 def recording(tmp_path_factory):
     """Two fillets of the default rig, contaminated: at least one reject, with crops."""
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("poultry") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 2, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 1.0})
-    w.write_json("truth.json", twin.truth())
-    w.close()
-    return rec
+    return record_fillet_pass(tmp_path_factory.mktemp("poultry"), 2, contaminated_fraction=1.0)

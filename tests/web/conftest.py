@@ -3,9 +3,8 @@
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
-from threadpoolctl import threadpool_limits
+from fillet_pass import record_fillet_pass
 
 
 @pytest.fixture(scope="session")
@@ -19,19 +18,7 @@ def model():
 @pytest.fixture(scope="session")
 def fillet_recording(tmp_path_factory):
     """A recorded fillet pass of three fillets, two of them contaminated, and its rig file (truth.json)."""
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("poultry") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 3, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 0.67})
-    w.write_json("truth.json", twin.truth())
-    w.close()
+    rec = record_fillet_pass(tmp_path_factory.mktemp("poultry"), 3, contaminated_fraction=0.67)
     return rec, rec / "truth.json"
 
 

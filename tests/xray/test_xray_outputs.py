@@ -4,10 +4,10 @@ two inspections of one folder never run at once (real processes; kill -9 by pid)
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 from fault_harness import patched_run, wait_for
+from fillet_pass import record_fillet_pass
 from threadpoolctl import threadpool_limits
 
 from foodvision.cli import main
@@ -17,19 +17,7 @@ from foodvision.io.audit import verify_audit_log
 @pytest.fixture(scope="module")
 def fillet_rec(tmp_path_factory):
     """Two contaminated fillets of the default rig (at least one reject) and the rig file."""
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("poultry") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 2, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 1.0})
-    w.write_json("truth.json", twin.truth())
-    w.close()
+    rec = record_fillet_pass(tmp_path_factory.mktemp("poultry"), 2, contaminated_fraction=1.0)
     return rec, rec / "truth.json"
 
 

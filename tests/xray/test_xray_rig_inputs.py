@@ -3,11 +3,10 @@
 import copy
 import json
 
-import numpy as np
 import pytest
 from click.testing import CliRunner
 from cliout import json_of
-from threadpoolctl import threadpool_limits
+from fillet_pass import record_fillet_pass
 
 from foodvision.cli import main
 from foodvision.xray.rigcheck import BELT_HEIGHT_RMS_MM, RigMismatchError, check_rig_fits
@@ -17,19 +16,7 @@ from foodvision.xray.source import open_fillet_pass
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     """Three fillets of the twin (two contaminated) and the rig file (truth.json, the RIG.json schema)."""
-    from foodvision.io.recording import RecordingWriter
-    from foodvision.sim.poultry import simulate_fillets
-    from foodvision.sim.rig import default_rig
-    from foodvision.sim.twin import RigTwin
-
-    rig = default_rig()
-    twin = RigTwin(rig, seed=3)
-    rec = tmp_path_factory.mktemp("poultry") / "REC"
-    w = RecordingWriter(rec, rig.public(), None)
-    with threadpool_limits(1):
-        simulate_fillets(w, twin, 3, np.random.default_rng(5), layout_kwargs={"contaminated_fraction": 0.67})
-    w.write_json("truth.json", twin.truth())
-    w.close()
+    rec = record_fillet_pass(tmp_path_factory.mktemp("poultry"), 3, contaminated_fraction=0.67)
     return rec, json.loads((rec / "truth.json").read_text())
 
 
