@@ -372,8 +372,9 @@ class SimulatorProcess:
 
     @property
     def uri(self) -> str:
-        scheme = "opc.tcp" if self.protocol == "opcua" else "modbus+tcp"
-        return f"{scheme}://{self.host}:{self.port}"
+        from foodvision.plc.link import plc_uri
+
+        return plc_uri(self.protocol, self.host, self.port)
 
     @property
     def pid(self) -> int | None:

@@ -43,7 +43,7 @@ from typing import Any
 from foodvision.plc.actions import ARMED, DUPLICATE, LATE, STATUS_NAMES, Action, LineStatus
 from foodvision.plc.stack import require_stack
 
-__all__ = ["PlcLink", "connect_transport", "parse_plc_uri", "require_stack"]
+__all__ = ["PlcLink", "connect_transport", "parse_plc_uri", "plc_uri", "require_stack"]
 
 logger = logging.getLogger(__name__)
 
@@ -67,6 +67,13 @@ def parse_plc_uri(uri: str) -> tuple[str, str, int]:
     if proto is None or not s.hostname or port is None:
         raise ValueError(f"PLC URI must be opc.tcp://HOST:PORT or modbus+tcp://HOST:PORT, got {uri!r}")
     return proto, s.hostname, int(port)
+
+
+def plc_uri(protocol: str, host: str, port: int) -> str:
+    """``(protocol, host, port)`` -> ``opc.tcp://HOST:PORT`` or ``modbus+tcp://HOST:PORT`` (the inverse of
+    :func:`parse_plc_uri`)."""
+    scheme = "opc.tcp" if protocol == "opcua" else "modbus+tcp"
+    return f"{scheme}://{host}:{int(port)}"
 
 
 def connect_transport(uri: str, *, timeout_s: float = 1.0, opcua_nodes: Any = None, modbus_layout: Any = None) -> Any:

@@ -72,13 +72,12 @@ class PlcSession:
 
     def __init__(self, uri: str, *, simulate: bool = False, margin_ticks: int = 0, timeout_s: float = 1.0,
                  backoff_s: float = 0.05, backoff_max_s: float = 1.0, isolate: bool = True) -> None:
-        from foodvision.plc.link import PlcLink, connect_transport, parse_plc_uri
+        from foodvision.plc.link import PlcLink, connect_transport, parse_plc_uri, plc_uri
 
         proto, host, port = parse_plc_uri(uri)
         self.isolated = bool(isolate)
         self.simulator: Any = None
         self.link: Any = None
-        scheme = "opc.tcp" if proto == "opcua" else "modbus+tcp"
         try:
             if simulate:
                 if self.isolated:
@@ -90,7 +89,7 @@ class PlcSession:
 
                     self.simulator = PlcSimulator(proto, host, port, core=PlcCore()).start()
                 port = self.simulator.port
-            self.uri = f"{scheme}://{host}:{port}"
+            self.uri = plc_uri(proto, host, port)
             if self.isolated:
                 from foodvision.plc._proc import LinkProcess
 

@@ -44,6 +44,7 @@ from foodvision.plc.actions import (
     ProductReject,
     decode,
 )
+from foodvision.plc.link import plc_uri
 
 __all__ = ["PlcCore", "PlcSimulator", "ArrivalRecord", "ActuationRecord", "free_port",
            "ARMED", "DUPLICATE", "LATE", "INVALID", "STATUS_NAMES"]
@@ -265,8 +266,7 @@ class PlcSimulator(ServerThread):
 
     @property
     def uri(self) -> str:
-        scheme = "opc.tcp" if self.protocol == "opcua" else "modbus+tcp"
-        return f"{scheme}://{self.host}:{self.port}"
+        return plc_uri(self.protocol, self.host, self.port)
 
     @property
     def running(self) -> bool:
