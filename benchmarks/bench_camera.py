@@ -40,19 +40,10 @@ os.environ.setdefault("PYLON_CAMEMU", "1")
 
 
 def _records(path: Path) -> list[dict]:
-    """The run's data records without the chain, signatures and latencies (the run markers name the
-    process and its times: they differ by run)."""
-    from foodvision.io.audit import MARKER
+    """The run's data records without their latencies (:func:`foodvision.io.audit.data_records`)."""
+    from foodvision.io.audit import data_records
 
-    out = []
-    for line in path.read_text().splitlines():
-        r = json.loads(line)
-        if MARKER in r:
-            continue
-        for k in ("hash", "prev", "sig", "latency_ms"):
-            r.pop(k, None)
-        out.append(r)
-    return out
+    return [{k: v for k, v in r.items() if k != "latency_ms"} for r in data_records(path)]
 
 
 def run(model, seconds: float, seed: int, via: str, folder: Path, lose=(), acquisition: str = "process"

@@ -15,7 +15,7 @@ import pytest
 from click.testing import CliRunner
 from procs import kill_when_ready
 
-from foodvision.io.audit import MARKER
+from foodvision.io.audit import data_records
 
 FILLETS, SEED = 2, 0
 
@@ -54,11 +54,7 @@ def _inspect(args):
 def _decisions(out):
     """Every product's decision (with reasons, detections, bad ticks) and the audit log's data records."""
     prods = json.loads((out / "products.json").read_text())
-    audit = [r for r in map(json.loads, (out / "audit.jsonl").read_text().splitlines()) if MARKER not in r]
-    for r in audit:  # the chain and its signatures differ by run (run markers: pid, host, times)
-        for k in ("hash", "prev", "sig"):
-            r.pop(k, None)
-    return prods, audit
+    return prods, data_records(out / "audit.jsonl")  # the run markers (pid, host, times) differ by run
 
 
 @pytest.fixture(scope="session")

@@ -5,6 +5,7 @@ from click.testing import CliRunner
 
 from foodvision.cli import main
 from foodvision.io import AuditLog, atomic_write_json, verify_audit_log
+from foodvision.io.audit import MARKER, data_records
 
 
 def _log(path, n=5):
@@ -151,3 +152,13 @@ def test_unknown_fsync_policy_is_named(tmp_path, bad):
     with pytest.raises(ValueError, match="fsync must be one of"):
         AuditLog(tmp_path / "a.jsonl", fsync=bad)
     assert not (tmp_path / "a.jsonl").exists()
+
+
+def test_data_records_are_what_two_runs_logged_alike(tmp_path):
+    recs = [{"type": "decision", "id": i, "score": 0.5 * i} for i in range(3)]
+    for name in ("a.jsonl", "b.jsonl"):
+        with AuditLog(tmp_path / name, fsync=False) as log:
+            log.extend(recs)
+    lines = (tmp_path / "a.jsonl").read_text().splitlines()
+    assert len(lines) == 5 and all(MARKER in json.loads(x) for x in (lines[0], lines[-1]))  # run start, run end
+    assert data_records(tmp_path / "a.jsonl") == data_records(tmp_path / "b.jsonl") == recs

@@ -1,7 +1,6 @@
 """The inspector's worker threads, the optional baseline and the compiled X-ray-only background
 give the same products as the serial, reference code paths."""
 
-import json
 import warnings
 
 import numpy as np
@@ -10,7 +9,7 @@ from scipy import ndimage as ndi
 from threadpoolctl import threadpool_limits
 
 from foodvision.io.atomic import atomic_write_npz
-from foodvision.io.audit import MARKER, AuditLog
+from foodvision.io.audit import AuditLog, data_records
 from foodvision.xray.detection import DetectionWarning
 from foodvision.xray.noise import xray_background
 from foodvision.xray.pipeline import Inspector, InspectorConfig
@@ -26,9 +25,7 @@ def _products(mapper, lay, blocks, rig, tmp_path, name, workers, **cfg):
                          config=InspectorConfig(save_crops="all", **cfg), audit=log, crops_dir=folder / "crops",
                          workers=workers)
         res = [r.to_dict() for r in insp.run(src)]
-    # the data records, without the chain: each run's run-start marker (pid, time, key) differs
-    audit = [{k: v for k, v in r.items() if k not in ("hash", "prev", "sig")}
-             for r in map(json.loads, (folder / "audit.jsonl").read_text().splitlines()) if MARKER not in r]
+    audit = data_records(folder / "audit.jsonl")   # each run's run-start marker (pid, time, key) differs
     return insp, res, audit, folder / "crops"
 
 

@@ -48,7 +48,7 @@ from typing import Any
 from foodvision.io.atomic import json_default
 
 __all__ = ["AuditLog", "AuditVerification", "verify_audit_log", "GENESIS", "FSYNC_POLICIES", "public_key_file",
-           "move_aside", "MARKER", "open_audit_log",
+           "move_aside", "MARKER", "open_audit_log", "data_records",
            "AuditVerificationError"]
 
 GENESIS = "0" * 64
@@ -82,6 +82,20 @@ def _sig_message(h: str) -> bytes:
 
 def _now() -> str:
     return time.strftime("%Y-%m-%dT%H:%M:%S%z")
+
+
+def data_records(path: str | os.PathLike) -> list[dict[str, Any]]:
+    """The data records of the log at ``path``, in order, without the run markers and without the
+    chain and signature keys (``hash``, ``prev``, ``sig``): what the runs logged, comparable between
+    runs (two runs of the same input give the same data records; their markers name the process,
+    host and times).  Does not verify the log (:func:`verify_audit_log` does)."""
+    out = []
+    with open(path, encoding="utf-8") as fh:
+        for line in fh:
+            r = json.loads(line)
+            if MARKER not in r:
+                out.append({k: v for k, v in r.items() if k not in ("hash", "prev", "sig")})
+    return out
 
 
 def public_key_file(path: str | os.PathLike) -> Path:
